@@ -1,0 +1,17 @@
+"""savo: Sequential Adversarial Learning for Self-Supervised Deep Visual Odometry.
+
+A PyTorch toolkit for self-supervised monocular depth and visual odometry
+(Li, Xue, Wang, Yan, Zha, ICCV 2019): training, streaming inference and the
+field's evaluation protocols.
+"""
+
+__version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    # Lazy so that `import savo` stays cheap (no torch import for the CLI's --help).
+    if name == "Odometry":
+        from savo.infer.odometry import Odometry
+
+        return Odometry
+    raise AttributeError(f"module 'savo' has no attribute {name!r}")

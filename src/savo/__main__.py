@@ -1,0 +1,5 @@
+import sys
+
+from savo.cli.main import main
+
+sys.exit(main())

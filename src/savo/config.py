@@ -1,0 +1,290 @@
+"""Configuration: dataclasses, YAML presets and dotted command-line overrides.
+
+A preset is a YAML file whose top-level keys are the sections below (``model``,
+``loss``, ``data``, ``optim``, ``train``); a preset may name another one to start
+from with ``base: other.yaml`` (relative to its own folder). Overrides are
+``section.key=value`` strings whose value is parsed as YAML
+(``model.use_gan=false``, ``data.seq_len=5``, ``loss.tc_spans=[2,4]``).
+Unknown keys are errors, so a typo never silently trains the wrong model.
+
+The resolved config is saved beside every checkpoint (``config.yaml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from savo.errors import ConfigError
+
+PRESET_DIR = Path(__file__).resolve().parent / "configs"
+
+
+@dataclass
+class ModelConfig:
+    """Networks of Sec. 3 / 4.1. Each ``use_*`` switch removes its component entirely."""
+
+    use_code: bool = True  # FlowEncoder + code input of DepthNet (and PoseMaskNet)
+    use_lstm: bool = True  # CodeLSTM refining the codes along the sequence (needs use_code)
+    use_gan: bool = True  # Discriminator and the conditional GAN loss
+    use_tc: bool = True  # trajectory-consistency loss (extra direct pose predictions)
+    use_mask: bool = True  # explainability mask decoder of PoseMaskNet
+    pose_uses_code: bool = True  # PoseMaskNet also sees (c'_a, c'_b) at its bottleneck
+    code_dim: int = 128
+    lstm_hidden: int = 128
+    lstm_layers: int = 1
+    # Channel widths of the 6 stride-2 encoder layers (shared by FlowEncoder, DepthNet,
+    # PoseMaskNet's encoder and the Discriminator).
+    encoder_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 256, 256, 256])
+    num_scales: int = 4
+    min_depth: float = 0.1
+    max_depth: float = 100.0
+    pose_scale: float = 0.01  # small initial pose outputs, as SfMLearner
+
+
+@dataclass
+class LossConfig:
+    """Losses of Sec. 3.6: L_final = l_ap L_ap + l_smo L_smo + l_tc L_TC + l_gan L_GAN."""
+
+    lambda_ap: float = 0.75
+    lambda_smo: float = 0.1
+    lambda_tc: float = 0.14
+    lambda_gan: float = 0.01
+    alpha_ssim: float = 0.85
+    ssim_window: int = 10
+    mask_reg_weight: float = 0.2
+    tc_spans: list[int] = field(default_factory=lambda: [2, 4, 8])
+    tc_window: int = 8
+    smooth_on_disparity: bool = True
+
+
+@dataclass
+class SynthConfig:
+    """The built-in synthetic world, rendered on first use when ``data.kind`` is synthetic."""
+
+    sequences: int = 6
+    frames: int = 120
+    seed: int = 0
+    val_sequences: int = 1
+
+
+@dataclass
+class DataConfig:
+    kind: str = "synthetic"  # synthetic | kitti_raw | kitti_odometry | cityscapes | folder | video
+    root: str | None = None
+    height: int = 128
+    width: int = 416
+    seq_len: int = 15
+    clip_stride: int = 1  # frames between the starts of consecutive training clips
+    frame_step: int = 1  # temporal subsampling of the video
+    camera: str = "image_2"  # kitti_odometry: image_2 (colour) or image_0 (grey)
+    train_sequences: list[str] | None = None  # None: the dataset's standard training split
+    val_sequences: list[str] | None = None  # None: the dataset's standard held-out split
+    calib: str | None = None  # folder/video: a calib file (KITTI P-lines or 3x3 K)
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    augment: bool = True
+    rotation_deg: float = 5.0
+    zoom_max: float = 1.15
+    color_jitter: float = 0.2
+    flow_cache: str | None = None
+    num_workers: int = 2
+    cache_dir: str | None = None  # where the synthetic world is rendered (default ~/.cache/savo)
+    synth: SynthConfig = field(default_factory=SynthConfig)
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 1e-4
+    beta1: float = 0.9
+    beta2: float = 0.99
+    weight_decay: float = 3e-4
+    lr_step: int = 15000
+    lr_gamma: float = 0.5
+    disc_lr: float = 1e-4
+    disc_momentum: float = 0.9
+    batch_size: int = 4
+    max_steps: int = 100000
+    grad_clip: float | None = None
+
+
+@dataclass
+class TrainConfig:
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    amp: str = "none"  # none | bf16 | fp16
+    channels_last: bool = False
+    deterministic: bool = False
+    log_every: int = 10
+    image_every: int = 500
+    ckpt_every: int = 1000
+    keep_last: int = 3
+    val_every: int = 1000
+    val_batches: int = 8
+    max_nonfinite: int = 10
+
+
+@dataclass
+class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def validate(self) -> "Config":
+        m, d = self.model, self.data
+        if m.use_lstm and not m.use_code:
+            raise ConfigError("model.use_lstm=true needs model.use_code=true (the LSTM refines the flow codes)")
+        if d.height % 32 or d.width % 32 or d.height < 64 or d.width < 64:
+            raise ConfigError(
+                f"data.height and data.width must be multiples of 32 and at least 64; got {d.height}x{d.width}"
+            )
+        if d.seq_len < 2:
+            raise ConfigError(f"data.seq_len must be at least 2, got {d.seq_len}")
+        if m.use_tc and max(self.loss.tc_spans) >= d.seq_len:
+            raise ConfigError(
+                f"loss.tc_spans {self.loss.tc_spans} needs data.seq_len > {max(self.loss.tc_spans)}; "
+                f"got {d.seq_len} (or set model.use_tc=false)"
+            )
+        if self.train.amp not in ("none", "bf16", "fp16"):
+            raise ConfigError(f"train.amp must be none, bf16 or fp16, got {self.train.amp!r}")
+        return self
+
+
+def _from_dict(cls, values: dict[str, Any], where: str):
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {type(values).__name__}")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in values.items():
+        if key not in known:
+            raise ConfigError(f"{where}: unknown key {key!r} (known: {', '.join(sorted(known))})")
+        default = getattr(cls(), key)
+        if dataclasses.is_dataclass(default):
+            kwargs[key] = _from_dict(type(default), value, _join(where, key))
+        else:
+            kwargs[key] = _coerce(value, default, _join(where, key))
+    return cls(**kwargs)
+
+
+def _join(where: str, key: str) -> str:
+    # "file.yaml: data.seq_len" - the source, then the dotted key.
+    return f"{where}.{key}" if where.endswith(tuple("abcdefghijklmnopqrstuvwxyz_0123456789")) and ": " in where else f"{where}: {key}"
+
+
+def _coerce(value: Any, default: Any, where: str) -> Any:
+    if value is None or default is None:
+        return value
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if isinstance(default, float) and not isinstance(value, bool):
+        # YAML 1.1 reads '3e-4' (no dot) as a string; accept any float spelling.
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            pass
+    if isinstance(default, int) and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if isinstance(default, str) and isinstance(value, str):
+        return value
+    if isinstance(default, list) and isinstance(value, list):
+        return value
+    raise ConfigError(f"{where}: expected {type(default).__name__}, got {value!r}")
+
+
+def _merge(base: dict, update: dict) -> dict:
+    out = dict(base)
+    for k, v in update.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def resolve_preset(name_or_path: str | Path) -> Path:
+    """A path to a YAML file, or a preset name (``paper``, ``cpu``, ``ablation/baseline``)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    candidate = PRESET_DIR / (str(name_or_path) if str(name_or_path).endswith(".yaml") else f"{name_or_path}.yaml")
+    if candidate.is_file():
+        return candidate
+    presets = sorted(str(q.relative_to(PRESET_DIR).with_suffix("")) for q in PRESET_DIR.rglob("*.yaml"))
+    raise ConfigError(f"{name_or_path}: no such config file or preset (presets: {', '.join(presets)})")
+
+
+def _load_yaml_chain(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    path = path.resolve()
+    if path in seen:
+        raise ConfigError(f"{path}: 'base' chain loops back on itself")
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read config ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: a config must be a mapping of sections")
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    base_path = (path.parent / base) if not Path(base).is_absolute() else Path(base)
+    if not base_path.is_file():
+        base_path = resolve_preset(base)
+    return _merge(_load_yaml_chain(base_path, seen + (path,)), raw)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    if "=" not in text:
+        raise ConfigError(f"override {text!r}: expected section.key=value")
+    key, value = text.split("=", 1)
+    parts = key.strip().split(".")
+    if len(parts) < 2 or not all(parts):
+        raise ConfigError(f"override {text!r}: expected section.key=value")
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError:
+        parsed = value
+    return parts, parsed
+
+
+def config_from_dict(values: dict[str, Any], where: str = "config") -> Config:
+    return _from_dict(Config, values, where).validate()
+
+
+def load_config(preset: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Load a preset (name or path; None: the defaults, which are the paper's) and apply overrides."""
+    values: dict[str, Any] = {}
+    where = "config"
+    if preset is not None:
+        path = resolve_preset(preset)
+        values = _load_yaml_chain(path)
+        where = str(path)
+    for text in overrides:
+        parts, parsed = parse_override(text)
+        node = values
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {text!r}: {p} is not a section")
+        node[parts[-1]] = parsed
+    return config_from_dict(values, where)
+
+
+def save_config(cfg: Config, path: str | Path) -> None:
+    from savo.utils.atomic import atomic_write_text
+
+    atomic_write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))

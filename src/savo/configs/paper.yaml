@@ -1,0 +1,35 @@
+# The paper's settings (Sec. 4.1): 128x416, LSTM length 15, code size 128,
+# alpha 0.85, lambdas 0.75/0.1/0.14/0.01, Adam(0.9, 0.99) lr 1e-4 halved every 15k,
+# batch 4, weight decay 3e-4, 100k iterations; depth trained on the KITTI raw Eigen split.
+# Set data.root=/path/to/kitti_raw on the command line.
+model:
+  use_code: true
+  use_lstm: true
+  use_gan: true
+  use_tc: true
+  use_mask: true
+  code_dim: 128
+loss:
+  lambda_ap: 0.75
+  lambda_smo: 0.1
+  lambda_tc: 0.14
+  lambda_gan: 0.01
+  alpha_ssim: 0.85
+  ssim_window: 10
+  tc_spans: [2, 4, 8]
+  tc_window: 8
+data:
+  kind: kitti_raw
+  height: 128
+  width: 416
+  seq_len: 15
+  augment: true
+optim:
+  lr: 1.0e-4
+  beta1: 0.9
+  beta2: 0.99
+  weight_decay: 3.0e-4
+  lr_step: 15000
+  lr_gamma: 0.5
+  batch_size: 4
+  max_steps: 100000

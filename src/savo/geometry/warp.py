@@ -1,0 +1,104 @@
+"""View synthesis by inverse warping (the photometric-loss warp of Sec. 3 of the paper).
+
+For every target pixel ``p_t`` with depth ``D_t(p_t)`` the source pixel is
+``p_s ~ K T_src_tgt D_t(p_t) K^-1 p_t``; the warped image samples the source image
+bilinearly at ``p_s``, so ``warped`` is the source frame seen from the target camera.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from savo.geometry.camera import backproject, project
+
+__all__ = ["inverse_warp", "MIN_WARP_DEPTH"]
+
+#: Projected points closer than this (in depth units) count as behind the camera.
+MIN_WARP_DEPTH = 1e-3
+
+#: Rounding slack (pixels) of the inside test, so that an identity warp keeps its border pixels.
+_INSIDE_TOLERANCE = 1e-3
+
+_PADDING_MODES = ("zeros", "border", "reflection")
+
+
+def _shape(x: object) -> object:
+    return tuple(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__
+
+
+def _check_warp_inputs(
+    src: torch.Tensor, depth_tgt: torch.Tensor, T_src_tgt: torch.Tensor, K: torch.Tensor
+) -> None:
+    if not isinstance(src, torch.Tensor) or src.dim() != 4:
+        raise ValueError(f"inverse_warp: src must have shape (B, C, H, W), got {_shape(src)}")
+    b, _, h, w = src.shape
+    if not isinstance(depth_tgt, torch.Tensor) or depth_tgt.dim() != 4 or depth_tgt.shape[1] != 1:
+        raise ValueError(f"inverse_warp: depth_tgt must have shape (B, 1, H, W), got {_shape(depth_tgt)}")
+    if depth_tgt.shape[0] != b or tuple(depth_tgt.shape[2:]) != (h, w):
+        raise ValueError(
+            f"inverse_warp: depth_tgt must have shape {(b, 1, h, w)} to match src {tuple(src.shape)}, "
+            f"got {tuple(depth_tgt.shape)}"
+        )
+    if not isinstance(T_src_tgt, torch.Tensor) or tuple(T_src_tgt.shape) != (b, 4, 4):
+        raise ValueError(f"inverse_warp: T_src_tgt must have shape {(b, 4, 4)}, got {_shape(T_src_tgt)}")
+    if not isinstance(K, torch.Tensor) or tuple(K.shape) != (b, 3, 3):
+        raise ValueError(f"inverse_warp: K must have shape {(b, 3, 3)}, got {_shape(K)}")
+    if not src.is_floating_point():
+        raise ValueError(f"inverse_warp: src must be a floating-point tensor, got {src.dtype}")
+
+
+def inverse_warp(
+    src: torch.Tensor,
+    depth_tgt: torch.Tensor,
+    T_src_tgt: torch.Tensor,
+    K: torch.Tensor,
+    padding_mode: str = "zeros",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Warp the source image into the target view.
+
+    Args:
+        src: (B, C, H, W) source image (or any feature map).
+        depth_tgt: (B, 1, H, W) depth of the target view, in the units of the translation.
+        T_src_tgt: (B, 4, 4) transform that maps target-camera points into the source
+            camera (``inv(pose_src) @ pose_tgt`` for camera-to-world poses; for a
+            consecutive pair, ``T_{t-1}_t`` warps frame t-1 into frame t).
+        K: (B, 3, 3) intrinsics of both views at this resolution.
+        padding_mode: ``grid_sample`` padding for samples outside the source image:
+            ``"zeros"``, ``"border"`` or ``"reflection"``.
+    Returns:
+        ``warped`` (B, C, H, W), differentiable w.r.t. ``src``, ``depth_tgt``,
+        ``T_src_tgt`` (and ``K``); ``valid`` (B, 1, H, W) float mask without gradient,
+        1 where the target depth is positive, the projected point lies in front of the
+        source camera (``z > MIN_WARP_DEPTH``) and its pixel centre falls inside
+        ``[0, W-1] x [0, H-1]`` (up to 1e-3 pixel of rounding slack).
+    Raises:
+        ValueError: on inconsistent shapes or an unknown padding mode.
+    """
+    _check_warp_inputs(src, depth_tgt, T_src_tgt, K)
+    if padding_mode not in _PADDING_MODES:
+        raise ValueError(f"inverse_warp: padding_mode must be one of {_PADDING_MODES}, got {padding_mode!r}")
+    b, _, h, w = src.shape
+    dtype = src.dtype
+    depth_tgt = depth_tgt.to(dtype)
+    T_src_tgt = T_src_tgt.to(dtype)
+    K = K.to(dtype)
+
+    points_tgt = backproject(depth_tgt, K)  # (B, 3, H, W) in the target camera
+    R = T_src_tgt[:, :3, :3]
+    t = T_src_tgt[:, :3, 3:]
+    points_src = (R @ points_tgt.reshape(b, 3, h * w) + t).reshape(b, 3, h, w)
+    pix, z = project(points_src, K, eps=MIN_WARP_DEPTH)  # (B, H, W, 2), (B, 1, H, W)
+
+    # align_corners=True puts -1 and +1 at the centres of the first and last pixels,
+    # matching pixel centres at integer coordinates 0 .. W-1.
+    u, v = pix[..., 0], pix[..., 1]
+    grid = torch.stack([2.0 * u / max(w - 1, 1) - 1.0, 2.0 * v / max(h - 1, 1) - 1.0], -1)
+    warped = F.grid_sample(src, grid, mode="bilinear", padding_mode=padding_mode, align_corners=True)
+
+    with torch.no_grad():
+        tol = _INSIDE_TOLERANCE
+        inside = (u >= -tol) & (u <= w - 1 + tol) & (v >= -tol) & (v <= h - 1 + tol)
+        valid = inside.unsqueeze(1) & (z > MIN_WARP_DEPTH) & (depth_tgt > 0)
+        valid = valid.to(dtype)
+    return warped, valid

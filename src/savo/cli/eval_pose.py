@@ -1,0 +1,89 @@
+"""``savo eval-pose``: evaluate a trajectory against the ground truth.
+
+Protocols: ``kitti`` (KITTI odometry devkit t_err / r_err, ATE, RPE, as kitti-odom-eval)
+and ``snippet`` (SfMLearner's 5-frame ATE of the paper's Table 2). Trajectories are KITTI
+(12 numbers a line), indexed KITTI (frame index + 12: only those frames are evaluated)
+or TUM files.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+# The alignment modes of savo.geometry.alignment.ALIGNMENT_MODES (listed here so that
+# building the parser does not import torch).
+ALIGN_CHOICES = ("none", "scale", "scale_7dof", "6dof", "7dof")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--gt", required=True, type=Path, metavar="FILE", help="ground-truth trajectory")
+    parser.add_argument("--pred", required=True, type=Path, metavar="FILE", help="predicted trajectory")
+    parser.add_argument("--protocol", default="kitti", choices=["kitti", "snippet"],
+                        help="kitti: devkit segment errors + ATE + RPE; snippet: 5-frame ATE (default: kitti)")
+    parser.add_argument("--align", choices=ALIGN_CHOICES, default=None,
+                        help="kitti protocol alignment (default: scale); the snippet protocol fits its own scale")
+    parser.add_argument("--snippet-length", type=int, default=5, metavar="L", help="frames per snippet (default 5)")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="write the metrics as JSON")
+    parser.add_argument("--plot", type=Path, metavar="DIR", help="write figures (trajectory, errors) into DIR")
+
+
+def _fmt(v, digits: int = 4) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from savo.eval.pose_metrics import evaluate_pose
+    from savo.eval.tables import Table, to_text
+    from savo.io.poses import read_trajectory
+    from savo.utils.atomic import atomic_write_json
+
+    gt = read_trajectory(args.gt)
+    pred = read_trajectory(args.pred)
+    result = evaluate_pose(gt, pred, protocol=args.protocol, align=args.align,
+                           snippet_length=args.snippet_length, pred_name=str(args.pred), details=True)
+    details = result.pop("details")
+
+    if args.protocol == "snippet":
+        table = Table(
+            title=f"Snippet ATE ({args.snippet_length} frames, {result['n']} snippets) of {args.pred}",
+            headers=["ATE (m)", "RE (rad)", "snippets"],
+            rows=[[f"{_fmt(result['ate_mean'])} ± {_fmt(result['ate_std'])}",
+                   f"{_fmt(result['re_mean'])} ± {_fmt(result['re_std'])}", str(result["n"])]],
+        )
+    else:
+        table = Table(
+            title=f"KITTI odometry metrics of {args.pred} (alignment: {args.align or 'scale'})",
+            headers=["t_err (%)", "r_err (deg/100m)", "ATE (m)", "RPE trans (m)", "RPE rot (deg)"],
+            rows=[[_fmt(result["t_err"], 3), _fmt(result["r_err"], 3), _fmt(result["ate"], 3),
+                   _fmt(result["rpe_trans"], 4), _fmt(result["rpe_rot"], 4)]],
+        )
+    print(to_text(table), end="")
+    if args.protocol == "kitti" and result["t_err"] is None:
+        print("note: the ground truth is shorter than 100 m, so there is no devkit segment (t_err, r_err)")
+
+    if args.json:
+        atomic_write_json(args.json, result)
+        print(f"wrote {args.json}")
+    if args.plot:
+        _plots(args, gt, pred, details)
+    return 0
+
+
+def _plots(args: argparse.Namespace, gt, pred, details: dict) -> None:
+    from savo.eval import plots
+
+    out: Path = args.plot
+    if args.protocol == "snippet":
+        from savo.eval.kitti_odometry_metrics import kitti_odometry_errors
+
+        plots.plot_snippet_errors(details["first_frame"], details["ate"], out / "snippet_ate.png")
+        # The full trajectories for the top view, scale-aligned as the kitti protocol does.
+        details = kitti_odometry_errors(gt.poses, gt.indices, pred.poses, pred.indices,
+                                        align="scale", details=True)["details"]
+    else:
+        if len(details["segments"]):
+            plots.plot_errors_vs_length(details["segments"], out / "t_err_vs_length.png", out / "r_err_vs_length.png")
+    plots.plot_trajectory(details["gt_positions"], details["pred_positions"], out / "trajectory.png",
+                          labels=[args.pred.stem], title=f"{args.pred.name} against {args.gt.name}")
+    print(f"wrote figures to {out}")

@@ -1,0 +1,144 @@
+"""Figures of the evaluation: trajectory top views, devkit error-vs-length curves, depth colour maps.
+
+Figures are drawn on matplotlib's Agg canvas (no display, no global pyplot state) and saved
+atomically; the format follows the file suffix (``.png``, ``.pdf``, ``.svg``).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from savo.utils.atomic import atomic_write_bytes
+
+__all__ = [
+    "colorize_depth",
+    "save_figure",
+    "plot_trajectory",
+    "errors_by_length",
+    "plot_errors_vs_length",
+    "plot_snippet_errors",
+]
+
+
+def colorize_depth(
+    depth: np.ndarray, is_disparity: bool = False, vmax: float | None = None, percentile: float = 95.0
+) -> np.ndarray:
+    """Colour a depth (or disparity) map: magma of the disparity, as depth figures usually are.
+
+    Args:
+        depth: (H, W) depth (metres or network units; <= 0 or non-finite = no depth) or,
+            with ``is_disparity``, disparity.
+        vmax: disparity mapped to the brightest colour; default: the ``percentile``-th
+            percentile of the disparity (robust to a few very near pixels).
+    Returns:
+        (H, W, 3) uint8 RGB; near is bright, far is dark, no depth is black.
+    """
+    import matplotlib
+
+    d = np.asarray(depth, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"depth must be (H, W), got {d.shape}")
+    valid = np.isfinite(d) & (d > 0)
+    if is_disparity:
+        disp = np.where(valid, d, 0.0)
+    else:
+        disp = np.zeros_like(d)
+        disp[valid] = 1.0 / d[valid]
+    vmin = float(disp.min())
+    if vmax is None:
+        vmax = float(np.percentile(disp[valid], percentile)) if valid.any() else 1.0
+    scale = max(vmax - vmin, 1e-12)
+    normalised = np.clip((disp - vmin) / scale, 0.0, 1.0)
+    rgba = matplotlib.colormaps["magma"](normalised, bytes=True)
+    rgb = np.ascontiguousarray(rgba[..., :3])
+    rgb[~valid] = 0
+    return rgb
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> None:
+    """Render a ``matplotlib.figure.Figure`` and write it atomically to ``path``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    path = Path(path)
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _figure(size=(6.0, 5.0)):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=size)
+
+
+def plot_trajectory(
+    gt_positions: np.ndarray,
+    pred_positions: Sequence[np.ndarray] | np.ndarray,
+    path: str | Path,
+    labels: Sequence[str] = ("Prediction",),
+    title: str | None = None,
+) -> None:
+    """Top view (x right, z forward; metres) of one or more predictions against the ground truth.
+
+    gt_positions: (N, 3); pred_positions: (M, 3) or a list of them (one per label).
+    """
+    preds = [pred_positions] if isinstance(pred_positions, np.ndarray) else list(pred_positions)
+    fig = _figure()
+    ax = fig.add_subplot(1, 1, 1)
+    gt = np.asarray(gt_positions)
+    ax.plot(gt[:, 0], gt[:, 2], "k-", lw=1.5, label="Ground truth")
+    for p, label in zip(preds, labels):
+        p = np.asarray(p)
+        ax.plot(p[:, 0], p[:, 2], "-", lw=1.2, label=label)
+    ax.plot(gt[0, 0], gt[0, 2], "ks", ms=5, label="Start")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    if title:
+        ax.set_title(title)
+    save_figure(fig, path)
+
+
+def errors_by_length(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Average devkit errors per segment length.
+
+    segments: (S, 5) rows of :func:`savo.eval.kitti_odometry_metrics.segment_errors`.
+    Returns ``lengths`` (m), ``t_err`` (%), ``r_err`` (deg/100 m), one entry per length present.
+    """
+    segments = np.asarray(segments, dtype=np.float64).reshape(-1, 5)
+    lengths = np.unique(segments[:, 3])
+    t = np.array([segments[segments[:, 3] == L, 2].mean() * 100.0 for L in lengths])
+    r = np.array([segments[segments[:, 3] == L, 1].mean() / np.pi * 180.0 * 100.0 for L in lengths])
+    return lengths, t, r
+
+
+def plot_errors_vs_length(segments: np.ndarray, t_path: str | Path, r_path: str | Path, label: str = "Prediction") -> None:
+    """Translation (%) and rotation (deg/100 m) error against path length, as the devkit plots."""
+    lengths, t, r = errors_by_length(segments)
+    for path, values, ylabel in ((t_path, t, "Translation error (%)"), (r_path, r, "Rotation error (deg/100 m)")):
+        fig = _figure((6.0, 4.0))
+        ax = fig.add_subplot(1, 1, 1)
+        ax.plot(lengths, values, "o-", label=label)
+        ax.set_xlabel("Path length (m)")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        save_figure(fig, path)
+
+
+def plot_snippet_errors(first_frames: np.ndarray, ate: np.ndarray, path: str | Path) -> None:
+    """Snippet ATE against the snippet's first frame (where along the sequence errors grow)."""
+    fig = _figure((7.0, 3.5))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(np.asarray(first_frames), np.asarray(ate), "-", lw=0.8)
+    ax.set_xlabel("First frame of the snippet")
+    ax.set_ylabel("Snippet ATE (m)")
+    ax.grid(True, alpha=0.3)
+    save_figure(fig, path)

@@ -1,0 +1,142 @@
+"""The evaluation commands end to end: eval-depth, eval-pose, export-gt-depth."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from savo.cli.main import main
+from savo.eval.velodyne import load_gt_depths, save_gt_depths
+from savo.io.kitti import write_depth_png
+from savo.io.poses import read_trajectory, write_kitti_poses
+
+DEPTH_KEYS = {"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3", "n", "cap"}
+
+
+def _depth_case(tmp_path):
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:60, 0:200]
+    dense = [(5.0 + 60.0 * xx / 200 + 5.0 * yy / 60 + k).astype(np.float32) for k in range(3)]  # smooth scenes
+    gt = [np.where(rng.random(d.shape) < 0.3, d, 0.0).astype(np.float32) for d in dense]  # sparse GT
+    # disparity at half size, off by a scale (median scaling fixes it) and 5 % noise
+    disp = np.stack([1.0 / (0.1 * d[::2, ::2]) for d in dense]) * rng.uniform(0.95, 1.05, (3, 30, 100))
+    npz, npy = tmp_path / "gt.npz", tmp_path / "disp.npy"
+    save_gt_depths(npz, gt)
+    np.save(npy, disp.astype(np.float32))
+    return npz, npy
+
+
+def test_eval_depth_json_and_table(tmp_path, capsys):
+    npz, npy = _depth_case(tmp_path)
+    out = tmp_path / "m.json"
+    assert main(["eval-depth", "--pred-npy", str(npy), "--gt-npz", str(npz), "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    header = next(l for l in text.splitlines() if l.startswith("Cap"))
+    assert header.split()[1:4] == ["Abs", "Rel", "Sq"] and "δ<1.25³" in header
+    m = json.loads(out.read_text())
+    assert set(m) == DEPTH_KEYS and m["n"] == 3 and m["cap"] == 80.0
+    assert 0 < m["abs_rel"] < 0.5 and m["a3"] > 0.9
+    assert main(["eval-depth", "--pred-npy", str(npy), "--gt-npz", str(npz), "--caps", "50", "80",
+                 "--json", str(out)]) == 0
+    both = json.loads(out.read_text())
+    assert set(both) == {"50", "80"} and set(both["50"]) == DEPTH_KEYS and both["50"]["cap"] == 50.0
+    assert both["80"]["abs_rel"] == pytest.approx(m["abs_rel"])
+
+
+def test_eval_depth_on_dense_depth_pngs_defaults_to_no_crop(tmp_path):
+    depth_dir = tmp_path / "sequences" / "00" / "depth"
+    depth = np.full((20, 40), 10.0, dtype=np.float32)
+    for i in range(2):
+        write_depth_png(depth_dir / f"{i:06d}.png", depth)
+    pred = np.full((2, 20, 40), 10.0, dtype=np.float32)
+    pred[:, :5] = 30.0  # wrong only above Garg's crop
+    npy = tmp_path / "depth.npy"
+    np.save(npy, pred)
+    out = tmp_path / "m.json"
+    args = ["eval-depth", "--pred-npy", str(npy), "--pred-is-depth", "--gt-dir", str(depth_dir),
+            "--no-median-scaling", "--json", str(out)]
+    assert main(args) == 0
+    assert json.loads(out.read_text())["abs_rel"] == pytest.approx(2.0 * 5 / 20)
+    assert main(args + ["--garg-crop"]) == 0
+    assert json.loads(out.read_text())["abs_rel"] == pytest.approx(0.0)
+
+
+def test_eval_depth_user_errors(tmp_path, capsys):
+    npz, npy = _depth_case(tmp_path)
+    np.save(tmp_path / "two.npy", np.ones((2, 30, 100), dtype=np.float32))
+    assert main(["eval-depth", "--pred-npy", str(tmp_path / "two.npy"), "--gt-npz", str(npz)]) == 2
+    assert "2 predictions for 3" in capsys.readouterr().err
+    assert main(["eval-depth", "--pred-npy", str(tmp_path / "nope.npy"), "--gt-npz", str(npz)]) == 2
+    assert "nope.npy" in capsys.readouterr().err
+    assert main(["eval-depth", "--gt-npz", str(npz)]) == 2
+    assert "--pred-npy" in capsys.readouterr().err
+
+
+def _real_poses(kitti_data, seq, n):
+    return read_trajectory(kitti_data / "kitti_odometry" / "poses" / f"{seq}.txt").poses[:n]
+
+
+def test_eval_pose_snippet_and_kitti_json_and_plots(kitti_data, tmp_path, capsys):
+    gt_poses = _real_poses(kitti_data, "00", 1200)
+    gt = tmp_path / "00.txt"
+    write_kitti_poses(gt, gt_poses)
+    pred_poses = gt_poses.copy()
+    pred_poses[:, :3, 3] *= 0.5  # monocular: wrong scale
+    pred_poses[:, :3, 3] += np.random.default_rng(0).normal(0, 0.02, (1200, 3))
+    pred = tmp_path / "pred.txt"
+    write_kitti_poses(pred, pred_poses)
+    out = tmp_path / "snip.json"
+    assert main(["eval-pose", "--gt", str(gt), "--pred", str(pred), "--protocol", "snippet", "--json", str(out)]) == 0
+    snip = json.loads(out.read_text())
+    assert set(snip) == {"ate_mean", "ate_std", "re_mean", "re_std", "n"} and snip["n"] == 1196
+    assert 0 < snip["ate_mean"] < 0.05
+    out = tmp_path / "kitti.json"
+    plots = tmp_path / "plots"
+    assert main(["eval-pose", "--gt", str(gt), "--pred", str(pred), "--align", "scale", "--json", str(out),
+                 "--plot", str(plots)]) == 0
+    k = json.loads(out.read_text())
+    assert set(k) == {"t_err", "r_err", "ate", "rpe_trans", "rpe_rot"} and k["t_err"] < 1.0
+    assert {p.name for p in plots.iterdir()} == {"trajectory.png", "t_err_vs_length.png", "r_err_vs_length.png"}
+    assert "t_err (%)" in capsys.readouterr().out
+    # without alignment the halved scale shows: 50 % of each segment's chord, which on the
+    # curves of seq 00 is shorter than the segment's length
+    assert main(["eval-pose", "--gt", str(gt), "--pred", str(pred), "--align", "none", "--json", str(out)]) == 0
+    assert 25 < json.loads(out.read_text())["t_err"] <= 50.5
+
+
+def test_eval_pose_user_errors(tmp_path, capsys):
+    gt = tmp_path / "gt.txt"
+    write_kitti_poses(gt, np.tile(np.eye(4), (20, 1, 1)))
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1 2 3\n")
+    assert main(["eval-pose", "--gt", str(gt), "--pred", str(bad)]) == 2
+    assert "bad.txt" in capsys.readouterr().err
+    assert main(["eval-pose", "--gt", str(gt), "--pred", str(gt), "--protocol", "snippet", "--align", "7dof"]) == 2
+    assert "snippet" in capsys.readouterr().err
+
+
+def test_export_gt_depth_command(kitti_data, tmp_path, capsys):
+    raw = tmp_path / "raw"
+    date = raw / "2011_09_26"
+    scans = date / "2011_09_26_drive_0002_sync" / "velodyne_points" / "data"
+    scans.mkdir(parents=True)
+    for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt"):
+        shutil.copy(kitti_data / "kitti_raw_calib" / "2011_09_26" / name, date / name)
+    for i, frame in enumerate((69, 54)):
+        shutil.copy(kitti_data / "kitti_object" / "training" / "velodyne" / f"00000{i}.bin", scans / f"{frame:010d}.bin")
+    split = tmp_path / "split.txt"
+    split.write_text("2011_09_26/2011_09_26_drive_0002_sync 0000000069 l\n"
+                     "2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000054.png\n")
+    out = tmp_path / "gt_depths.npz"
+    assert main(["export-gt-depth", "--kitti-raw", str(raw), "--split-file", str(split), "--out", str(out),
+                 "--no-progress"]) == 0
+    maps = load_gt_depths(out)
+    assert len(maps) == 2 and all(m.shape == (375, 1242) and (m > 0).sum() > 15_000 for m in maps)
+    assert "wrote 2 depth maps" in capsys.readouterr().out
+    # the full Eigen split names the first missing scans
+    assert main(["export-gt-depth", "--kitti-raw", str(raw), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "missing" in err and "2011_09_26_drive_0002_sync/velodyne_points/data/0000000042.bin" in err

@@ -39,7 +39,7 @@ class ModelConfig:
     lstm_layers: int = 1
     # Channel widths of the 6 stride-2 encoder layers (shared by FlowEncoder, DepthNet,
     # PoseMaskNet's encoder and the Discriminator).
-    encoder_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 256, 256, 256])
+    encoder_channels: list[int] = field(default_factory=lambda: [32, 64, 128, 256, 512, 512])
     num_scales: int = 4
     min_depth: float = 0.1
     max_depth: float = 100.0
@@ -128,6 +128,9 @@ class TrainConfig:
     val_every: int = 1000
     val_batches: int = 8
     max_nonfinite: int = 10
+    # Wall-clock limit of one train() call in minutes (0: none): the run stops after the step
+    # that reaches it (before optim.max_steps) and saves its checkpoint (savo demo's budget).
+    max_minutes: float = 0.0
 
 
 @dataclass

@@ -1,0 +1,135 @@
+"""The training objective of Sec. 3.6:
+L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper).
+
+:func:`compute_generator_losses` returns every term, always with the same keys
+(``ap, pho, ssim, mask_reg, smooth, tc, gan_g, total``); a switched-off component's
+term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
+is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward` and
+the data batch (only ``batch["images"]`` (B, L, 3, H, W) is used).
+
+Targets are frames 1..L-1 (each warped from its predecessor); the smoothness term
+covers the disparities of all L frames; the GAN term uses the full-resolution warp
+(scale 0).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
+import torch
+from torch import nn
+
+from savo.config import Config
+from savo.losses.adversarial import composite_fake, discriminator_bce, generator_bce
+from savo.losses.appearance import appearance_loss
+from savo.losses.smoothness import multiscale_smoothness
+from savo.losses.trajectory_consistency import trajectory_consistency_loss
+
+__all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair"]
+
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "smooth", "tc", "gan_g", "total")
+
+
+def _fold(x: torch.Tensor) -> torch.Tensor:
+    return x.reshape((x.shape[0] * x.shape[1],) + tuple(x.shape[2:]))
+
+
+@contextlib.contextmanager
+def frozen(module: nn.Module) -> Iterator[nn.Module]:
+    """Turn off ``requires_grad`` of a module's parameters inside the block, then restore it.
+
+    Graphs built inside the block record no gradient path to those parameters, so a later
+    ``backward`` leaves their ``.grad`` untouched.
+    """
+    params = list(module.parameters())
+    flags = [p.requires_grad for p in params]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield module
+    finally:
+        for p, flag in zip(params, flags):
+            p.requires_grad_(flag)
+
+
+def gan_pair(outputs: dict[str, Any], batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(real targets, fake synthesised targets), both (B*(L-1), 3, H, W), from scale 0."""
+    targets = _fold(batch["images"][:, 1:])
+    fake = composite_fake(_fold(outputs["warped"][0]), _fold(outputs["valid"][0]), targets)
+    return targets, fake
+
+
+def _discriminate(discriminator: nn.Module, real: torch.Tensor, fake: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    # Real and fake go through D in one batch so BatchNorm normalises them with the same
+    # statistics (separate batches would let D tell them apart by their batch statistics).
+    condition = real
+    logits = discriminator(torch.cat([real, fake.to(real.dtype)], 0), torch.cat([condition, condition], 0))
+    return logits[: real.shape[0]], logits[real.shape[0] :]
+
+
+def compute_generator_losses(
+    outputs: dict[str, Any], batch: dict[str, Any], cfg: Config, discriminator: nn.Module | None = None
+) -> dict[str, torch.Tensor]:
+    """Every generator term and their weighted sum ``total`` (a scalar to backpropagate).
+
+    Args:
+        outputs: :meth:`SequenceModel.forward` output (with warps).
+        batch: the data batch; ``images`` (B, L, 3, H, W).
+        cfg: the config (``cfg.loss`` weights, ``cfg.model`` switches).
+        discriminator: required when ``cfg.model.use_gan``; it is frozen while the GAN
+            term is built, so the generator's backward gives its parameters no gradient.
+    """
+    lc, mc = cfg.loss, cfg.model
+    images = batch["images"]
+    if images.dim() != 5 or "warped" not in outputs:
+        raise ValueError("compute_generator_losses: need batch['images'] (B, L, 3, H, W) and outputs with warps")
+    b, l = images.shape[:2]
+    targets = _fold(images[:, 1:])
+    masks = [_fold(m) for m in outputs["mask"]] if (mc.use_mask and "mask" in outputs) else None
+    terms = appearance_loss(
+        [_fold(w) for w in outputs["warped"]],
+        targets,
+        [_fold(v) for v in outputs["valid"]],
+        masks,
+        alpha=lc.alpha_ssim,
+        ssim_window=lc.ssim_window,
+        mask_reg_weight=lc.mask_reg_weight,
+    )
+    zero = terms["ap"].new_zeros(())
+    maps = outputs["disp"] if lc.smooth_on_disparity else outputs["depth"]
+    terms["smooth"] = multiscale_smoothness([_fold(m) for m in maps], _fold(images))
+    terms["tc"] = (
+        trajectory_consistency_loss(outputs["tc_direct"], outputs["tc_composed"])
+        if mc.use_tc and outputs.get("tc_direct")
+        else zero
+    )
+    if mc.use_gan:
+        if discriminator is None:
+            raise ValueError("compute_generator_losses: model.use_gan is on but no discriminator was given")
+        real, fake = gan_pair(outputs, batch)
+        with frozen(discriminator):
+            _, fake_logits = _discriminate(discriminator, real, fake)
+        terms["gan_g"] = generator_bce(fake_logits)
+    else:
+        terms["gan_g"] = zero
+    terms["total"] = (
+        lc.lambda_ap * terms["ap"] + lc.lambda_smo * terms["smooth"] + lc.lambda_tc * terms["tc"] + lc.lambda_gan * terms["gan_g"]
+    )
+    return {k: terms[k] for k in GENERATOR_TERMS}
+
+
+def compute_discriminator_loss(discriminator: nn.Module, outputs: dict[str, Any], batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """The discriminator's step on detached fakes.
+
+    Returns ``gan_d`` (loss to backpropagate into the discriminator only) and the mean
+    probabilities ``d_real`` = D(I_t | I_t) and ``d_fake`` = D(I_hat_t | I_t) (no gradient).
+    """
+    real, fake = gan_pair(outputs, batch)
+    real_logits, fake_logits = _discriminate(discriminator, real.detach(), fake.detach())
+    return {
+        "gan_d": discriminator_bce(real_logits, fake_logits),
+        "d_real": torch.sigmoid(real_logits.detach().float()).mean(),
+        "d_fake": torch.sigmoid(fake_logits.detach().float()).mean(),
+    }

@@ -1,0 +1,83 @@
+"""DepthNet D of Sec. 3.3: D_t = D(I_t, c'_t).
+
+The image goes through the 6-layer stride-2 encoder; the refined code (when the model
+uses codes) is tiled over the bottleneck and concatenated to it; a decoder with skip
+connections predicts a sigmoid disparity at ``num_scales`` scales (4 in the paper).
+The sigmoid ``s`` maps to disparity ``1/max_depth + (1/min_depth - 1/max_depth) * s``
+and depth is its inverse, so depth always lies in [min_depth, max_depth].
+Without a code (``code_dim=None``) it is the single-view DepthNet of the baseline, with
+no code parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from savo.models.layers import ConvEncoder, SkipDecoder, tile_code
+
+__all__ = ["DepthNet", "disp_to_depth", "IMAGE_MEAN", "IMAGE_STD"]
+
+# Images in [0, 1] are centred before the first layer (values of monodepth2).
+IMAGE_MEAN = 0.45
+IMAGE_STD = 0.225
+
+
+def disp_to_depth(sigmoid: torch.Tensor, min_depth: float, max_depth: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sigmoid output in [0, 1] -> (disparity in [1/max, 1/min], depth in [min, max])."""
+    min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
+    disp = min_disp + (max_disp - min_disp) * sigmoid
+    return disp, 1.0 / disp
+
+
+class DepthNet(nn.Module):
+    """image (B, 3, H, W), code (B, D) or None -> (disps, depths), lists of num_scales
+    tensors (B, 1, ceil(H/2^s), ceil(W/2^s)), finest first."""
+
+    def __init__(
+        self,
+        channels: Sequence[int],
+        code_dim: int | None = 128,
+        num_scales: int = 4,
+        min_depth: float = 0.1,
+        max_depth: float = 100.0,
+    ):
+        super().__init__()
+        if not 0 < min_depth < max_depth:
+            raise ValueError(f"DepthNet: need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
+        self.code_dim = code_dim
+        self.num_scales = num_scales
+        self.min_depth = min_depth
+        self.max_depth = max_depth
+        self.encoder = ConvEncoder(3, channels)
+        bottleneck = self.encoder.channels[-1] + (code_dim or 0)
+        self.decoder = SkipDecoder(bottleneck, self.encoder.channels, num_scales)
+
+    def forward(
+        self, image: torch.Tensor, code: torch.Tensor | None = None
+    ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        if image.dim() != 4 or image.shape[1] != 3:
+            raise ValueError(f"DepthNet: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
+        if (code is None) != (self.code_dim is None):
+            raise ValueError(
+                "DepthNet: " + ("this net takes a code (B, D)" if code is None else "this net was built without a code")
+            )
+        features = self.encoder((image - IMAGE_MEAN) / IMAGE_STD)
+        bottleneck = features[-1]
+        if code is not None:
+            if tuple(code.shape) != (image.shape[0], self.code_dim):
+                raise ValueError(
+                    f"DepthNet: code must have shape {(image.shape[0], self.code_dim)}, got {tuple(code.shape)}"
+                )
+            h, w = bottleneck.shape[-2:]
+            bottleneck = torch.cat([bottleneck, tile_code(code.to(bottleneck.dtype), h, w)], 1)
+        logits = self.decoder(bottleneck, features[:-1], tuple(image.shape[-2:]))
+        disps, depths = [], []
+        for logit in logits:
+            # float32 from here on: under bf16 autocast 1/disp would keep only ~3 digits.
+            disp, depth = disp_to_depth(torch.sigmoid(logit.float()), self.min_depth, self.max_depth)
+            disps.append(disp)
+            depths.append(depth)
+        return disps, depths

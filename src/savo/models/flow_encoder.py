@@ -1,0 +1,35 @@
+"""The flow Encoder C of Sec. 3.1: c_t = C(F(I_{t-1}, I_t)).
+
+Same architecture as the encoding part of DepthNet (6 stride-2 Conv-BN-ReLU layers),
+followed by global average pooling and a linear output layer to the code size (128 in the
+paper, ``model.code_dim``). The flow is the data loader's Farneback flow divided by (W, H),
+so the code does not depend on the image size; BatchNorm after the first layer absorbs
+its small magnitude.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from savo.models.layers import ConvEncoder
+
+__all__ = ["FlowEncoder"]
+
+
+class FlowEncoder(nn.Module):
+    """flows (B, 2, H, W) -> codes (B, code_dim)."""
+
+    def __init__(self, channels: Sequence[int], code_dim: int = 128):
+        super().__init__()
+        self.code_dim = code_dim
+        self.encoder = ConvEncoder(2, channels)
+        self.to_code = nn.Linear(self.encoder.channels[-1], code_dim)
+
+    def forward(self, flow: torch.Tensor) -> torch.Tensor:
+        if flow.dim() != 4 or flow.shape[1] != 2:
+            raise ValueError(f"FlowEncoder: flow must have shape (B, 2, H, W), got {tuple(flow.shape)}")
+        features = self.encoder(flow)[-1]
+        return self.to_code(features.mean(dim=(2, 3)))

@@ -1,0 +1,360 @@
+"""The whole generator of Sec. 3 over a clip, plus one-frame streaming for inference.
+
+:class:`SequenceModel` builds exactly the components the config enables:
+
+=============  =====================================================================
+component      built when
+=============  =====================================================================
+flow_encoder   ``model.use_code`` (FlowEncoder C; DepthNet/PoseMaskNet take codes)
+code_lstm      ``model.use_lstm`` (CodeLSTM U; otherwise the raw codes are used)
+depth_net      always
+pose_net       always (its mask decoder only with ``model.use_mask``; its code input
+               only with ``use_code and pose_uses_code``)
+discriminator  ``model.use_gan`` (a submodule so it moves and checkpoints with the
+               model, but never run by :meth:`forward`; give it its own optimiser via
+               :meth:`discriminator_parameters`, the rest via :meth:`generator_parameters`)
+=============  =====================================================================
+
+Frame conventions: for a clip of L frames, ``T[:, i] = T_{i}_{i+1}`` maps points of
+frame i+1 into frame i (pose[i+1] = pose[i] @ T[:, i]), and view synthesis warps source
+frame i into target frame i+1 with the target's depth.
+
+Warping is done at full resolution for every scale: the scale-s disparity of the target
+is upsampled (bilinear) to the input size and inverted to depth, and the full-resolution
+source image is warped with the full-resolution K (monodepth2's choice: low-resolution
+warps compare blurred images and leave holes that the coarse scales learn to exploit).
+
+Trajectory consistency (``model.use_tc``): the clip's L-1 consecutive transforms are cut
+into windows of ``loss.tc_window`` transforms (frames w .. w+tc_window for
+w = 0, tc_window, 2 tc_window, ..., the last one clipped to the clip). Inside each window
+every pair (i, i+span) for span in ``loss.tc_spans`` whose two frames both lie in the
+window is used (overlapping pairs, as the paper's A->B->C->D example with T_A^C and
+T_B^D). See :func:`tc_pairs`. For each pair the pose net predicts ``T_i_{i+span}``
+directly and it is compared with the product ``T_i_{i+1} @ ... @ T_{i+span-1}_{i+span}``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from savo.config import Config, ModelConfig
+from savo.errors import ConfigError
+from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat
+from savo.models.code_lstm import CodeLSTM, LSTMState
+from savo.models.depth_net import DepthNet
+from savo.models.discriminator import Discriminator
+from savo.models.flow_encoder import FlowEncoder
+from savo.models.layers import check_encoder_channels
+from savo.models.pose_mask_net import PoseMaskNet
+
+__all__ = ["SequenceModel", "StreamState", "tc_pairs"]
+
+
+def tc_pairs(seq_len: int, spans: list[int] | tuple[int, ...], window: int) -> dict[int, list[tuple[int, int]]]:
+    """Frame pairs (i, i+span) of the trajectory-consistency loss for a clip of ``seq_len`` frames.
+
+    Windows of ``window`` transforms start at frames 0, window, 2*window, ...; the last one
+    is clipped to the clip. Within a window, every (i, i+span) with both frames inside is
+    used. Spans with no pair are left out of the result.
+
+    >>> tc_pairs(9, [2, 4, 8], 8)[4]
+    [(0, 4), (1, 5), (2, 6), (3, 7), (4, 8)]
+    """
+    if window < 1:
+        raise ConfigError(f"loss.tc_window must be at least 1, got {window}")
+    pairs: dict[int, list[tuple[int, int]]] = {}
+    for span in spans:
+        if span < 2:
+            raise ConfigError(f"loss.tc_spans must be at least 2 (span 1 is the consecutive pose), got {span}")
+        found = []
+        for start in range(0, max(seq_len - 1, 0), window):
+            end = min(start + window, seq_len - 1)
+            found.extend((i, i + span) for i in range(start, end - span + 1))
+        if found:
+            pairs[span] = found
+    return pairs
+
+
+@dataclass
+class StreamState:
+    """What :meth:`SequenceModel.step` carries from one frame to the next.
+
+    Attributes:
+        lstm: CodeLSTM state (h, c) or None (no LSTM).
+        image: (B, 3, H, W) previous image.
+        depth: (B, 1, H, W) previous full-resolution depth.
+        code: (B, D) previous refined code, or None (no codes).
+    """
+
+    lstm: LSTMState | None
+    image: torch.Tensor
+    depth: torch.Tensor
+    code: torch.Tensor | None
+
+
+def _fold(x: torch.Tensor) -> torch.Tensor:
+    """(B, N, ...) -> (B*N, ...)."""
+    return x.reshape((x.shape[0] * x.shape[1],) + tuple(x.shape[2:]))
+
+
+def _unfold(x: torch.Tensor, b: int) -> torch.Tensor:
+    """(B*N, ...) -> (B, N, ...)."""
+    return x.reshape((b, x.shape[0] // b) + tuple(x.shape[1:]))
+
+
+class SequenceModel(nn.Module):
+    """Flow encoder + CodeLSTM + DepthNet + PoseMaskNet (+ Discriminator) of Sec. 3.
+
+    Args:
+        model_cfg: ``cfg.model``.
+        tc_spans, tc_window: ``cfg.loss.tc_spans`` and ``cfg.loss.tc_window``.
+    """
+
+    def __init__(self, model_cfg: ModelConfig, tc_spans: list[int] | tuple[int, ...] = (2, 4, 8), tc_window: int = 8):
+        super().__init__()
+        m = model_cfg
+        if m.use_lstm and not m.use_code:
+            raise ConfigError("model.use_lstm=true needs model.use_code=true (the LSTM refines the flow codes)")
+        channels = check_encoder_channels(m.encoder_channels)
+        if not 1 <= m.num_scales <= 5:
+            raise ConfigError(f"model.num_scales must be in 1..5, got {m.num_scales}")
+        self.cfg = m
+        self.use_code = m.use_code
+        self.use_tc = m.use_tc
+        self.num_scales = m.num_scales
+        self.tc_spans = list(tc_spans)
+        self.tc_window = tc_window
+        if m.use_tc:
+            tc_pairs(max(self.tc_spans) + 1, self.tc_spans, tc_window)  # validates spans/window early
+        code_dim = m.code_dim if m.use_code else None
+        self.flow_encoder = FlowEncoder(channels, m.code_dim) if m.use_code else None
+        self.code_lstm = CodeLSTM(m.code_dim, m.lstm_hidden, m.lstm_layers) if m.use_lstm else None
+        self.depth_net = DepthNet(channels, code_dim, m.num_scales, m.min_depth, m.max_depth)
+        self.pose_net = PoseMaskNet(
+            channels,
+            code_dim if m.pose_uses_code else None,
+            use_mask=m.use_mask,
+            num_scales=m.num_scales,
+            pose_scale=m.pose_scale,
+        )
+        self.discriminator = Discriminator(channels) if m.use_gan else None
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> "SequenceModel":
+        return cls(cfg.model, cfg.loss.tc_spans, cfg.loss.tc_window)
+
+    # ------------------------------------------------------------------ parameters
+    def components(self) -> dict[str, nn.Module]:
+        """The networks this model has, by attribute name (switched-off ones are absent)."""
+        names = ("flow_encoder", "code_lstm", "depth_net", "pose_net", "discriminator")
+        return {n: getattr(self, n) for n in names if getattr(self, n) is not None}
+
+    def generator_parameters(self) -> list[nn.Parameter]:
+        """Every parameter except the discriminator's (the Adam group of Sec. 4.1)."""
+        disc = set() if self.discriminator is None else {id(p) for p in self.discriminator.parameters()}
+        return [p for p in self.parameters() if id(p) not in disc]
+
+    def discriminator_parameters(self) -> list[nn.Parameter]:
+        return [] if self.discriminator is None else list(self.discriminator.parameters())
+
+    # ------------------------------------------------------------------ clip forward
+    def _check_inputs(self, images: torch.Tensor, flows: torch.Tensor | None, K: torch.Tensor | None, with_warp: bool) -> None:
+        if images.dim() != 5 or images.shape[2] != 3:
+            raise ValueError(f"SequenceModel: images must have shape (B, L, 3, H, W), got {tuple(images.shape)}")
+        b, l, _, h, w = images.shape
+        if l < 2:
+            raise ValueError(f"SequenceModel: a clip needs at least 2 frames, got L={l}")
+        if self.use_code:
+            if flows is None:
+                raise ValueError("SequenceModel: this model uses flow codes; pass flows (B, L, 2, H, W)")
+            if tuple(flows.shape) != (b, l, 2, h, w):
+                raise ValueError(f"SequenceModel: flows must have shape {(b, l, 2, h, w)}, got {tuple(flows.shape)}")
+        if with_warp and (K is None or tuple(K.shape) != (b, 3, 3)):
+            raise ValueError(f"SequenceModel: K must have shape {(b, 3, 3)}, got {None if K is None else tuple(K.shape)}")
+
+    def forward(
+        self,
+        images: torch.Tensor,
+        flows: torch.Tensor | None,
+        K: torch.Tensor | None,
+        *,
+        with_tc: bool = True,
+        with_warp: bool = True,
+    ) -> dict[str, Any]:
+        """Run the generator over clips.
+
+        Args:
+            images: (B, L, 3, H, W) in [0, 1].
+            flows: (B, L, 2, H, W) normalised flows (flows[:, t] = F(I_{t-1}, I_t)); may be
+                None when the model has no codes.
+            K: (B, 3, 3) intrinsics at the input resolution (may be None with with_warp=False).
+            with_tc: compute the long-span poses (only if the model uses TC).
+            with_warp: compute the warped images (off for depth-only validation).
+        Returns a dict (missing keys belong to switched-off components), s = 0..num_scales-1:
+            ``codes``, ``refined_codes``: (B, L, D) (with codes);
+            ``disp``, ``depth``: lists over s of (B, L, 1, H/2^s, W/2^s);
+            ``pose_vec``: (B, L-1, 6) and ``T``: (B, L-1, 4, 4), T[:, i] = T_{i}_{i+1};
+            ``mask``: list over s of (B, L-1, 1, H/2^s, W/2^s) for target frames 1..L-1;
+            ``warped``: list over s of (B, L-1, 3, H, W): frame i warped into frame i+1
+            with the scale-s depth upsampled to full resolution; ``valid``: same, 1 channel;
+            ``tc_pairs``: {span: [(i, i+span), ...]}, ``tc_direct`` and ``tc_composed``:
+            {span: (B, n_span, 6)} direct and composed pose vectors of ``T_i_{i+span}``.
+        """
+        self._check_inputs(images, flows, K, with_warp)
+        b, l, _, h, w = images.shape
+        out: dict[str, Any] = {}
+
+        refined = None
+        if self.use_code:
+            codes = _unfold(self.flow_encoder(_fold(flows)), b)
+            refined = self.code_lstm(codes)[0] if self.code_lstm is not None else codes
+            out["codes"], out["refined_codes"] = codes, refined
+
+        disps, depths = self.depth_net(_fold(images), None if refined is None else _fold(refined))
+        out["disp"] = [_unfold(d, b) for d in disps]
+        out["depth"] = [_unfold(d, b) for d in depths]
+        depth0 = out["depth"][0]
+
+        # Pose pairs: the L-1 consecutive ones first (they get masks), then the TC pairs.
+        src_idx = list(range(l - 1))
+        tgt_idx = list(range(1, l))
+        pairs = tc_pairs(l, self.tc_spans, self.tc_window) if (self.use_tc and with_tc) else {}
+        for span_pairs in pairs.values():
+            src_idx += [i for i, _ in span_pairs]
+            tgt_idx += [j for _, j in span_pairs]
+        n_pairs = len(src_idx)
+        pose_codes = self.pose_net.code_dim is not None
+
+        def gather(x: torch.Tensor, idx: list[int]) -> torch.Tensor:
+            # (B, L, ...) -> (n_pairs*B, ...) pair-major, so the consecutive pairs come first.
+            return x[:, idx].transpose(0, 1).reshape((len(idx) * b,) + tuple(x.shape[2:]))
+
+        pose_vec, masks = self.pose_net(
+            gather(images, src_idx),
+            gather(depth0, src_idx),
+            gather(images, tgt_idx),
+            gather(depth0, tgt_idx),
+            gather(refined, src_idx) if pose_codes else None,
+            gather(refined, tgt_idx) if pose_codes else None,
+            with_mask=True,
+            mask_items=(l - 1) * b,
+        )
+        # Geometry in float32 whatever the autocast dtype.
+        pose_vec = pose_vec.float().reshape(n_pairs, b, 6).transpose(0, 1)  # (B, n_pairs, 6)
+        consecutive = pose_vec[:, : l - 1]
+        T = pose_vec_to_mat(consecutive)
+        out["pose_vec"], out["T"] = consecutive, T
+        if masks is not None:
+            out["mask"] = [m.reshape((l - 1, b) + tuple(m.shape[1:])).transpose(0, 1) for m in masks]
+
+        if pairs:
+            out["tc_pairs"], out["tc_direct"], out["tc_composed"] = pairs, {}, {}
+            offset = l - 1
+            for span, span_pairs in pairs.items():
+                n = len(span_pairs)
+                out["tc_direct"][span] = pose_vec[:, offset : offset + n]
+                offset += n
+                starts = torch.tensor([i for i, _ in span_pairs], device=T.device)
+                product = T[:, starts]
+                for k in range(1, span):
+                    product = product @ T[:, starts + k]
+                out["tc_composed"][span] = mat_to_pose_vec(product)
+
+        if with_warp:
+            out["warped"], out["valid"] = self._warp(images, out["disp"], T, K)
+        return out
+
+    def _warp(
+        self, images: torch.Tensor, disps: list[torch.Tensor], T: torch.Tensor, K: torch.Tensor
+    ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """Source frames 0..L-2 warped into targets 1..L-1 at full resolution, every scale in one call."""
+        b, l, _, h, w = images.shape
+        n = b * (l - 1)
+        target_depths = []
+        for disp in disps:
+            d = _fold(disp[:, 1:])
+            if tuple(d.shape[-2:]) != (h, w):
+                d = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
+            target_depths.append(1.0 / d.float())
+        s = len(disps)
+        src = _fold(images[:, :-1]).repeat(s, 1, 1, 1)
+        warped, valid = inverse_warp(
+            src,
+            torch.cat(target_depths, 0),
+            _fold(T).repeat(s, 1, 1),
+            K[:, None].expand(b, l - 1, 3, 3).reshape(n, 3, 3).float().repeat(s, 1, 1),
+        )
+        warped = [_unfold(x, b) for x in warped.split(n, 0)]
+        valid = [_unfold(x, b) for x in valid.split(n, 0)]
+        return warped, valid
+
+    # ------------------------------------------------------------------ streaming
+    def encode_frame(
+        self, image: torch.Tensor, flow: torch.Tensor | None = None, lstm_state: LSTMState | None = None
+    ) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor | None, LSTMState | None]:
+        """One new frame -> (disps, depths (lists over scales of (B, 1, h_s, w_s)), refined code
+        (B, D) or None, new LSTM state).
+
+        ``flow`` (B, 2, H, W) is F(I_prev, I_new) normalised by (W, H); None means zeros
+        (the first frame of a stream). Ignored without codes.
+        """
+        if image.dim() != 4 or image.shape[1] != 3:
+            raise ValueError(f"SequenceModel.encode_frame: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
+        refined = None
+        if self.use_code:
+            if flow is None:
+                flow = image.new_zeros((image.shape[0], 2) + tuple(image.shape[-2:]))
+            elif tuple(flow.shape) != (image.shape[0], 2) + tuple(image.shape[-2:]):
+                raise ValueError(
+                    f"SequenceModel.encode_frame: flow must have shape {(image.shape[0], 2) + tuple(image.shape[-2:])}, "
+                    f"got {tuple(flow.shape)}"
+                )
+            refined = self.flow_encoder(flow)
+            if self.code_lstm is not None:
+                refined, lstm_state = self.code_lstm.step(refined, lstm_state)
+        disps, depths = self.depth_net(image, refined)
+        return disps, depths, refined, lstm_state
+
+    def relative_pose(
+        self,
+        img_a: torch.Tensor,
+        depth_a: torch.Tensor,
+        img_b: torch.Tensor,
+        depth_b: torch.Tensor,
+        code_a: torch.Tensor | None = None,
+        code_b: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pose of ``T_a_b`` (points of frame b -> frame a) without the mask: (pose_vec (B, 6), T (B, 4, 4))."""
+        use = self.pose_net.code_dim is not None
+        pose_vec, _ = self.pose_net(
+            img_a, depth_a, img_b, depth_b, code_a if use else None, code_b if use else None, with_mask=False
+        )
+        pose_vec = pose_vec.float()
+        return pose_vec, pose_vec_to_mat(pose_vec)
+
+    def step(
+        self, image: torch.Tensor, flow: torch.Tensor | None = None, state: StreamState | None = None
+    ) -> tuple[dict[str, torch.Tensor | None], StreamState]:
+        """Process ONE new frame online (no discriminator, no mask decoder).
+
+        Args:
+            image: (B, 3, H, W) new frame in [0, 1].
+            flow: (B, 2, H, W) normalised flow F(I_prev, I_new), or None (zeros).
+            state: what the previous call returned; None at the start of a stream.
+        Returns:
+            ``{"disp": (B,1,H,W), "depth": (B,1,H,W), "refined_code": (B,D) or None,
+            "pose_vec": (B,6) or None, "T": (B,4,4) or None}`` where T = T_{prev}_{new}
+            (None for the first frame), and the new :class:`StreamState`.
+        In eval mode the outputs equal those of :meth:`forward` on the same clip.
+        """
+        disps, depths, refined, lstm_state = self.encode_frame(image, flow, None if state is None else state.lstm)
+        pose_vec = T = None
+        if state is not None:
+            pose_vec, T = self.relative_pose(state.image, state.depth, image, depths[0], state.code, refined)
+        new_state = StreamState(lstm=lstm_state, image=image, depth=depths[0], code=refined)
+        return {"disp": disps[0], "depth": depths[0], "refined_code": refined, "pose_vec": pose_vec, "T": T}, new_state

@@ -1,0 +1,241 @@
+"""Your own video: a folder of images (``data.kind: folder``) or a video file (``video``).
+
+``data.root`` is the folder (its image files, sorted in natural order: ``2.png`` before
+``10.png``) or the video file; either is one sequence whose frame ids are 0, 1, ...
+
+A video is decoded on demand: a clip seeks (``CAP_PROP_POS_FRAMES``) to its first frame
+and reads the following frames in one pass, so memory does not grow with the video's
+length. OpenCV's FFmpeg backend seeks frame-accurately for common containers; the frame
+count is the container's (``savo check-data`` decodes every frame and reports a count
+that does not hold).
+
+Intrinsics, at the native resolution of the frames:
+
+- ``data.calib``: a KITTI calibration file (``P2`` / ``P_rect_02``, else ``P0`` /
+  ``P_rect_00``) or a plain text file of 9 numbers (K, row-major) or 12 numbers (a 3x4 P);
+- or ``data.fx`` (``data.fy`` defaults to fx; ``data.cx`` / ``data.cy`` to the image centre
+  ``(w-1)/2``, ``(h-1)/2``);
+- neither: a ConfigError saying what to set. Both: a ConfigError too (which one is meant?).
+
+Validation split: the last ``max(10%, one clip)`` frames are held out when the sequence is
+at least two clips long; a shorter one serves all its frames to both splits (there is no
+held-out part then; ``check-data`` warns).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from savo.config import DataConfig
+from savo.data.base import SequenceDataset
+from savo.errors import ConfigError, DataError
+from savo.io.kitti import intrinsics_from_calib, read_image
+
+__all__ = ["ImageFolderDataset", "VideoDataset", "read_intrinsics_file", "IMAGE_EXTENSIONS"]
+
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
+
+
+def _natural_key(name: str):
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
+
+
+def read_intrinsics_file(path: str | Path) -> np.ndarray:
+    """(3, 3) K from a KITTI calib file (P2, else P0) or a text file of 9 (K) or 12 (P) numbers."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise DataError(path, "calibration file (data.calib) not found")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataError(path, f"cannot read calibration file ({e})") from None
+    if ":" in text:
+        first_error = None
+        for camera in ("image_2", "image_0"):
+            try:
+                return intrinsics_from_calib(path, camera)
+            except DataError as e:
+                first_error = first_error or e
+        raise first_error
+    try:
+        values = np.array([float(t) for t in text.replace(",", " ").split()], dtype=np.float64)
+    except ValueError:
+        raise DataError(path, "expected a KITTI calib file or 9 (K) / 12 (P) numbers") from None
+    if values.size not in (9, 12):
+        raise DataError(path, f"expected 9 numbers (a 3x3 K) or 12 (a 3x4 P), found {values.size}")
+    K = values.reshape(3, -1)[:, :3].copy()
+    if not (np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0 and abs(K[2, 2] - 1.0) < 1e-6 and not K[2, :2].any()):
+        raise DataError(path, f"does not look like intrinsics (need fx, fy > 0 and last row 0 0 1): {K.tolist()}")
+    return K
+
+
+class _SingleSequence(SequenceDataset):
+    """Shared parts: one sequence, intrinsics from data.calib or data.fx/fy/cx/cy."""
+
+    def __init__(self, cfg: DataConfig, split: str = "train", **kwargs):
+        has_manual = any(v is not None for v in (cfg.fx, cfg.fy, cfg.cx, cfg.cy))
+        if cfg.calib is None and cfg.fx is None:
+            extra = " (data.fy/cx/cy need data.fx too)" if has_manual else ""
+            raise ConfigError(
+                f"data.kind={self.kind} needs camera intrinsics: set data.calib=FILE (KITTI calib or 3x3 K) "
+                f"or data.fx=FOCAL_PX (and optionally data.fy, data.cx, data.cy) at the native resolution{extra}"
+            )
+        if cfg.calib is not None and has_manual:
+            raise ConfigError("set either data.calib or data.fx/fy/cx/cy, not both")
+        self._all_ids: list[int] = []
+        super().__init__(cfg, split, **kwargs)
+
+    def native_size(self) -> tuple[int, int]:
+        raise NotImplementedError
+
+    def intrinsics(self, seq: str) -> np.ndarray:
+        c = self.cfg
+        if c.calib is not None:
+            return read_intrinsics_file(c.calib)
+        h, w = self.native_size()
+        fx = float(c.fx)
+        fy = float(c.fy) if c.fy is not None else fx
+        cx = float(c.cx) if c.cx is not None else (w - 1) / 2.0
+        cy = float(c.cy) if c.cy is not None else (h - 1) / 2.0
+        if fx <= 0 or fy <= 0:
+            raise ConfigError(f"data.fx and data.fy must be positive, got {fx}, {fy}")
+        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+    def split_ids(self, n: int) -> list[int]:
+        span = (self.seq_len - 1) * self.frame_step + 1 + self.frame_step
+        n_val = max(span, math.ceil(0.1 * n))
+        if n < 2 * span or n - n_val < span:
+            self.held_out = False
+            return list(range(n))
+        self.held_out = True
+        return list(range(n - n_val)) if self.split == "train" else list(range(n - n_val, n))
+
+    def list_frames(self, seq: str) -> list[int]:
+        return self.split_ids(len(self._all_ids))
+
+
+class ImageFolderDataset(_SingleSequence):
+    kind = "folder"
+
+    def __init__(self, cfg: DataConfig, split: str = "train", **kwargs):
+        if cfg.root is None:
+            raise ConfigError("data.root is not set: set data.root=/path/to/image_folder")
+        self.root = Path(cfg.root).expanduser()
+        if not self.root.is_dir():
+            raise DataError(self.root, "image folder not found (data.root)")
+        self.files = sorted(
+            (p.name for p in self.root.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS and p.is_file()),
+            key=_natural_key,
+        )
+        if not self.files:
+            raise DataError(self.root, f"no image files ({', '.join(IMAGE_EXTENSIONS)}) in this folder")
+        self._size: tuple[int, int] | None = None
+        super().__init__(cfg, split, **kwargs)
+
+    def discover_sequences(self) -> list[str]:
+        self._all_ids = list(range(len(self.files)))
+        return [self.root.name or "folder"]
+
+    def sequence_path(self, seq: str) -> Path:
+        return self.root
+
+    def image_path(self, seq: str, frame: int) -> Path:
+        return self.root / self.files[frame]
+
+    def load_image(self, seq: str, frame: int) -> np.ndarray:
+        return read_image(self.image_path(seq, frame))
+
+    def native_size(self) -> tuple[int, int]:
+        if self._size is None:
+            self._size = self.load_image(self.sequences[0], 0).shape[:2]
+        return self._size
+
+
+class VideoDataset(_SingleSequence):
+    kind = "video"
+    sequential_reads = True  # frames come from one decoder: read them in order
+
+    def __init__(self, cfg: DataConfig, split: str = "train", **kwargs):
+        if cfg.root is None:
+            raise ConfigError("data.root is not set: set data.root=/path/to/video.mp4")
+        self.root = Path(cfg.root).expanduser()
+        if not self.root.is_file():
+            raise DataError(self.root, "video file not found (data.root)")
+        self._cap = None
+        self._cap_pid = -1
+        self._pos = -1  # index of the frame the next read() returns
+        cap = self._open()
+        import cv2
+
+        self.frame_count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        self._size = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
+        if self.frame_count <= 0 or min(self._size) <= 0:
+            raise DataError(self.root, "the video reports no frames or no frame size (unsupported container?)")
+        super().__init__(cfg, split, **kwargs)
+
+    def _open(self):
+        import cv2
+
+        # A forked DataLoader worker inherits the parent's reader, whose file offset it
+        # would share: each process opens its own.
+        if self._cap is None or self._cap_pid != os.getpid():
+            cap = cv2.VideoCapture(str(self.root))
+            if not cap.isOpened():
+                raise DataError(self.root, "cannot open the video (not a video or unsupported codec)")
+            self._cap, self._pos, self._cap_pid = cap, 0, os.getpid()
+        return self._cap
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()
+        state["_cap"], state["_pos"] = None, -1
+        return state
+
+    def discover_sequences(self) -> list[str]:
+        self._all_ids = list(range(self.frame_count))
+        return [self.root.stem]
+
+    def sequence_path(self, seq: str) -> Path:
+        return self.root
+
+    def frame_name(self, seq: str, frame: int) -> str:
+        return f"{self.root} frame {frame}"
+
+    def pair_signature(self, seq: str, prev_id: int, next_id: int) -> str:
+        from savo.data.flow_cache import source_signature
+
+        return source_signature(self.root)
+
+    def native_size(self) -> tuple[int, int]:
+        return self._size
+
+    def load_image(self, seq: str, frame: int) -> np.ndarray:
+        return self.load_frames(seq, [frame])[0]
+
+    def load_frames(self, seq: str, frames: list[int]) -> list[np.ndarray]:
+        import cv2
+
+        cap = self._open()
+        out = []
+        for fid in frames:
+            if fid < self._pos or fid > self._pos + 16:  # backwards or far: seek
+                cap.set(cv2.CAP_PROP_POS_FRAMES, fid)
+                self._pos = fid
+            while self._pos < fid:  # a short skip forward: decode-and-drop is cheaper
+                if not cap.grab():
+                    raise DataError(
+                        self.root, f"cannot decode frame {self._pos} (the video reports {self.frame_count})"
+                    )
+                self._pos += 1
+            ok, bgr = cap.read()
+            if not ok or bgr is None:
+                self._pos = -1
+                self._cap = None
+                raise DataError(self.root, f"cannot decode frame {fid} (the video reports {self.frame_count} frames)")
+            self._pos += 1
+            out.append(np.ascontiguousarray(bgr[:, :, ::-1]))
+        return out

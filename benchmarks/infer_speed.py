@@ -1,0 +1,160 @@
+"""Milliseconds per frame of the online pipeline (``savo.Odometry.step``), by stage.
+
+One frame = resize to the network size + grey (``preprocess``), Farneback flow against the
+previous frame (``flow``), FlowEncoder (``encoder``), one CodeLSTM step and the pose glue
+(``lstm``), DepthNet (``depth``), PoseMaskNet pose head on (previous, new) RGBD
+(``pose``); ``total`` is the whole step, batch 1, under ``torch.inference_mode()``.
+The paper reports 18 ms per frame on a GTX 1080Ti (Sec. 4.1); it does not say whether
+its figure includes the optical flow.
+
+Frames: the real KITTI odometry images of ``../shared/data`` (1226x370 grey, replicated to
+RGB) when present, else a smooth random 1242x375 texture panning sideways. Weights are
+random (speed does not depend on them). The first ``--warmup`` frames are dropped; the
+figures are medians over ``--frames`` frames.
+
+Usage::
+
+    python benchmarks/infer_speed.py                       # paper + cpu presets at 128x416, CPU
+    python benchmarks/infer_speed.py --presets cpu --size 64x192
+    python benchmarks/infer_speed.py --device cuda --frames 100
+    python benchmarks/infer_speed.py --threads 1           # torch intra-op threads
+    python benchmarks/infer_speed.py --onnx                # + the exported graph in onnxruntime
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from savo.config import load_config
+from savo.infer.odometry import STAGES, Odometry
+from savo.models.sequence_model import SequenceModel
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def load_frames(n: int) -> tuple[list[np.ndarray], str]:
+    root = Path(os.environ.get("SAVO_DATA", REPO.parent / "shared" / "data")) / "kitti_odometry/sequences/06/image_0"
+    files = sorted(root.glob("*.png")) if root.is_dir() else []
+    if files:
+        from savo.io.kitti import read_image
+
+        frames = [read_image(files[i % len(files)]) for i in range(min(n, len(files)))]
+        while len(frames) < n:  # play back and forth so consecutive frames stay neighbours
+            frames += frames[-2::-1][: n - len(frames)]
+        return frames, f"KITTI odometry 06 ({frames[0].shape[1]}x{frames[0].shape[0]})"
+    import cv2
+
+    rng = np.random.default_rng(0)
+    h, w = 375, 1242
+    big = cv2.GaussianBlur((rng.random((h, w + 4 * n, 3)) * 255).astype(np.uint8), (0, 0), 3.0)
+    return [np.ascontiguousarray(big[:, 4 * i : 4 * i + w]) for i in range(n)], f"synthetic ({w}x{h})"
+
+
+def time_preset(preset: str, size: tuple[int, int], device: str, frames: list[np.ndarray], warmup: int) -> dict:
+    cfg = load_config(preset, [f"data.height={size[0]}", f"data.width={size[1]}"])
+    torch.manual_seed(0)
+    model = SequenceModel.from_config(cfg)
+    model.discriminator = None  # never runs at inference
+    params = sum(p.numel() for p in model.parameters())
+    engine = Odometry(model, cfg, device=device)
+    for f in frames:
+        engine.step(f)
+    # Frame 0 has no pose; the warm-up frames include it.
+    ms = engine.median_timings(skip_first=max(warmup, 1))
+    return {
+        "preset": preset,
+        "size": f"{size[0]}x{size[1]}",
+        "params_M": params / 1e6,
+        "ms": ms,
+        "fps": 1000.0 / ms["total"] if ms["total"] > 0 else None,
+        "net_ms": sum(ms[k] for k in ("encoder", "lstm", "depth", "pose")),
+    }
+
+
+def time_onnx_step(preset: str, size: tuple[int, int], frames: int, warmup: int) -> float:
+    """Median ms of the exported ONNX step graph (networks only) in onnxruntime on the CPU."""
+    import tempfile
+    import time
+
+    from savo.infer.export import export_model
+    from savo.train.checkpoint import make_checkpoint, save_checkpoint
+
+    import onnxruntime as ort
+
+    cfg = load_config(preset, [f"data.height={size[0]}", f"data.width={size[1]}"])
+    torch.manual_seed(0)
+    model = SequenceModel.from_config(cfg)
+    with tempfile.TemporaryDirectory() as tmp:
+        ckpt = save_checkpoint(Path(tmp) / "m.pt", make_checkpoint(step=0, config=cfg, model=model))
+        export_model(ckpt, Path(tmp) / "step.onnx", "onnx", verify=False)
+        session = ort.InferenceSession(str(Path(tmp) / "step.onnx"), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(0)
+    feeds = {
+        i.name: rng.random([1 if d == "B" else d for d in i.shape]).astype(np.float32) for i in session.get_inputs()
+    }
+    feeds["prev_depth"] += 1.0
+    times = []
+    for k in range(warmup + frames):
+        t = time.perf_counter()
+        session.run(None, feeds)
+        if k >= warmup:
+            times.append(1000.0 * (time.perf_counter() - t))
+    return float(np.median(times))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--presets", nargs="+", default=["paper", "cpu"])
+    p.add_argument("--size", default="128x416", help="HxW network size (default 128x416, the paper's)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--frames", type=int, default=30, help="timed frames (after the warm-up)")
+    p.add_argument("--warmup", type=int, default=3)
+    p.add_argument("--threads", type=int, help="torch.set_num_threads (default: torch's choice)")
+    p.add_argument("--onnx", action="store_true", help="also time the exported ONNX step graph in onnxruntime (CPU)")
+    p.add_argument("--json", type=Path, help="also write the results here")
+    args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    h, w = (int(v) for v in args.size.lower().split("x"))
+    frames, what = load_frames(args.frames + args.warmup)
+    results = [time_preset(pr, (h, w), args.device, frames, args.warmup) for pr in args.presets]
+    if args.onnx:
+        for r in results:
+            r["onnx_net_ms"] = time_onnx_step(r["preset"], (h, w), args.frames, args.warmup)
+
+    dev = args.device
+    if dev.startswith("cuda") and torch.cuda.is_available():
+        dev = f"{dev} ({torch.cuda.get_device_name(torch.device(dev))})"
+    print(
+        f"savo online inference, batch 1, {what} frames, device {dev}, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, {os.cpu_count()} CPUs ({platform.processor() or platform.machine()})"
+    )
+    print(f"median ms/frame over {args.frames} frames after {args.warmup} warm-up frames")
+    cols = list(STAGES)
+    header = f"{'preset':<8} {'size':>8} {'params':>8} " + " ".join(f"{c:>10}" for c in cols) + f" {'networks':>9} {'fps':>6}"
+    print(header)
+    print("-" * len(header))
+    for r in results:
+        row = f"{r['preset']:<8} {r['size']:>8} {r['params_M']:>7.2f}M " + " ".join(f"{r['ms'][c]:>10.2f}" for c in cols)
+        print(row + f" {r['net_ms']:>9.2f} {r['fps']:>6.1f}")
+    print("(each column is a median over frames, so the stages need not add up to the total's median)")
+    for r in results:
+        if "onnx_net_ms" in r:
+            print(f"{r['preset']}: ONNX step graph in onnxruntime (networks only): {r['onnx_net_ms']:.2f} ms/frame")
+    print("paper (Sec. 4.1): 18 ms/frame on one GTX 1080Ti")
+    if args.json:
+        from savo.utils.atomic import atomic_write_json
+
+        atomic_write_json(args.json, {"device": dev, "frames": what, "threads": torch.get_num_threads(), "results": results})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""``savo infer``: run a checkpoint online over a video or an image folder (see :mod:`savo.infer.predict`)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", required=True, metavar="CKPT", help="savo checkpoint (.pt)")
+    parser.add_argument("--input", required=True, metavar="DIR|VIDEO", help="folder of images (natural name order) or a video file")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (depth/, trajectories, summary.json)")
+    cam = parser.add_argument_group(
+        "intrinsics (optional: the networks do not use them; given, calib.txt at the network size is written)"
+    )
+    cam.add_argument("--calib", metavar="FILE", help="KITTI calib file (P2, else P0) or 9 (K) / 12 (P) numbers")
+    cam.add_argument("--fx", type=float, help="focal length in pixels at the native resolution")
+    cam.add_argument("--fy", type=float, help="default: fx")
+    cam.add_argument("--cx", type=float, help="default: (width-1)/2")
+    cam.add_argument("--cy", type=float, help="default: (height-1)/2")
+    parser.add_argument("--save-npy", action="store_true", help="also write float32 depth maps as depth_npy/%%06d.npy")
+    parser.add_argument("--no-colormap", action="store_true", help="do not write depth_color/%%06d.png")
+    parser.add_argument("--no-plot", action="store_true", help="do not draw trajectory_top.png")
+    parser.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    parser.add_argument("--fps", type=float, help="frame rate for the TUM timestamps (default: the video's, 10 for folders)")
+    parser.add_argument(
+        "--scale", type=float, default=1.0,
+        help="multiply depth and translations by this (monocular outputs are up to an unknown scale; default 1)",
+    )
+    parser.add_argument(
+        "--lstm-window", type=int, metavar="N",
+        help="reset the CodeLSTM state every N frames (default: carry it over the whole stream)",
+    )
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from savo.infer.predict import InferOptions, infer_to_folder
+
+    summary = infer_to_folder(
+        InferOptions(
+            checkpoint=args.checkpoint,
+            input=args.input,
+            out=args.out,
+            calib=args.calib,
+            fx=args.fx,
+            fy=args.fy,
+            cx=args.cx,
+            cy=args.cy,
+            save_npy=args.save_npy,
+            colormap=not args.no_colormap,
+            plot=not args.no_plot,
+            max_frames=args.max_frames,
+            device=args.device,
+            fps=args.fps,
+            depth_scale=args.scale,
+            lstm_window=args.lstm_window,
+            progress=not args.quiet,
+        )
+    )
+    ms = summary["ms_per_frame"]
+    print(
+        f"{summary['frames']} frames -> {args.out}: {ms['total']:.1f} ms/frame "
+        f"(flow {ms['flow']:.1f}, encoder {ms['encoder']:.1f}, lstm {ms['lstm']:.1f}, depth {ms['depth']:.1f}, "
+        f"pose {ms['pose']:.1f}), path length {summary['path_length']:.2f} (model units)"
+    )
+    return 0

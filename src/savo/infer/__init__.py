@@ -1,0 +1,34 @@
+"""Online inference, export and prediction for evaluation.
+
+- :class:`savo.infer.odometry.Odometry` (also ``savo.Odometry``): frame-by-frame depth and
+  camera trajectory from a checkpoint;
+- :mod:`savo.infer.predict`: ``infer_to_folder`` (``savo infer``), ``predict_split_depths``
+  (``savo eval-depth --checkpoint``), ``predict_sequence``;
+- :mod:`savo.infer.export`: ``export_model`` (``savo export``, ONNX / TorchScript);
+- :mod:`savo.infer.video_source`, :mod:`savo.infer.writers`: input streams, output files.
+
+Names are imported lazily so that ``import savo.infer`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "Odometry": "odometry",
+    "FrameResult": "odometry",
+    "InferOptions": "predict",
+    "infer_to_folder": "predict",
+    "predict_split_depths": "predict",
+    "predict_sequence": "predict",
+    "export_model": "export",
+    "open_source": "video_source",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"savo.infer.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'savo.infer' has no attribute {name!r}")

@@ -1,0 +1,423 @@
+"""Online visual odometry with a trained savo model: one frame in, depth and pose out.
+
+>>> vo = savo.Odometry.from_checkpoint("run/checkpoints/best.pt", device="cpu")
+>>> for rgb in frames:                      # (H, W, 3) uint8 RGB at any resolution
+...     depth, pose = vo.step(rgb)          # (h, w) float32, (4, 4) float64
+>>> vo.trajectory                           # (N, 4, 4) camera-to-world, pose[0] = I
+
+Per frame (:meth:`Odometry.step`):
+
+1. the image is resized to the network size ``cfg.data.height x cfg.data.width`` exactly
+   as the training data loader does (:func:`savo.data.augment.warp_image` with the
+   identity augmentation: area interpolation when shrinking, bilinear when enlarging; no
+   crop, so a different aspect ratio is stretched as it was in training);
+2. the Farneback flow F(I_prev, I_new) is computed on the grey versions of the previous
+   and the new *network-size* frames with the training parameters
+   (:data:`savo.data.flow.FARNEBACK`) and divided by (W, H) (zeros for the first frame,
+   the convention of a stream without a predecessor); skipped when the model has no codes;
+3. :meth:`savo.models.sequence_model.SequenceModel.step` runs the flow encoder, one
+   CodeLSTM step (its state is carried between calls), DepthNet and the pose head of
+   PoseMaskNet on (previous frame, new frame); no mask decoder, no discriminator;
+4. the trajectory accumulates as ``pose[t] = pose[t-1] @ T_{t-1}_t`` (float64).
+
+Everything runs under ``torch.inference_mode()`` with the model in eval mode.
+
+**Scale.** A monocular model recovers depth and translation only up to one unknown
+global scale: the returned depth is the network's depth in [min_depth, max_depth] "metres"
+of the training data, and translations are in the same units (view synthesis ties the two
+together during training). Over a stream the scale may also drift. Give ``depth_scale``
+(e.g. from a known camera height or a ground-truth median ratio) to multiply both the depth
+and the translations; the rotations are scale-free.
+
+**Intrinsics.** The networks take no camera intrinsics: depth and pose are predicted from
+the images alone. K is only needed to write calibrated outputs (``calib.txt`` of
+``savo infer``, back-projection of the depth into points); pass the intrinsics of the input
+images at their native size as ``K`` and :attr:`Odometry.intrinsics` gives them at the
+network size (:func:`savo.geometry.resize_intrinsics`). Without K everything else works.
+
+Stage timings (ms per frame; :attr:`Odometry.timings`): ``preprocess`` (resize, grey,
+tensor), ``flow`` (Farneback), ``encoder`` (FlowEncoder), ``depth`` (DepthNet), ``pose``
+(PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
+pose-vector-to-matrix glue), ``total``. Network stages are measured with forward hooks on
+the model's components; on CUDA each boundary synchronises the device, so the stage times
+are the GPU's, not the launch times.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from savo.errors import DataError
+
+__all__ = ["Odometry", "FrameResult", "STAGES"]
+
+#: Stage names of :attr:`Odometry.timings`, in pipeline order.
+STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "total")
+
+
+@dataclass
+class FrameResult:
+    """Everything one :meth:`Odometry.process` call produced.
+
+    Attributes:
+        index: frame number in the stream (0 for the first frame after a reset).
+        image: (h, w, 3) uint8 RGB, the frame at network size (what the network saw).
+        depth: (h, w) float32 depth, network depth times ``depth_scale``.
+        disp: (h, w) float32 network disparity ``1 / network depth`` (no ``depth_scale``).
+        pose: (4, 4) float64 camera-to-world pose of this frame (pose[0] = identity).
+        relative: (4, 4) float64 ``T_{t-1}_t`` (points of this frame -> previous frame,
+            translation times ``depth_scale``), None for the first frame.
+        pose_vec: (6,) float32 raw ``[rx, ry, rz, tx, ty, tz]`` of ``T_{t-1}_t`` (unscaled),
+            None for the first frame.
+        code: (D,) float32 refined code c'_t of this frame, None without codes.
+    """
+
+    index: int
+    image: np.ndarray
+    depth: np.ndarray
+    disp: np.ndarray
+    pose: np.ndarray
+    relative: np.ndarray | None
+    pose_vec: np.ndarray | None
+    code: np.ndarray | None = None
+
+
+def _to_uint8_rgb(image: Any) -> np.ndarray:
+    """Accept (H, W, 3) / (H, W) numpy (uint8, or float in [0, 1]) or a torch tensor
+    (3, H, W) / (1, 3, H, W) / (H, W, 3) (uint8, or float in [0, 1]); return (H, W, 3) uint8."""
+    if isinstance(image, torch.Tensor):
+        t = image.detach()
+        if t.dim() == 4 and t.shape[0] == 1:
+            t = t[0]
+        if t.dim() == 3 and t.shape[0] in (1, 3) and t.shape[-1] not in (1, 3):
+            t = t.permute(1, 2, 0)
+        image = t.cpu().numpy()
+    arr = np.asarray(image)
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim == 2:
+        arr = np.repeat(arr[:, :, None], 3, axis=2)
+    if arr.ndim != 3 or arr.shape[2] != 3 or min(arr.shape[:2]) < 2:
+        raise DataError(None, f"an image must be (H, W, 3) RGB (or a (3, H, W) tensor), got shape {arr.shape}")
+    if arr.dtype == np.uint8:
+        return np.ascontiguousarray(arr)
+    if np.issubdtype(arr.dtype, np.floating):
+        if not np.all(np.isfinite(arr)):
+            raise DataError(None, "image contains NaN or infinite values")
+        # Training reads 8-bit files; quantising keeps the flow input identical.
+        return np.clip(np.rint(arr * 255.0), 0, 255).astype(np.uint8)
+    if np.issubdtype(arr.dtype, np.integer) and arr.min(initial=0) >= 0 and arr.max(initial=0) <= 255:
+        return arr.astype(np.uint8)
+    raise DataError(None, f"image must be uint8 or float in [0, 1], got dtype {arr.dtype}")
+
+
+class _StageClock:
+    """Per-frame ms of the model's components, measured by forward hooks."""
+
+    _COMPONENTS = (("flow_encoder", "encoder"), ("depth_net", "depth"), ("pose_net", "pose"))
+
+    def __init__(self, model: torch.nn.Module, device: torch.device):
+        self.sync = device.type == "cuda"
+        self.device = device
+        self.ms: dict[str, float] = defaultdict(float)
+        self._started: dict[str, float] = {}
+        self.handles = []
+        for attr, stage in self._COMPONENTS:
+            module = getattr(model, attr, None)
+            if isinstance(module, torch.nn.Module):
+                self.handles.append(module.register_forward_pre_hook(self._pre(stage)))
+                self.handles.append(module.register_forward_hook(self._post(stage)))
+
+    def now(self) -> float:
+        if self.sync:
+            torch.cuda.synchronize(self.device)
+        return time.perf_counter()
+
+    def _pre(self, stage: str):
+        def hook(module, args):
+            self._started[stage] = self.now()
+
+        return hook
+
+    def _post(self, stage: str):
+        def hook(module, args, output):
+            self.ms[stage] += 1000.0 * (self.now() - self._started.pop(stage))
+
+        return hook
+
+    def take(self) -> dict[str, float]:
+        out, self.ms = dict(self.ms), defaultdict(float)
+        return out
+
+    def close(self) -> None:
+        for h in self.handles:
+            h.remove()
+        self.handles = []
+
+
+class Odometry:
+    """Streaming depth + visual odometry engine around a :class:`SequenceModel`.
+
+    Args:
+        model: a SequenceModel (put in eval mode and moved to ``device`` here).
+        cfg: its Config (network size ``cfg.data.height x cfg.data.width``).
+        device: torch device; None: the model's.
+        K: (3, 3) intrinsics of the input frames at their native size, or None.
+        K_image_hw: (h0, w0) size K belongs to; None: the size of the first frame.
+        depth_scale: multiplies the depth and the translations (monocular scale).
+        lstm_window: None (default): the CodeLSTM state is carried over the whole stream.
+            N: the LSTM state is reset to zeros every N frames (the flow and the pose chain
+            continue), so the LSTM never sees longer histories than in training
+            (``cfg.data.seq_len`` frames a clip).
+        checkpoint: where the model came from (for summaries).
+    """
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        cfg,
+        *,
+        device: str | torch.device | None = None,
+        K: np.ndarray | None = None,
+        K_image_hw: tuple[int, int] | None = None,
+        depth_scale: float = 1.0,
+        lstm_window: int | None = None,
+        checkpoint: str | Path | None = None,
+    ):
+        if lstm_window is not None and lstm_window < 1:
+            raise DataError(None, f"lstm_window must be at least 1 (or None), got {lstm_window}")
+        self.lstm_window = lstm_window
+        if not (np.isfinite(depth_scale) and depth_scale > 0):
+            raise DataError(None, f"depth_scale must be a positive number, got {depth_scale}")
+        if device is None:
+            param = next(model.parameters(), None)
+            device = param.device if param is not None else "cpu"
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.cfg = cfg
+        self.height, self.width = int(cfg.data.height), int(cfg.data.width)
+        self.depth_scale = float(depth_scale)
+        self.checkpoint = None if checkpoint is None else str(checkpoint)
+        self.uses_flow = bool(getattr(model, "use_code", True))
+        self._K_native: np.ndarray | None = None
+        self._K_hw: tuple[int, int] | None = None
+        self._K_net: np.ndarray | None = None
+        if K is not None:
+            self.set_intrinsics(K, K_image_hw)
+        self._clock = _StageClock(self.model, self.device)
+        self.timings: dict[str, list[float]] = {s: [] for s in STAGES}
+        self.reset()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        device: str | torch.device = "cpu",
+        *,
+        K: np.ndarray | None = None,
+        K_image_hw: tuple[int, int] | None = None,
+        depth_scale: float = 1.0,
+        lstm_window: int | None = None,
+    ) -> "Odometry":
+        """Load a ``savo-checkpoint/1`` file (:func:`savo.train.checkpoint.load_model`).
+
+        Raises SavoError naming the file when it is missing, corrupt or does not fit its config.
+        """
+        from savo.train.checkpoint import load_model
+
+        model, cfg = load_model(path, device)
+        return cls(
+            model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
+            lstm_window=lstm_window, checkpoint=path,
+        )
+
+    def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
+        """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's)."""
+        K = np.asarray(K, dtype=np.float64)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise DataError(None, f"intrinsics must be a finite 3x3 matrix with fx, fy > 0, got {K.tolist()}")
+        self._K_native = K
+        self._K_hw = None if image_hw is None else (int(image_hw[0]), int(image_hw[1]))
+        self._K_net = None
+        if self._K_hw is not None:
+            self._update_net_K(self._K_hw)
+
+    def _update_net_K(self, native_hw: tuple[int, int]) -> None:
+        from savo.geometry import resize_intrinsics
+
+        self._K_hw = native_hw
+        self._K_net = np.asarray(resize_intrinsics(self._K_native, native_hw, (self.height, self.width)), dtype=np.float64)
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Start a new stream: clears the LSTM state, the previous frame and the trajectory."""
+        self._state = None
+        self._prev_grey: np.ndarray | None = None
+        self._poses: list[np.ndarray] = []
+        self._relative: list[np.ndarray] = []
+        self.last: FrameResult | None = None
+        self._native_hw: tuple[int, int] | None = None
+
+    def close(self) -> None:
+        """Remove the timing hooks from the model (only needed when the model is reused)."""
+        self._clock.close()
+
+    @property
+    def network_hw(self) -> tuple[int, int]:
+        return self.height, self.width
+
+    @property
+    def intrinsics(self) -> np.ndarray | None:
+        """(3, 3) K at the network size, or None (no K given, or its image size not yet known)."""
+        return None if self._K_net is None else self._K_net.copy()
+
+    @property
+    def frames(self) -> int:
+        """Frames processed since the last reset."""
+        return len(self._poses)
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """(N, 4, 4) float64 camera-to-world poses of the frames so far (pose[0] = identity)."""
+        return np.stack(self._poses) if self._poses else np.zeros((0, 4, 4))
+
+    @property
+    def relative_poses(self) -> np.ndarray:
+        """(N-1, 4, 4) float64 ``T_{t-1}_t`` of consecutive frames (translation times depth_scale)."""
+        return np.stack(self._relative) if self._relative else np.zeros((0, 4, 4))
+
+    def median_timings(self, skip_first: int = 1) -> dict[str, float]:
+        """Median ms per frame of each stage, leaving out the first ``skip_first`` frames (warm-up)."""
+        out = {}
+        for stage, values in self.timings.items():
+            v = values[skip_first:] if len(values) > skip_first else values
+            out[stage] = float(np.median(v)) if v else 0.0
+        return out
+
+    # ------------------------------------------------------------------ per frame
+    def prepare(self, image: Any) -> np.ndarray:
+        """Any accepted image -> (h, w, 3) uint8 RGB at the network size (the training resize)."""
+        from savo.data.augment import IDENTITY, plan_geometry, warp_image
+
+        rgb = _to_uint8_rgb(image)
+        native_hw = rgb.shape[:2]
+        if native_hw == (self.height, self.width):
+            return rgb
+        # K only affects the plan's intrinsics, which are not used here.
+        plan = plan_geometry(np.eye(3), native_hw, (self.height, self.width), IDENTITY)
+        return warp_image(rgb, plan)
+
+    def flow_tensor(self, prev_grey: np.ndarray | None, grey: np.ndarray) -> torch.Tensor | None:
+        """(1, 2, h, w) normalised Farneback flow F(prev, new) on the device; None = zeros."""
+        from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow
+
+        if prev_grey is None:
+            return None
+        flow = normalise_flow(farneback_flow(prev_grey, grey, FARNEBACK), self.width, self.height)
+        return torch.from_numpy(np.ascontiguousarray(flow.transpose(2, 0, 1)))[None].to(self.device)
+
+    def image_tensor(self, small: np.ndarray) -> torch.Tensor:
+        """(h, w, 3) uint8 -> (1, 3, h, w) float32 in [0, 1] on the device (as the data loader)."""
+        return torch.from_numpy(small).to(self.device).permute(2, 0, 1)[None].float().div_(255.0)
+
+    def step(self, image: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Process the next frame; returns (depth (h, w) float32, camera-to-world pose (4, 4) float64).
+
+        ``image``: (H, W, 3) uint8 RGB numpy at any size (grey (H, W) is replicated), a
+        float array in [0, 1], or a torch tensor (3, H, W) / (1, 3, H, W). Every frame of a
+        stream must have the same native size (call :meth:`reset` between streams).
+        The other outputs of this frame are in :attr:`last` (a :class:`FrameResult`).
+        """
+        result = self.process(image)
+        return result.depth, result.pose
+
+    def process(self, image: Any) -> FrameResult:
+        """:meth:`step`, returning the whole :class:`FrameResult`."""
+        from savo.data.flow import to_grey
+
+        t0 = time.perf_counter()
+        rgb = _to_uint8_rgb(image)
+        native_hw = rgb.shape[:2]
+        if self._native_hw is None:
+            self._native_hw = native_hw
+            if self._K_native is not None and (self._K_net is None or self._K_hw is None):
+                self._update_net_K(self._K_hw or native_hw)
+        elif native_hw != self._native_hw:
+            raise DataError(
+                None,
+                f"frame {self.frames} is {native_hw[1]}x{native_hw[0]} but the stream started at "
+                f"{self._native_hw[1]}x{self._native_hw[0]}; call reset() to start a new stream",
+            )
+        small = self.prepare(rgb)
+        grey = to_grey(small) if self.uses_flow else None
+        with torch.inference_mode():
+            image_t = self.image_tensor(small)
+            t1 = self._clock.now()
+            flow_t = self.flow_tensor(self._prev_grey, grey) if self.uses_flow else None
+            t2 = self._clock.now()
+            self._clock.take()
+            if self.lstm_window is not None and self._state is not None and self.frames % self.lstm_window == 0:
+                self._state = dataclasses.replace(self._state, lstm=None)
+            out, self._state = self.model.step(image_t, flow_t, self._state)
+            depth_net = out["depth"][0, 0].float().cpu().numpy()
+            disp = out["disp"][0, 0].float().cpu().numpy()
+            T = None if out["T"] is None else out["T"][0].double().cpu().numpy()
+            pose_vec = None if out["pose_vec"] is None else out["pose_vec"][0].float().cpu().numpy()
+            code = out.get("refined_code")
+            code = None if code is None else code[0].float().cpu().numpy()
+            t3 = self._clock.now()
+        stage_ms = self._clock.take()
+
+        if not self._poses:
+            pose, relative = np.eye(4), None
+        else:
+            if T is None:
+                raise RuntimeError("SequenceModel.step returned no pose for a frame with a predecessor")
+            relative = T.copy()
+            relative[:3, 3] *= self.depth_scale
+            pose = self._poses[-1] @ relative
+            self._relative.append(relative)
+        if not np.all(np.isfinite(pose)) or not np.all(np.isfinite(depth_net)):
+            raise DataError(
+                self.checkpoint, f"the network produced NaN or infinite values at frame {self.frames} (diverged weights?)"
+            )
+        self._poses.append(pose)
+        self._prev_grey = grey
+
+        net_ms = 1000.0 * (t3 - t2)
+        named = {k: stage_ms.get(k, 0.0) for k in ("encoder", "depth", "pose")}
+        times = {
+            "preprocess": 1000.0 * (t1 - t0),
+            "flow": 1000.0 * (t2 - t1),
+            **named,
+            "lstm": max(0.0, net_ms - sum(named.values())),
+            "total": 1000.0 * (time.perf_counter() - t0),
+        }
+        for k in STAGES:
+            self.timings[k].append(times[k])
+        self.last = FrameResult(
+            index=len(self._poses) - 1,
+            image=small,
+            depth=(depth_net * np.float32(self.depth_scale)).astype(np.float32, copy=False),
+            disp=disp,
+            pose=pose,
+            relative=relative,
+            pose_vec=pose_vec,
+            code=code,
+        )
+        return self.last
+
+    def __repr__(self) -> str:
+        return (
+            f"Odometry(checkpoint={self.checkpoint!r}, size={self.height}x{self.width}, device={self.device}, "
+            f"frames={self.frames}, depth_scale={self.depth_scale:g})"
+        )

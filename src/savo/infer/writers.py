@@ -1,0 +1,116 @@
+"""Output files of ``savo infer`` (all written atomically).
+
+Layout of the output folder::
+
+    depth/000000.png           16-bit KITTI depth PNG: round(depth * 256), 0 = none
+    depth_npy/000000.npy       (with --save-npy) float32 (h, w) depth
+    depth_color/000000.png     (unless --no-colormap) magma colour map of the disparity
+    trajectory_kitti.txt       N lines of 12 numbers: row-major 3x4 camera-to-world
+    trajectory_tum.txt         "timestamp tx ty tz qx qy qz qw", timestamp = index / fps
+    trajectory_top.png         top view (x right, z forward) of the camera path
+    calib.txt                  (when intrinsics were given) "P2:" 3x4 K [I|0] at the network size
+    summary.json               frames, fps, ms/frame by stage, path length, checkpoint, config
+
+Depth and translations are in the model's (monocular, up-to-scale) units times the
+user's ``--scale``. Frame files are numbered by stream position (0, 1, ...), not by the
+source names; ``summary.json`` lists the sources.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from savo.utils.atomic import atomic_open, atomic_write_json, atomic_write_text
+
+__all__ = [
+    "frame_stem",
+    "write_depth_frame",
+    "write_trajectory_files",
+    "write_calib",
+    "plot_top_view",
+    "path_length",
+    "write_summary",
+]
+
+
+def frame_stem(index: int) -> str:
+    return f"{index:06d}"
+
+
+def write_depth_frame(
+    out_dir: str | Path, index: int, depth: np.ndarray, *, save_npy: bool = False, colormap: bool = True
+) -> None:
+    """Write frame ``index``'s depth (h, w) as PNG (+ npy, + colour map) under ``out_dir``."""
+    from savo.io.kitti import write_depth_png
+
+    out_dir = Path(out_dir)
+    stem = frame_stem(index)
+    write_depth_png(out_dir / "depth" / f"{stem}.png", depth)
+    if save_npy:
+        with atomic_open(out_dir / "depth_npy" / f"{stem}.npy", "wb") as f:
+            np.save(f, np.asarray(depth, dtype=np.float32))
+    if colormap:
+        from savo.eval.plots import colorize_depth
+        from savo.utils.atomic import atomic_save_image
+
+        atomic_save_image(out_dir / "depth_color" / f"{stem}.png", colorize_depth(np.asarray(depth)))
+
+
+def write_trajectory_files(out_dir: str | Path, poses: np.ndarray, fps: float) -> dict[str, Path]:
+    """``trajectory_kitti.txt`` and ``trajectory_tum.txt`` (timestamps index / fps)."""
+    from savo.io.poses import write_kitti_poses, write_tum
+
+    out_dir = Path(out_dir)
+    poses = np.asarray(poses, dtype=np.float64)
+    paths = {"kitti": out_dir / "trajectory_kitti.txt", "tum": out_dir / "trajectory_tum.txt"}
+    write_kitti_poses(paths["kitti"], poses)
+    write_tum(paths["tum"], poses, np.arange(len(poses), dtype=np.float64) / float(fps))
+    return paths
+
+
+def write_calib(path: str | Path, K: np.ndarray) -> None:
+    """A KITTI-style calib file with one line ``P2: fx 0 cx 0 0 fy cy 0 0 0 1 0``.
+
+    ``savo.io.kitti.intrinsics_from_calib(path)`` (camera ``image_2``, savo's default)
+    reads K back.
+    """
+    P = np.zeros((3, 4))
+    P[:, :3] = np.asarray(K, dtype=np.float64)
+    atomic_write_text(path, "P2: " + " ".join(f"{v:.12e}" for v in P.reshape(-1)) + "\n")
+
+
+def path_length(poses: np.ndarray) -> float:
+    """Sum of the distances between consecutive camera positions."""
+    poses = np.asarray(poses, dtype=np.float64)
+    if len(poses) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum())
+
+
+def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None) -> None:
+    """Top view (x right, z forward) of a trajectory without ground truth, atomically."""
+    from matplotlib.figure import Figure
+
+    from savo.eval.plots import save_figure
+
+    xyz = np.asarray(poses, dtype=np.float64)[:, :3, 3]
+    fig = Figure(figsize=(6.0, 5.0))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(xyz[:, 0], xyz[:, 2], "-", lw=1.2, label="Prediction")
+    ax.plot(xyz[0, 0], xyz[0, 2], "ks", ms=5, label="Start")
+    ax.plot(xyz[-1, 0], xyz[-1, 2], "ko", ms=4, mfc="none", label="End")
+    ax.set_xlabel("x (model units)")
+    ax.set_ylabel("z (model units)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    if title:
+        ax.set_title(title)
+    save_figure(fig, path)
+
+
+def write_summary(path: str | Path, summary: dict[str, Any]) -> None:
+    atomic_write_json(path, summary)

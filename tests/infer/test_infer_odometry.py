@@ -1,0 +1,134 @@
+"""savo.Odometry: online inference equals the training pipeline run on the same clip."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+import savo
+from savo.errors import DataError, SavoError
+
+from infer_fixtures import scene_frames, write_folder
+
+
+def _clip_reference(ckpt, folder, n):
+    """What training sees: the folder dataset's clip (images + flows, first flow zeros) through forward()."""
+    from savo.data.folder import ImageFolderDataset
+    from savo.train.checkpoint import load_model
+
+    model, cfg = load_model(ckpt, "cpu")
+    data = dataclasses.replace(cfg.data, kind="folder", root=str(folder), fx=100.0, augment=False, seq_len=n)
+    ds = ImageFolderDataset(data, "train", with_flow=model.use_code, require_predecessor=False)
+    item = ds[0]
+    assert item["frame_ids"].tolist() == list(range(n))
+    with torch.inference_mode():
+        out = model(
+            item["images"][None],
+            item["flows"][None] if model.use_code else None,
+            item["K"][None],
+            with_tc=False,
+            with_warp=False,
+        )
+    return out["depth"][0][0, :, 0].numpy(), out["disp"][0][0, :, 0].numpy(), out["T"][0].double().numpy()
+
+
+@pytest.mark.parametrize("which", ["tiny_ckpt", "baseline_ckpt"])
+def test_stream_matches_training_clip(which, request, tmp_path):
+    ckpt = request.getfixturevalue(which)
+    frames = scene_frames(5)
+    folder = write_folder(tmp_path / "frames", frames)
+    depth_ref, disp_ref, T_ref = _clip_reference(ckpt, folder, len(frames))
+
+    vo = savo.Odometry.from_checkpoint(ckpt, device="cpu")
+    assert not vo.model.training
+    depths = []
+    for f in frames:
+        depth, pose = vo.step(f)
+        assert depth.shape == (64, 96) and depth.dtype == np.float32
+        assert pose.shape == (4, 4) and pose.dtype == np.float64
+        depths.append(depth)
+    np.testing.assert_allclose(np.stack(depths), depth_ref, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(vo.last.disp, disp_ref[-1], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(vo.relative_poses, T_ref, atol=1e-5)
+    # pose[0] = I, pose[t] = pose[t-1] @ T_{t-1}_t
+    traj = vo.trajectory
+    assert traj.shape == (5, 4, 4)
+    np.testing.assert_array_equal(traj[0], np.eye(4))
+    for t in range(1, 5):
+        np.testing.assert_allclose(traj[t], traj[t - 1] @ T_ref[t - 1], atol=1e-5)
+
+
+def test_scale_reset_inputs_and_intrinsics(tiny_ckpt, frames):
+    from savo.geometry import resize_intrinsics
+
+    K = np.array([[120.0, 0.0, 74.5], [0.0, 118.0, 44.5], [0.0, 0.0, 1.0]])
+    vo = savo.Odometry.from_checkpoint(tiny_ckpt, K=K)
+    assert vo.intrinsics is None  # the frame size is not known yet
+    for f in frames:
+        vo.step(f)
+    np.testing.assert_allclose(vo.intrinsics, resize_intrinsics(K, (90, 150), (64, 96)))
+    traj1, depth1 = vo.trajectory, vo.last.depth
+
+    # Same stream again after reset, as float tensors (3, H, W) and with a scale of 2.5.
+    vo.reset()
+    assert vo.frames == 0 and vo.trajectory.shape == (0, 4, 4)
+    vo.depth_scale = 2.5
+    for f in frames:
+        vo.step(torch.from_numpy(f).permute(2, 0, 1).float() / 255.0)
+    traj2 = vo.trajectory
+    np.testing.assert_allclose(vo.last.depth, 2.5 * depth1, rtol=1e-5)
+    np.testing.assert_allclose(traj2[:, :3, :3], traj1[:, :3, :3], atol=1e-9)  # rotations are scale-free
+    np.testing.assert_allclose(traj2[:, :3, 3], 2.5 * traj1[:, :3, 3], atol=1e-9)
+
+    with pytest.raises(DataError, match="stream started at 150x90"):
+        vo.step(np.zeros((80, 150, 3), np.uint8))
+    with pytest.raises(SavoError, match="must be"):
+        vo.step(np.zeros((4, 5), np.float32)[None])
+    with pytest.raises(SavoError, match="NaN"):
+        vo.step(np.full((90, 150, 3), np.nan, np.float32))
+
+
+def test_lstm_window_resets_only_the_lstm(tiny_ckpt, frames):
+    from savo.data.flow import to_grey
+
+    carried = savo.Odometry.from_checkpoint(tiny_ckpt)
+    windowed = savo.Odometry.from_checkpoint(tiny_ckpt, lstm_window=3)
+    a = [carried.process(f) for f in frames]
+    b = [windowed.process(f) for f in frames]
+    for t in range(3):
+        np.testing.assert_array_equal(b[t].code, a[t].code)
+        np.testing.assert_array_equal(b[t].depth, a[t].depth)
+    assert np.abs(b[3].code - a[3].code).max() > 1e-3
+    # Frame 3 of the windowed stream is frame 0 of a fresh LSTM fed the real flow F(I_2, I_3):
+    # exactly SequenceModel.encode_frame from a zero state.
+    e = windowed
+    prev, cur = e.prepare(frames[2]), e.prepare(frames[3])
+    with torch.inference_mode():
+        flow = e.flow_tensor(to_grey(prev), to_grey(cur))
+        _, depths, code, _ = e.model.encode_frame(e.image_tensor(cur), flow, None)
+    np.testing.assert_allclose(b[3].code, code[0].numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(b[3].depth, depths[0][0, 0].numpy(), rtol=1e-5)
+
+
+def test_timings_by_stage(tiny_ckpt, frames):
+    vo = savo.Odometry.from_checkpoint(tiny_ckpt)
+    for f in frames[:3]:
+        vo.step(f)
+    ms = vo.median_timings()
+    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "total"}
+    assert ms["encoder"] > 0 and ms["depth"] > 0 and ms["pose"] > 0 and ms["flow"] > 0
+    parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose"))
+    assert parts <= ms["total"] * 1.05 + 0.5
+    assert len(vo.timings["total"]) == 3 and vo.timings["pose"][0] == 0.0  # no pose for frame 0
+
+
+def test_missing_and_corrupt_checkpoint(tmp_path):
+    with pytest.raises(SavoError, match="no such checkpoint"):
+        savo.Odometry.from_checkpoint(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(SavoError, match="bad.pt"):
+        savo.Odometry.from_checkpoint(bad)

@@ -128,7 +128,7 @@ class TrainConfig:
     val_every: int = 1000
     val_batches: int = 8
     max_nonfinite: int = 10
-    # Wall-clock limit of one train() call in minutes (0: none): the run stops after the step
+    # Wall-clock limit of the training loop in minutes (0: none): the run stops after the step
     # that reaches it (before optim.max_steps) and saves its checkpoint (savo demo's budget).
     max_minutes: float = 0.0
 

@@ -1,21 +1,37 @@
-# A small preset that trains the full model on the built-in synthetic world on a laptop CPU.
-# Same networks and losses as the paper, smaller images, clips, widths and batch.
+# A small preset that trains the full model (codes, LSTM, GAN, trajectory consistency,
+# explainability mask) on the built-in synthetic world on a 2-core laptop CPU; what
+# `savo demo` uses. Same networks and losses as the paper, with smaller images, clips,
+# widths and batch, and these changes (measured on the synthetic world, see the trainer's
+# report in docs/deviations.md):
+# - lr 1e-3 (paper 1e-4): at 1e-4 a few hundred steps barely move the depth;
+# - lambda_smo 1e-3 (paper 0.1): the smoothness term is on mean-normalised disparity
+#   (monodepth2's form, whose weight is 1e-3); at 0.1 it holds the depth flat for the
+#   first ~700 steps, at 1e-3 depth structure appears after ~200;
+# - clips of 5 frames with TC spans 2 and 4 over the whole clip (paper: 15, spans 2/4/8).
+# The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
-  encoder_channels: [16, 32, 64, 128, 128, 128]
+  encoder_channels: [16, 32, 32, 64, 64, 64]
+  code_dim: 64
+  lstm_hidden: 64
+loss:
+  lambda_smo: 0.001
+  tc_spans: [2, 4]
+  tc_window: 4
 data:
   kind: synthetic
   height: 64
   width: 192
-  seq_len: 9
+  seq_len: 5
   num_workers: 1
 optim:
   batch_size: 2
-  max_steps: 2000
-  lr: 2.0e-4
+  max_steps: 3000
+  lr: 1.0e-3
   lr_step: 1000
 train:
   log_every: 10
-  ckpt_every: 200
-  val_every: 200
-  image_every: 200
+  ckpt_every: 100
+  val_every: 100
+  val_batches: 4
+  image_every: 100

@@ -1,0 +1,121 @@
+"""Seconds per training iteration (and per synthesised view) at the paper and CPU presets.
+
+One iteration is what ``savo train`` runs per step (:class:`savo.train.step.TrainStep`):
+generator forward over ``batch`` clips of ``L`` frames, discriminator update, generator
+update with every loss term. Data loading is left out: the batch is a fixed random one
+already on the device (smooth random images, random flows, KITTI-like K), so the figure
+is the network cost. A synthesised view is one warped target frame:
+``s/view = s/iteration / (batch * (L - 1))``.
+
+Usage::
+
+    python benchmarks/train_step.py                    # paper + cpu presets, on the CPU
+    python benchmarks/train_step.py --presets cpu --iters 10
+    python benchmarks/train_step.py --device cuda --amp bf16
+
+The paper preset is slow on a laptop CPU (tens of seconds per iteration): by default it
+gets 1 warm-up and 2 timed iterations, the others 2 and 5.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+# As `savo train` does (savo.cli.train): idle OpenMP threads sleep rather than spin.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+
+from savo.config import load_config
+from savo.models.sequence_model import SequenceModel
+from savo.train.distributed import DistContext, resolve_device
+from savo.train.optim import build_discriminator_optimizer, build_generator_optimizer, build_scheduler
+from savo.train.step import TrainStep, make_scaler
+
+
+def fake_batch(batch: int, seq_len: int, height: int, width: int, device: torch.device) -> dict:
+    g = torch.Generator().manual_seed(0)
+    coarse = torch.rand(batch * seq_len, 3, height // 8, width // 8, generator=g)
+    images = F.interpolate(coarse, size=(height, width), mode="bilinear", align_corners=False)
+    images = images.reshape(batch, seq_len, 3, height, width)
+    flows = 0.01 * torch.randn(batch, seq_len, 2, height, width, generator=g)
+    K = torch.tensor([[0.58 * width, 0, width / 2 - 0.5], [0, 1.92 * height, height / 2 - 0.5], [0, 0, 1]])
+    return {"images": images.to(device), "flows": flows.to(device), "K": K.expand(batch, 3, 3).contiguous().to(device)}
+
+
+def time_preset(preset: str, device: torch.device, warmup: int, iters: int, amp: str) -> dict:
+    cfg = load_config(preset, [f"train.amp={amp}"])
+    torch.manual_seed(0)
+    model = SequenceModel.from_config(cfg)
+    disc = model.discriminator
+    model.discriminator = None
+    model.to(device)
+    optimizers = {"generator": build_generator_optimizer(model.parameters(), cfg.optim)}
+    schedulers = {"generator": build_scheduler(optimizers["generator"], cfg.optim)}
+    scalers = {"generator": make_scaler(amp, device)}
+    if disc is not None:
+        disc.to(device)
+        optimizers["discriminator"] = build_discriminator_optimizer(disc.parameters(), cfg.optim)
+        schedulers["discriminator"] = build_scheduler(optimizers["discriminator"], cfg.optim)
+        scalers["discriminator"] = make_scaler(amp, device)
+    step = TrainStep(cfg, model, disc, optimizers, schedulers, scalers, DistContext(device=device))
+    d = cfg.data
+    b = cfg.optim.batch_size
+    batch = fake_batch(b, d.seq_len, d.height, d.width, device)
+    times = []
+    for i in range(warmup + iters):
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        t0 = time.perf_counter()
+        result = step(batch)
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        if i >= warmup:
+            times.append(time.perf_counter() - t0)
+        if result.skipped:
+            raise RuntimeError(f"{preset}: iteration skipped ({result.reason})")
+    s_iter = statistics.median(times)
+    return {
+        "preset": preset,
+        "batch": b,
+        "L": d.seq_len,
+        "size": f"{d.height}x{d.width}",
+        "widths": "/".join(map(str, cfg.model.encoder_channels)),
+        "s_iter": s_iter,
+        "s_view": s_iter / (b * (d.seq_len - 1)),
+        "iters": len(times),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--presets", nargs="+", default=["paper", "cpu"])
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"])
+    parser.add_argument("--iters", type=int, help="timed iterations per preset (default: paper 2, others 5)")
+    parser.add_argument("--warmup", type=int, help="warm-up iterations (default: paper 1, others 2)")
+    args = parser.parse_args()
+    device = resolve_device(args.device)
+    print(f"device {device}, torch {torch.__version__}, {torch.get_num_threads()} threads, amp {args.amp}")
+    rows = []
+    for preset in args.presets:
+        slow = preset.startswith("paper") and device.type == "cpu"
+        iters = args.iters or (2 if slow else 5)
+        warmup = args.warmup if args.warmup is not None else (1 if slow else 2)
+        rows.append(time_preset(preset, device, warmup, iters, args.amp))
+    header = f"{'preset':<10} {'batch':>5} {'L':>3} {'size':>8} {'encoder widths':>24} {'s/iter':>9} {'ms/view':>9} {'n':>3}"
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        print(
+            f"{r['preset']:<10} {r['batch']:>5} {r['L']:>3} {r['size']:>8} {r['widths']:>24} "
+            f"{r['s_iter']:>9.3f} {1000 * r['s_view']:>9.1f} {r['iters']:>3}"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,259 @@
+"""Checkpoint format, atomic saving, rotation and loading (training and inference).
+
+A checkpoint is one ``torch.save`` file that loads with
+``torch.load(path, map_location=..., weights_only=True)``: it holds only tensors, dicts,
+lists, numbers, strings and None. Format ``savo-checkpoint/1``::
+
+    {
+      "format": "savo-checkpoint/1",
+      "savo_version": "0.1.0",
+      "step": int,                      # training iterations completed
+      "config": dict,                   # the resolved Config (Config.to_dict())
+      "model": state_dict,              # the generator: SequenceModel without discriminator
+      "discriminator": state_dict | None,
+      "optimizers": {"generator": state_dict, "discriminator": state_dict | None},
+      "schedulers": {"generator": state_dict, "discriminator": state_dict | None},
+      "scalers": {"generator": state_dict, "discriminator": state_dict} | None,  # fp16 only
+      "rng": dict,                      # savo.train.rng.capture_rng_state() of rank 0
+      "rng_ranks": list[dict] | None,   # every rank's RNG state for multi-process runs
+      "data_state": dict,               # sampler position (epoch, batch_in_epoch, ...)
+      "best_val": float | None,         # best validation score so far (lower is better)
+      "best_metric": str | None,        # which validation value best_val is
+      "world_size": int,
+      "nonfinite_in_row": int,
+    }
+
+A run folder holds ``checkpoints/step_0001000.pt`` (the last ``train.keep_last`` are kept),
+``checkpoints/last.pt`` (the newest) and ``checkpoints/best.pt`` (best validation), and
+the resolved ``config.yaml`` beside them. For inference use :func:`load_model`.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch
+
+from savo.errors import SavoError
+from savo.utils.atomic import atomic_torch_save
+
+if TYPE_CHECKING:
+    from savo.config import Config
+
+FORMAT = "savo-checkpoint/1"
+STEP_FILE = re.compile(r"^step_(\d{7,})\.pt$")
+
+
+def step_filename(step: int) -> str:
+    return f"step_{step:07d}.pt"
+
+
+def unwrap(module: torch.nn.Module) -> torch.nn.Module:
+    """The module inside a DistributedDataParallel (or torch.compile) wrapper."""
+    while hasattr(module, "module") and isinstance(module.module, torch.nn.Module):
+        module = module.module
+    return getattr(module, "_orig_mod", module)
+
+
+def generator_state_dict(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """The model's state without its discriminator (stored separately)."""
+    return {k: v for k, v in unwrap(model).state_dict().items() if not k.startswith("discriminator.")}
+
+
+def _sd(obj: Any) -> Any:
+    return None if obj is None else obj.state_dict()
+
+
+def make_checkpoint(
+    *,
+    step: int,
+    config: "Config",
+    model: torch.nn.Module,
+    discriminator: torch.nn.Module | None = None,
+    optimizers: dict[str, Any] | None = None,
+    schedulers: dict[str, Any] | None = None,
+    scalers: dict[str, Any] | None = None,
+    rng: dict | None = None,
+    rng_ranks: list[dict] | None = None,
+    data_state: dict | None = None,
+    best_val: float | None = None,
+    best_metric: str | None = None,
+    world_size: int = 1,
+    nonfinite_in_row: int = 0,
+) -> dict[str, Any]:
+    """Assemble the checkpoint dict (see the module docstring) from live objects.
+
+    ``optimizers``/``schedulers``/``scalers`` map ``"generator"``/``"discriminator"`` to
+    objects with ``state_dict()`` (or None).
+    """
+    from savo import __version__
+
+    return {
+        "format": FORMAT,
+        "savo_version": __version__,
+        "step": int(step),
+        "config": config.to_dict(),
+        "model": generator_state_dict(model),
+        "discriminator": None if discriminator is None else unwrap(discriminator).state_dict(),
+        "optimizers": {k: _sd(v) for k, v in (optimizers or {}).items()},
+        "schedulers": {k: _sd(v) for k, v in (schedulers or {}).items()},
+        "scalers": None if not scalers else {k: _sd(v) for k, v in scalers.items()},
+        "rng": rng,
+        "rng_ranks": rng_ranks,
+        "data_state": data_state,
+        "best_val": None if best_val is None else float(best_val),
+        "best_metric": best_metric,
+        "world_size": int(world_size),
+        "nonfinite_in_row": int(nonfinite_in_row),
+    }
+
+
+def save_checkpoint(path: str | Path, checkpoint: dict[str, Any]) -> Path:
+    """Write ``checkpoint`` (from :func:`make_checkpoint`) atomically to ``path``."""
+    if checkpoint.get("format") != FORMAT:
+        raise ValueError(f"not a {FORMAT} checkpoint dict")
+    path = Path(path)
+    atomic_torch_save(checkpoint, path)
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location: Any = "cpu") -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True``.
+
+    Raises :class:`SavoError` naming the file when it is missing, unreadable, corrupt
+    (e.g. truncated) or not a ``savo-checkpoint/1`` file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SavoError(f"{path}: no such checkpoint file")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except OSError as e:
+        raise SavoError(f"{path}: cannot read checkpoint ({e.strerror or e})") from None
+    except Exception as e:  # a truncated/garbled file fails inside the unpickler or zip reader
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise SavoError(f"{path}: corrupt or not a torch checkpoint ({first[:200]})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise SavoError(f"{path}: not a savo checkpoint (expected format {FORMAT!r}, found {found!r})")
+    for key in ("step", "config", "model"):
+        if key not in ckpt:
+            raise SavoError(f"{path}: savo checkpoint lacks its {key!r} entry")
+    return ckpt
+
+
+def checkpoint_config(ckpt: dict[str, Any], path: str | Path = "checkpoint") -> "Config":
+    """The resolved Config stored in a checkpoint."""
+    from savo.config import config_from_dict
+
+    return config_from_dict(ckpt["config"], where=f"{path} (stored config)")
+
+
+def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, "Config"]:
+    """The trained generator of a checkpoint, ready for inference.
+
+    Returns ``(model, cfg)``: ``model`` is the :class:`savo.models.sequence_model.SequenceModel`
+    built from the checkpoint's own config, with the checkpoint's weights (strict), in
+    ``eval()`` mode, on ``device``; no discriminator is built (inference never needs it).
+    ``cfg`` is the resolved training config (image size ``cfg.data.height/width``,
+    ``cfg.model`` switches). Raises :class:`SavoError` for a missing/corrupt file or a
+    checkpoint whose weights do not fit the model its config describes.
+    """
+    from savo.models.sequence_model import SequenceModel
+
+    ckpt = load_checkpoint(path, map_location="cpu")
+    cfg = checkpoint_config(ckpt, path)
+    model = SequenceModel.from_config(cfg)
+    model.discriminator = None  # training only; its weights stay in ckpt["discriminator"]
+    try:
+        model.load_state_dict(ckpt["model"], strict=True)
+    except RuntimeError as e:
+        raise SavoError(f"{path}: weights do not match the model its config describes ({str(e).splitlines()[0]})") from None
+    return model.to(device).eval(), cfg
+
+
+def load_weights(model: torch.nn.Module, state: dict[str, torch.Tensor]) -> dict[str, list[str]]:
+    """Load ``state`` into ``model`` non-strictly (``--init``); tensors of another shape are
+    skipped too. Returns ``{"missing": [...], "unexpected": [...], "mismatched": [...]}``."""
+    target = unwrap(model)
+    own = target.state_dict()
+    mismatched = sorted(k for k, v in state.items() if k in own and own[k].shape != v.shape)
+    usable = {k: v for k, v in state.items() if k not in mismatched}
+    result = target.load_state_dict(usable, strict=False)
+    return {
+        "missing": sorted(k for k in result.missing_keys if not k.startswith("discriminator.")),
+        "unexpected": sorted(result.unexpected_keys),
+        "mismatched": mismatched,
+    }
+
+
+def summarize_keys(report: dict[str, list[str]], limit: int = 8) -> str:
+    """One or a few lines describing a :func:`load_weights` report."""
+    parts = []
+    for name in ("missing", "unexpected", "mismatched"):
+        keys = report[name]
+        if keys:
+            shown = ", ".join(keys[:limit]) + (f", ... (+{len(keys) - limit})" if len(keys) > limit else "")
+            parts.append(f"{len(keys)} {name}: {shown}")
+    return "; ".join(parts) if parts else "all weights matched"
+
+
+class CheckpointDir:
+    """The ``checkpoints/`` folder of a run: rotation of ``step_*.pt``, ``last.pt``, ``best.pt``."""
+
+    def __init__(self, root: str | Path, keep_last: int = 3):
+        self.root = Path(root)
+        self.keep_last = max(1, int(keep_last))
+
+    @property
+    def last(self) -> Path:
+        return self.root / "last.pt"
+
+    @property
+    def best(self) -> Path:
+        return self.root / "best.pt"
+
+    def step_files(self) -> list[tuple[int, Path]]:
+        if not self.root.is_dir():
+            return []
+        found = [(int(m.group(1)), p) for p in self.root.iterdir() if (m := STEP_FILE.match(p.name))]
+        return sorted(found)
+
+    def has_any(self) -> bool:
+        return self.last.is_file() or bool(self.step_files())
+
+    def latest(self) -> Path | None:
+        """The newest checkpoint: ``last.pt``, else the highest ``step_*.pt``."""
+        if self.last.is_file():
+            return self.last
+        files = self.step_files()
+        return files[-1][1] if files else None
+
+    def save(self, checkpoint: dict[str, Any]) -> Path:
+        """Save as ``step_XXXXXXX.pt``, point ``last.pt`` at it, drop the oldest beyond keep_last."""
+        step_path = save_checkpoint(self.root / step_filename(checkpoint["step"]), checkpoint)
+        _replace_with_link(step_path, self.last)
+        for _, old in self.step_files()[: -self.keep_last]:
+            old.unlink(missing_ok=True)
+        return step_path
+
+    def save_best(self, checkpoint: dict[str, Any]) -> Path:
+        return save_checkpoint(self.best, checkpoint)
+
+
+def _replace_with_link(src: Path, dst: Path) -> None:
+    """Make ``dst`` the same file as ``src`` atomically (a hard link; a copy where links fail)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
+    os.close(fd)
+    os.unlink(tmp)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        import shutil
+
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)

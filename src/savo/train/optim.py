@@ -1,0 +1,57 @@
+"""Optimisers and learning-rate schedule of Sec. 4.1.
+
+- Generator networks (FlowEncoder, CodeLSTM, DepthNet, PoseMaskNet): Adam with
+  ``(optim.beta1, optim.beta2)`` = (0.9, 0.99), lr ``optim.lr``.
+- Discriminator: SGD with momentum ``optim.disc_momentum``, lr ``optim.disc_lr`` (the
+  paper follows WGAN's advice to use plain SGD for it).
+- Both: L2 weight decay ``optim.weight_decay`` (3e-4; classic coupled decay, as Adam's
+  ``weight_decay`` in the PyTorch of the paper's time) and a step schedule on iterations,
+  lr x ``optim.lr_gamma`` every ``optim.lr_step`` iterations (halved every 15k).
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import torch
+
+from savo.config import OptimConfig
+
+
+def generator_parameters(model: torch.nn.Module) -> list[torch.nn.Parameter]:
+    """Trainable parameters of the generator networks (a ``discriminator`` child excluded)."""
+    return [p for n, p in model.named_parameters() if p.requires_grad and not n.startswith("discriminator.")]
+
+
+def build_generator_optimizer(params: Iterable[torch.nn.Parameter], cfg: OptimConfig) -> torch.optim.Adam:
+    return torch.optim.Adam(list(params), lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
+
+
+def build_discriminator_optimizer(params: Iterable[torch.nn.Parameter], cfg: OptimConfig) -> torch.optim.SGD:
+    return torch.optim.SGD(
+        list(params), lr=cfg.disc_lr, momentum=cfg.disc_momentum, weight_decay=cfg.weight_decay
+    )
+
+
+def build_scheduler(optimizer: torch.optim.Optimizer, cfg: OptimConfig) -> torch.optim.lr_scheduler.StepLR:
+    """StepLR stepped once per iteration: lr is multiplied by ``lr_gamma`` every ``lr_step``."""
+    return torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(1, cfg.lr_step), gamma=cfg.lr_gamma)
+
+
+def current_lr(optimizer: torch.optim.Optimizer) -> float:
+    return float(optimizer.param_groups[0]["lr"])
+
+
+def clip_and_check(params: list[torch.nn.Parameter], max_norm: float | None) -> tuple[float, bool]:
+    """Clip the gradients' global L2 norm to ``max_norm`` (None: no clipping).
+
+    Returns ``(norm before clipping, all finite)``; a non-finite norm means some gradient
+    holds inf/NaN and the step must be skipped.
+    """
+    with_grad = [p for p in params if p.grad is not None]
+    if not with_grad:
+        return 0.0, True
+    limit = float("inf") if max_norm is None else float(max_norm)
+    norm = torch.nn.utils.clip_grad_norm_(with_grad, limit)
+    value = float(norm)
+    return value, bool(torch.isfinite(norm))

@@ -1,0 +1,471 @@
+"""``savo train``: the training run, orchestrated (the pieces live in their own modules).
+
+Entry point: :func:`train` with :class:`TrainOptions` (what ``savo train`` parses).
+
+A run folder ``--out DIR`` holds:
+
+- ``config.yaml``: the resolved config (also ``checkpoints/config.yaml``);
+- ``metrics.jsonl``: one JSON object per training step (``step``, every loss term, ``lr``,
+  ``grad_norm``, ``time`` (unix), ``step_time``/``data_time`` (s), ``skipped`` when a
+  non-finite step was skipped, ``val`` at validation steps), plus a ``{"step": 0, "val"}``
+  record of the untrained network when a fresh run starts (:mod:`savo.train.logging`);
+- ``checkpoints/``: ``step_XXXXXXX.pt`` every ``train.ckpt_every`` steps and at the end
+  (the last ``train.keep_last`` kept), ``last.pt``, ``best.pt`` (lowest validation
+  ``abs_rel``, or ``ap`` without depth ground truth) (:mod:`savo.train.checkpoint`);
+- ``tb/``: TensorBoard events.
+
+Resume (``--resume``) continues from ``checkpoints/last.pt``: weights, optimisers, LR
+schedules, GradScalers, step, RNG states and the data position are restored, so on the
+CPU with ``train.deterministic`` the resumed run repeats the uninterrupted one's losses.
+Iteration structure: :mod:`savo.train.step`; data order: :mod:`savo.train.sampler`;
+multi-process: :mod:`savo.train.distributed`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from savo.config import Config, config_from_dict, load_config, parse_override, save_config
+from savo.errors import ConfigError, SavoError
+from savo.train import checkpoint as ckpt_io
+from savo.train.distributed import (
+    DistContext,
+    barrier,
+    broadcast_module,
+    gather_objects,
+    init_distributed,
+    mean_scalars,
+    shutdown,
+    wrap_generator,
+)
+from savo.train.loader import train_batches, val_batches
+from savo.train.logging import MetricsLog, Progress, TensorBoardLog, truncate_metrics
+from savo.train.optim import build_discriminator_optimizer, build_generator_optimizer, build_scheduler
+from savo.train.rng import capture_rng_state, derive_seed, restore_rng_state, seed_everything, set_deterministic
+from savo.train.sampler import EpochBatchSampler, SamplerPosition
+from savo.train.step import TrainStep, autocast_context, check_amp, make_scaler
+from savo.train.validate import evenly_spread, selection_metric, validate
+
+
+@dataclass
+class TrainOptions:
+    """What ``savo train`` was asked (``None``: take it from the config)."""
+
+    out: str | Path
+    config: str | Path | None = None
+    overrides: list[str] = field(default_factory=list)
+    max_steps: int | None = None
+    seed: int | None = None
+    resume: bool = False
+    init: str | Path | None = None
+    device: str | None = None
+    progress: bool = True  # progress bar / log lines on stderr
+
+
+@dataclass
+class TrainResult:
+    step: int
+    out: Path
+    checkpoint_dir: Path
+    best_val: float | None
+    best_metric: str | None
+    is_main: bool
+
+
+# ---------------------------------------------------------------------------- config
+
+
+def _cli_overrides(opts: TrainOptions) -> list[str]:
+    extra = list(opts.overrides)
+    if opts.max_steps is not None:
+        if opts.max_steps < 0:
+            raise ConfigError(f"--max-steps must be >= 0, got {opts.max_steps}")
+        extra.append(f"optim.max_steps={opts.max_steps}")
+    if opts.seed is not None:
+        extra.append(f"train.seed={opts.seed}")
+    if opts.device is not None:
+        extra.append(f"train.device={opts.device}")
+    return extra
+
+
+def _apply_overrides(values: dict[str, Any], overrides: list[str], where: str) -> Config:
+    for text in overrides:
+        parts, parsed = parse_override(text)
+        node = values
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {text!r}: {p} is not a section")
+        node[parts[-1]] = parsed
+    return config_from_dict(values, where)
+
+
+def resolve_run(opts: TrainOptions) -> tuple[Config, dict[str, Any] | None, Path | None]:
+    """(config, checkpoint to resume or None, its path) for ``opts``.
+
+    A fresh run refuses a folder that already holds checkpoints; ``--resume`` needs one.
+    On resume the run's own stored config is used unless ``--config`` is given;
+    overrides (and --max-steps/--seed/--device) apply on top.
+    """
+    out = Path(opts.out)
+    ckdir = ckpt_io.CheckpointDir(out / "checkpoints")
+    overrides = _cli_overrides(opts)
+    if opts.resume:
+        latest = ckdir.latest()
+        if latest is None:
+            raise SavoError(f"{out}: nothing to resume (no checkpoint in {ckdir.root}); run without --resume")
+        state = ckpt_io.load_checkpoint(latest)
+        if opts.config is not None:
+            cfg = load_config(opts.config, overrides)
+        else:
+            cfg = _apply_overrides(dict(state["config"]), overrides, f"{latest} (stored config)")
+        return cfg, state, latest
+    if ckdir.has_any():
+        raise SavoError(
+            f"{out} already holds a training run ({ckdir.latest()}); pass --resume to continue it or choose another --out"
+        )
+    if opts.config is None:
+        raise SavoError("--config is required: a preset (cpu, paper, ablation/baseline, ...) or a YAML file")
+    return load_config(opts.config, overrides), None, None
+
+
+# ---------------------------------------------------------------------------- data
+
+
+def _build_datasets(cfg: Config, ctx: DistContext, log, full_check: bool) -> tuple[Any, Any | None]:
+    """(train set, val set or None). Rank 0 first runs ``savo check-data``'s checks (every
+    image decoded on a fresh start, existence only on resume) and renders the synthetic
+    world if needed; the other ranks build their datasets after it."""
+    from savo.data.check import check_dataset
+    from savo.data.factory import build_dataset
+
+    def build():
+        train_set = build_dataset(cfg, split="train")
+        val_set = None
+        if cfg.train.val_every > 0 and cfg.train.val_batches > 0:
+            val_set = build_dataset(cfg, split="val", allow_empty=True)
+            if len(val_set) == 0:
+                log("note: the validation split has no clips; validation is off")
+                val_set = None
+        return train_set, val_set
+
+    if ctx.is_main:
+        report = check_dataset(cfg, quick=not full_check, progress=False)
+        if report.problems or report.warnings:
+            log(report.format())
+        report.raise_if_problems()
+        sets = build()
+    barrier(ctx)
+    if not ctx.is_main:
+        sets = build()
+    return sets
+
+
+# ---------------------------------------------------------------------------- trainer
+
+
+class Trainer:
+    """One training run: set up by the constructor, executed by :meth:`run`."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        opts: TrainOptions,
+        ctx: DistContext,
+        resume_state: dict[str, Any] | None = None,
+        resume_path: Path | None = None,
+    ):
+        self.cfg = cfg
+        self.opts = opts
+        self.ctx = ctx
+        self.device = ctx.device
+        self.out = Path(opts.out)
+        self.ckdir = ckpt_io.CheckpointDir(self.out / "checkpoints", cfg.train.keep_last)
+        self.show = opts.progress and ctx.is_main
+        check_amp(cfg.train.amp, self.device)
+        set_deterministic(cfg.train.deterministic)
+
+        self.train_set, self.val_set = _build_datasets(cfg, ctx, self.log, full_check=resume_state is None)
+        self.sampler = EpochBatchSampler(
+            len(self.train_set), cfg.optim.batch_size, cfg.train.seed, ctx.rank, ctx.world_size
+        )
+        self._build_models()
+        self.step = 0
+        self.position = SamplerPosition()
+        self.best_val: float | None = None
+        self.best_metric: str | None = None
+        self.nonfinite_in_row = 0
+        if resume_state is not None:
+            self._restore(resume_state, resume_path)
+        elif opts.init is not None:
+            self._init_from(Path(opts.init))
+        self.generator = wrap_generator(self.model, ctx)
+        if self.discriminator is not None:
+            broadcast_module(self.discriminator, ctx)
+        self.train_step = TrainStep(
+            cfg, self.generator, self.discriminator, self.optimizers, self.schedulers, self.scalers, ctx
+        )
+        self._open_logs(resumed=resume_state is not None)
+
+    # -- setup -------------------------------------------------------------------
+    def log(self, text: str) -> None:
+        if not self.ctx.is_main:
+            return
+        progress = getattr(self, "progress", None)
+        if progress is not None and progress.bar is not None:
+            progress.message(text)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    def _build_models(self) -> None:
+        from savo.models.sequence_model import SequenceModel
+
+        cfg = self.cfg
+        # Same seed on every rank: identical initial weights (DDP also broadcasts rank 0's).
+        seed_everything(cfg.train.seed)
+        model = SequenceModel.from_config(cfg)
+        # The discriminator is trained and synchronised on its own (see savo.train.distributed).
+        disc = model.discriminator
+        model.discriminator = None
+        fmt = torch.channels_last if cfg.train.channels_last else torch.preserve_format
+        self.model = model.to(self.device, memory_format=fmt)
+        self.discriminator = None if disc is None else disc.to(self.device, memory_format=fmt)
+        self.optimizers = {"generator": build_generator_optimizer(self.model.parameters(), cfg.optim)}
+        self.schedulers = {"generator": build_scheduler(self.optimizers["generator"], cfg.optim)}
+        self.scalers = {"generator": make_scaler(cfg.train.amp, self.device)}
+        if self.discriminator is not None:
+            self.optimizers["discriminator"] = build_discriminator_optimizer(self.discriminator.parameters(), cfg.optim)
+            self.schedulers["discriminator"] = build_scheduler(self.optimizers["discriminator"], cfg.optim)
+            self.scalers["discriminator"] = make_scaler(cfg.train.amp, self.device)
+        # Each rank its own random stream from here on (a resume restores the saved one).
+        seed_everything(derive_seed(cfg.train.seed, self.ctx.rank))
+
+    def _restore(self, state: dict[str, Any], path: Path | None) -> None:
+        where = str(path)
+        try:
+            self.model.load_state_dict(state["model"], strict=True)
+            if (self.discriminator is None) != (state.get("discriminator") is None):
+                raise SavoError(
+                    f"{where}: model.use_gan differs between the checkpoint and the config; resume with the run's config"
+                )
+            if self.discriminator is not None:
+                self.discriminator.load_state_dict(state["discriminator"], strict=True)
+        except RuntimeError as e:
+            raise SavoError(f"{where}: weights do not fit the configured model ({str(e).splitlines()[0]})") from None
+        for kind in ("optimizers", "schedulers"):
+            saved = state.get(kind) or {}
+            for name, obj in getattr(self, kind).items():
+                if saved.get(name) is not None:
+                    try:
+                        obj.load_state_dict(saved[name])
+                    except (ValueError, KeyError, RuntimeError) as e:
+                        raise SavoError(f"{where}: the {name} {kind[:-1]} state does not fit this model ({e})") from None
+        saved_scalers = state.get("scalers") or {}
+        for name, scaler in self.scalers.items():
+            if scaler is not None and saved_scalers.get(name):
+                scaler.load_state_dict(saved_scalers[name])
+        self.step = int(state["step"])
+        if state.get("data_state"):
+            self.position = self.sampler.position_from_state(state["data_state"])
+        self.best_val = state.get("best_val")
+        self.best_metric = state.get("best_metric")
+        self.nonfinite_in_row = int(state.get("nonfinite_in_row", 0))
+        ranks = state.get("rng_ranks")
+        if ranks and len(ranks) == self.ctx.world_size:
+            restore_rng_state(ranks[self.ctx.rank])
+        elif state.get("rng") is not None:
+            restore_rng_state(state["rng"])
+        self.log(f"resumed from {where} at step {self.step}")
+
+    def _init_from(self, path: Path) -> None:
+        state = ckpt_io.load_checkpoint(path)
+        report = ckpt_io.load_weights(self.model, state["model"])
+        self.log(f"initialised the model from {path} (step {state['step']}): {ckpt_io.summarize_keys(report)}")
+
+    def _open_logs(self, resumed: bool) -> None:
+        main = self.ctx.is_main
+        metrics_path = self.out / "metrics.jsonl"
+        if main:
+            self.out.mkdir(parents=True, exist_ok=True)
+            save_config(self.cfg, self.out / "config.yaml")
+            save_config(self.cfg, self.ckdir.root / "config.yaml")
+            if resumed:
+                truncate_metrics(metrics_path, self.step)
+            elif metrics_path.exists():
+                metrics_path.unlink()  # a fresh run in a folder a killed run left without checkpoints
+        self.metrics = MetricsLog(metrics_path, enabled=main)
+        self.tb = TensorBoardLog(self.out / "tb", enabled=main, purge_step=self.step + 1)
+        self.progress = None
+
+    # -- checkpoints ----------------------------------------------------------------
+    def _checkpoint(self, per_rank_rng: bool) -> dict[str, Any] | None:
+        rng = capture_rng_state()
+        ranks = gather_objects(rng, self.ctx) if (per_rank_rng and self.ctx.distributed) else None
+        if not self.ctx.is_main:
+            return None
+        return ckpt_io.make_checkpoint(
+            step=self.step,
+            config=self.cfg,
+            model=self.model,
+            discriminator=self.discriminator,
+            optimizers=self.optimizers,
+            schedulers=self.schedulers,
+            scalers={k: v for k, v in self.scalers.items() if v is not None} or None,
+            rng=rng,
+            rng_ranks=ranks,
+            data_state=self.sampler.state(self.position),
+            best_val=self.best_val,
+            best_metric=self.best_metric,
+            world_size=self.ctx.world_size,
+            nonfinite_in_row=self.nonfinite_in_row,
+        )
+
+    def save_checkpoint(self) -> None:
+        state = self._checkpoint(per_rank_rng=True)
+        if state is not None:
+            self.ckdir.save(state)
+
+    # -- validation -------------------------------------------------------------------
+    def run_validation(self) -> dict[str, float] | None:
+        """Validation values on rank 0 (None elsewhere or without a validation set)."""
+        if self.val_set is None:
+            return None
+        result = None
+        if self.ctx.is_main:
+            cfg = self.cfg
+            count = cfg.train.val_batches * cfg.optim.batch_size
+            batches = val_batches(
+                self.val_set,
+                evenly_spread(len(self.val_set), count),
+                cfg.optim.batch_size,
+                cfg.data.num_workers,
+                self.device,
+                cfg.train.seed,
+            )
+            result = validate(self.model, batches, cfg, autocast=lambda: autocast_context(cfg.train.amp, self.device))
+        barrier(self.ctx)
+        return result
+
+    def _maybe_save_best(self, val: dict[str, float]) -> None:
+        picked = selection_metric(val)
+        if picked is None or not self.ctx.is_main:
+            return
+        name, value = picked
+        if self.best_val is None or self.best_metric != name or value < self.best_val:
+            self.best_val, self.best_metric = value, name
+            state = self._checkpoint(per_rank_rng=False)
+            self.ckdir.save_best(state)
+
+    # -- loop ---------------------------------------------------------------------------
+    def run(self) -> TrainResult:
+        cfg = self.cfg
+        max_steps = cfg.optim.max_steps
+        tc = cfg.train
+        # train.max_minutes: a wall-clock limit from here (savo demo's time budget).
+        deadline = time.perf_counter() + 60.0 * tc.max_minutes if tc.max_minutes > 0 else None
+        self.progress = Progress(max_steps, self.step, tc.log_every, enabled=self.show)
+        last_saved = self.step if self.ckdir.latest() is not None else None
+        try:
+            if self.step == 0 and max_steps > 0 and tc.val_every > 0:
+                val = self.run_validation()
+                if val is not None:
+                    self.metrics.write({"step": 0, "val": val, "time": time.time()})
+                    self.tb.scalars(0, val, "val")
+            batches = train_batches(
+                self.train_set, self.sampler, self.position, cfg.data.num_workers, self.device, tc.seed
+            )
+            t_wait = time.perf_counter()
+            while self.step < max_steps:
+                self.position, batch = next(batches)
+                t_start = time.perf_counter()
+                result = self.train_step(batch)
+                self.step += 1
+                step = self.step
+                metrics = mean_scalars(result.metrics, self.ctx)
+                record: dict[str, Any] = {"step": step, **metrics}
+                record["time"] = time.time()
+                record["step_time"] = time.perf_counter() - t_start
+                record["data_time"] = t_start - t_wait
+                if result.skipped:
+                    self.nonfinite_in_row += 1
+                    record["skipped"] = True
+                    record["reason"] = result.reason
+                    self.log(
+                        f"savo: warning: step {step} skipped ({result.reason}); "
+                        f"{self.nonfinite_in_row} in a row (the run stops at {tc.max_nonfinite})"
+                    )
+                else:
+                    self.nonfinite_in_row = 0
+                if tc.val_every > 0 and step % tc.val_every == 0 and not result.skipped:
+                    val = self.run_validation()
+                    if val is not None:
+                        record["val"] = val
+                        self._maybe_save_best(val)
+                        self.tb.scalars(step, val, "val")
+                self.metrics.write(record)
+                self.tb.scalars(step, {k: v for k, v in metrics.items()}, "train")
+                if self.ctx.is_main and tc.image_every > 0 and step % tc.image_every == 0:
+                    self.tb.images(step, result.outputs, batch)
+                summary = {"loss": metrics.get("total", float("nan")), "lr": metrics["lr"]}
+                if "val" in record and selection_metric(record["val"]):
+                    summary["val_" + selection_metric(record["val"])[0]] = selection_metric(record["val"])[1]
+                self.progress.update(step, summary)
+                if self.nonfinite_in_row >= tc.max_nonfinite:
+                    latest = self.ckdir.latest() if self.ctx.is_main else None
+                    kept = f"the last good checkpoint is {latest}" if latest else "no checkpoint was written"
+                    raise SavoError(
+                        f"training stopped at step {step}: {self.nonfinite_in_row} non-finite steps in a row "
+                        f"(train.max_nonfinite={tc.max_nonfinite}; last: {result.reason}); {kept}"
+                    )
+                del result, batch
+                # Checkpoints only after a good step: a skipped step leaves nothing new to save.
+                if self.nonfinite_in_row == 0 and (step % max(1, tc.ckpt_every) == 0 or step == max_steps):
+                    self.save_checkpoint()
+                    last_saved = step
+                # Every rank stops at the same step (the ranks' clocks may differ).
+                if deadline is not None and mean_scalars({"late": float(time.perf_counter() >= deadline)}, self.ctx)["late"] > 0:
+                    self.log(f"train.max_minutes={tc.max_minutes:g} reached: stopping at step {step}")
+                    break
+                t_wait = time.perf_counter()
+            if last_saved != self.step and self.nonfinite_in_row == 0:
+                self.save_checkpoint()
+        finally:
+            if "batches" in locals():
+                batches.close()
+            self.progress.close()
+            self.metrics.close()
+            self.tb.close()
+        return TrainResult(
+            step=self.step,
+            out=self.out,
+            checkpoint_dir=self.ckdir.root,
+            best_val=self.best_val,
+            best_metric=self.best_metric,
+            is_main=self.ctx.is_main,
+        )
+
+
+def train(opts: TrainOptions) -> TrainResult:
+    """Run (or resume) training as ``opts`` says; see the module docstring."""
+    cfg, state, path = resolve_run(opts)
+    ctx = init_distributed(cfg.train.device)
+    # train.deterministic flips process-wide torch flags; put them back for the caller.
+    flags = (
+        torch.are_deterministic_algorithms_enabled(),
+        torch.backends.cudnn.deterministic,
+        torch.backends.cudnn.benchmark,
+    )
+    try:
+        trainer = Trainer(cfg, opts, ctx, state, path)
+        del state
+        return trainer.run()
+    finally:
+        set_deterministic(flags[0])
+        torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = flags[1], flags[2]
+        shutdown(ctx)

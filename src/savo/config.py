@@ -268,6 +268,23 @@ def config_from_dict(values: dict[str, Any], where: str = "config") -> Config:
     return _from_dict(Config, values, where).validate()
 
 
+def apply_overrides(values: dict[str, Any], overrides: list[str] | tuple[str, ...], where: str = "config") -> Config:
+    """Apply ``section.key=value`` overrides to a raw config mapping and build the Config."""
+    values = dict(values)
+    for text in overrides:
+        parts, parsed = parse_override(text)
+        node = values
+        for p in parts[:-1]:
+            child = node.get(p)
+            child = dict(child) if isinstance(child, dict) else ({} if child is None else child)
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {text!r}: {p} is not a section")
+            node[p] = child
+            node = child
+        node[parts[-1]] = parsed
+    return config_from_dict(values, where)
+
+
 def load_config(preset: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """Load a preset (name or path; None: the defaults, which are the paper's) and apply overrides."""
     values: dict[str, Any] = {}
@@ -276,15 +293,7 @@ def load_config(preset: str | Path | None = None, overrides: list[str] | tuple[s
         path = resolve_preset(preset)
         values = _load_yaml_chain(path)
         where = str(path)
-    for text in overrides:
-        parts, parsed = parse_override(text)
-        node = values
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"override {text!r}: {p} is not a section")
-        node[parts[-1]] = parsed
-    return config_from_dict(values, where)
+    return apply_overrides(values, overrides, where)
 
 
 def save_config(cfg: Config, path: str | Path) -> None:

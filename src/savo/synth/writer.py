@@ -18,18 +18,14 @@ leaves a partial frame, and a world counts as complete only once ``world.json`` 
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from savo.io.kitti import DEPTH_PNG_SCALE
 from savo.io.poses import write_kitti_poses
-from savo.utils.atomic import atomic_write_json, atomic_write_text
+from savo.utils.atomic import atomic_save_image, atomic_write_json, atomic_write_text
 
 #: Bump when the renderer's output changes, so that cached worlds are re-rendered.
 SYNTH_VERSION = 1
@@ -89,21 +85,9 @@ def read_world_json(root: Path) -> dict[str, object] | None:
 
 
 def _write_png(path: Path, array: np.ndarray) -> None:
-    """Encode ``array`` (H, W, 3 RGB uint8 or H, W uint16) as PNG; temp file + rename, no fsync."""
-    if array.ndim == 3:
-        array = array[:, :, ::-1]  # OpenCV writes BGR
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(array))
-    if not ok:
-        raise OSError(f"could not encode {path}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    """(H, W, 3) RGB uint8 or (H, W) uint16 as PNG; temp file + rename, no fsync (one per frame
+    would cost more than rendering it; world.json says when a sequence is complete)."""
+    atomic_save_image(path, array, fsync=False)
 
 
 def depth_to_png(depth: np.ndarray) -> np.ndarray:

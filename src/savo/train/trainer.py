@@ -31,7 +31,7 @@ from typing import Any
 
 import torch
 
-from savo.config import Config, config_from_dict, load_config, parse_override, save_config
+from savo.config import Config, apply_overrides, load_config, save_config
 from savo.errors import ConfigError, SavoError
 from savo.train import checkpoint as ckpt_io
 from savo.train.distributed import (
@@ -94,18 +94,6 @@ def _cli_overrides(opts: TrainOptions) -> list[str]:
     return extra
 
 
-def _apply_overrides(values: dict[str, Any], overrides: list[str], where: str) -> Config:
-    for text in overrides:
-        parts, parsed = parse_override(text)
-        node = values
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"override {text!r}: {p} is not a section")
-        node[parts[-1]] = parsed
-    return config_from_dict(values, where)
-
-
 def resolve_run(opts: TrainOptions) -> tuple[Config, dict[str, Any] | None, Path | None]:
     """(config, checkpoint to resume or None, its path) for ``opts``.
 
@@ -124,7 +112,7 @@ def resolve_run(opts: TrainOptions) -> tuple[Config, dict[str, Any] | None, Path
         if opts.config is not None:
             cfg = load_config(opts.config, overrides)
         else:
-            cfg = _apply_overrides(dict(state["config"]), overrides, f"{latest} (stored config)")
+            cfg = apply_overrides(state["config"], overrides, f"{latest} (stored config)")
         return cfg, state, latest
     if ckdir.has_any():
         raise SavoError(

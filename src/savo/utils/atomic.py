@@ -16,8 +16,15 @@ from typing import IO, Any, Iterator
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = "utf-8") -> Iterator[IO]:
-    """Open a temporary sibling of ``path`` for writing; rename it over ``path`` on success."""
+def atomic_open(
+    path: str | Path, mode: str = "w", encoding: str | None = "utf-8", fsync: bool = True
+) -> Iterator[IO]:
+    """Open a temporary sibling of ``path`` for writing; rename it over ``path`` on success.
+
+    ``fsync=False`` skips flushing to disk before the rename: still never a half-written file
+    after a crash of the program, only after a power loss; for bulk outputs (rendered frames)
+    where an fsync per file costs more than making it.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     binary = "b" in mode
@@ -28,7 +35,8 @@ def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = "utf-8
         with os.fdopen(fd, mode, encoding=None if binary else encoding) as f:
             yield f
             f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -52,8 +60,8 @@ def atomic_write_text(path: str | Path, text: str) -> None:
         f.write(text)
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    with atomic_open(path, "wb") as f:
+def atomic_write_bytes(path: str | Path, data: bytes, fsync: bool = True) -> None:
+    with atomic_open(path, "wb", fsync=fsync) as f:
         f.write(data)
 
 
@@ -69,7 +77,7 @@ def atomic_torch_save(obj: Any, path: str | Path) -> None:
         torch.save(obj, f)
 
 
-def atomic_save_image(path: str | Path, array, **imwrite_params) -> None:
+def atomic_save_image(path: str | Path, array, fsync: bool = True, **imwrite_params) -> None:
     """Write an image with OpenCV atomically; the format follows the suffix of ``path``.
 
     ``array`` is HxW (grey or uint16) or HxWx3 in RGB order (converted to OpenCV's BGR).
@@ -84,7 +92,7 @@ def atomic_save_image(path: str | Path, array, **imwrite_params) -> None:
     ok, buf = cv2.imencode(path.suffix, np.ascontiguousarray(arr), list(_flatten(imwrite_params)))
     if not ok:
         raise OSError(f"could not encode {path}")
-    atomic_write_bytes(path, buf.tobytes())
+    atomic_write_bytes(path, buf.tobytes(), fsync=fsync)
 
 
 def _flatten(params: dict) -> Iterator[int]:

@@ -1,0 +1,95 @@
+"""Presets, dotted overrides and the errors a user sees for a bad config."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from savo.config import PRESET_DIR, load_config, save_config
+from savo.errors import ConfigError
+
+
+def test_paper_preset_holds_the_papers_numbers():
+    cfg = load_config("paper")
+    assert (cfg.data.height, cfg.data.width, cfg.data.seq_len) == (128, 416, 15)
+    assert cfg.model.code_dim == 128
+    assert (cfg.loss.alpha_ssim, cfg.loss.ssim_window) == (0.85, 10)
+    assert (cfg.loss.lambda_ap, cfg.loss.lambda_smo, cfg.loss.lambda_tc, cfg.loss.lambda_gan) == (0.75, 0.1, 0.14, 0.01)
+    assert cfg.loss.tc_spans == [2, 4, 8]
+    o = cfg.optim
+    assert (o.beta1, o.beta2, o.lr, o.lr_step, o.lr_gamma) == (0.9, 0.99, 1e-4, 15000, 0.5)
+    assert (o.batch_size, o.weight_decay, o.max_steps) == (4, 3e-4, 100000)
+    assert all((cfg.model.use_code, cfg.model.use_lstm, cfg.model.use_gan, cfg.model.use_tc))
+
+
+# The rows of Tables 3-4: (code, lstm, gan, tc).
+ABLATION_ROWS = {
+    "baseline": (False, False, False, False),
+    "code": (True, False, False, False),
+    "code_gan": (True, False, True, False),
+    "code_lstm": (True, True, False, False),
+    "code_gan_lstm": (True, True, True, False),
+    "full": (True, True, True, True),
+}
+
+
+@pytest.mark.parametrize("row", sorted(ABLATION_ROWS))
+def test_each_ablation_row_is_one_preset_on_top_of_the_paper(row):
+    cfg = load_config(f"ablation/{row}")
+    m = cfg.model
+    assert (m.use_code, m.use_lstm, m.use_gan, m.use_tc) == ABLATION_ROWS[row]
+    paper = load_config("paper")
+    assert cfg.optim == paper.optim and cfg.loss == paper.loss and cfg.data == paper.data
+
+
+def test_every_shipped_preset_loads():
+    for path in PRESET_DIR.rglob("*.yaml"):
+        load_config(path)
+
+
+def test_dotted_overrides_parse_yaml_values():
+    cfg = load_config("cpu", ["optim.lr=3e-4", "model.use_gan=false", "loss.tc_spans=[2]", "data.synth.seed=7"])
+    assert cfg.optim.lr == pytest.approx(3e-4) and isinstance(cfg.optim.lr, float)
+    assert cfg.model.use_gan is False
+    assert cfg.loss.tc_spans == [2]
+    assert cfg.data.synth.seed == 7
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("model.use_gann=false", "unknown key 'use_gann'"),
+        ("model.use_gan=3", "expected true or false"),
+        ("data.seq_len=abc", "expected int"),
+        ("nodots=1", "expected section.key=value"),
+        ("data.height=100", "multiples of 32"),
+        ("data.seq_len=5", "needs data.seq_len > 8"),
+        ("model.use_code=false", "use_lstm=true needs model.use_code=true"),
+    ],
+)
+def test_bad_overrides_name_the_key_and_the_problem(override, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_config("paper", [override])
+
+
+def test_unknown_preset_lists_the_presets():
+    with pytest.raises(ConfigError, match="presets:.*paper"):
+        load_config("no_such_preset")
+
+
+def test_base_chain_and_saved_config_round_trip(tmp_path):
+    child = tmp_path / "mine.yaml"
+    child.write_text(f"base: {PRESET_DIR / 'paper.yaml'}\noptim:\n  batch_size: 8\n")
+    cfg = load_config(child)
+    assert cfg.optim.batch_size == 8 and cfg.optim.lr == 1e-4
+    saved = tmp_path / "run" / "config.yaml"
+    save_config(cfg, saved)
+    assert load_config(saved) == cfg
+    assert yaml.safe_load(saved.read_text())["optim"]["batch_size"] == 8
+
+
+def test_malformed_yaml_names_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model: [unclosed\n")
+    with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
+        load_config(bad)

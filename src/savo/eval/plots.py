@@ -77,27 +77,31 @@ def _figure(size=(6.0, 5.0)):
 
 
 def plot_trajectory(
-    gt_positions: np.ndarray,
+    gt_positions: np.ndarray | None,
     pred_positions: Sequence[np.ndarray] | np.ndarray,
     path: str | Path,
     labels: Sequence[str] = ("Prediction",),
     title: str | None = None,
+    units: str = "m",
 ) -> None:
-    """Top view (x right, z forward; metres) of one or more predictions against the ground truth.
+    """Top view (x right, z forward) of one or more predictions against the ground truth.
 
-    gt_positions: (N, 3); pred_positions: (M, 3) or a list of them (one per label).
+    gt_positions: (N, 3), or None for a trajectory without ground truth (e.g. ``savo infer``);
+    pred_positions: (M, 3) or a list of them (one per label). ``units`` labels the axes.
     """
     preds = [pred_positions] if isinstance(pred_positions, np.ndarray) else list(pred_positions)
     fig = _figure()
     ax = fig.add_subplot(1, 1, 1)
-    gt = np.asarray(gt_positions)
-    ax.plot(gt[:, 0], gt[:, 2], "k-", lw=1.5, label="Ground truth")
+    if gt_positions is not None:
+        gt = np.asarray(gt_positions)
+        ax.plot(gt[:, 0], gt[:, 2], "k-", lw=1.5, label="Ground truth")
     for p, label in zip(preds, labels):
         p = np.asarray(p)
         ax.plot(p[:, 0], p[:, 2], "-", lw=1.2, label=label)
-    ax.plot(gt[0, 0], gt[0, 2], "ks", ms=5, label="Start")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
+    start = np.asarray(gt_positions if gt_positions is not None else preds[0])[0]
+    ax.plot(start[0], start[2], "ks", ms=5, label="Start")
+    ax.set_xlabel(f"x ({units})")
+    ax.set_ylabel(f"z ({units})")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)

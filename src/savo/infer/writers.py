@@ -92,24 +92,10 @@ def path_length(poses: np.ndarray) -> float:
 
 def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None) -> None:
     """Top view (x right, z forward) of a trajectory without ground truth, atomically."""
-    from matplotlib.figure import Figure
-
-    from savo.eval.plots import save_figure
+    from savo.eval.plots import plot_trajectory
 
     xyz = np.asarray(poses, dtype=np.float64)[:, :3, 3]
-    fig = Figure(figsize=(6.0, 5.0))
-    ax = fig.add_subplot(1, 1, 1)
-    ax.plot(xyz[:, 0], xyz[:, 2], "-", lw=1.2, label="Prediction")
-    ax.plot(xyz[0, 0], xyz[0, 2], "ks", ms=5, label="Start")
-    ax.plot(xyz[-1, 0], xyz[-1, 2], "ko", ms=4, mfc="none", label="End")
-    ax.set_xlabel("x (model units)")
-    ax.set_ylabel("z (model units)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    if title:
-        ax.set_title(title)
-    save_figure(fig, path)
+    plot_trajectory(None, xyz, path, labels=("Prediction",), title=title, units="model units")
 
 
 def write_summary(path: str | Path, summary: dict[str, Any]) -> None:

@@ -1,0 +1,472 @@
+"""``savo demo``: render the synthetic world, train the full model on it, evaluate against baselines.
+
+Phases (each timed; the report lists the wall times):
+
+1. **render**: the synthetic world (:func:`savo.data.synthetic.ensure_synthetic_world`) into
+   ``OUT/data/`` (reused by a later demo with the same settings). Its sequences, in name
+   order, are split: the last two are the **test** sequences (never seen in training or
+   validation), the one before is the **validation** sequence of the trainer, the rest train.
+2. **init**: a zero-step training run writes the initial weights of the run
+   (``OUT/untrained.pt``): the untrained baseline is exactly the network training starts from.
+3. **evaluate untrained**: online inference over both test sequences (LSTM state carried
+   from the first frame; :func:`savo.infer.predict.predict_sequence`). Its duration is
+   also the estimate of phase 5's.
+4. **train**: the run resumes from step 0 with the wall-clock limit ``train.max_minutes``
+   set to what the budget has left after the evaluation still to come (progress bars,
+   ``OUT/train/metrics.jsonl``, TensorBoard ``OUT/train/tb``, ``OUT/train/checkpoints``).
+5. **evaluate trained**: the checkpoint with the best validation abs_rel (chosen on the
+   validation sequence; the last checkpoint when no validation ran), as phase 3.
+6. **baselines and report**: training-set mean depth, zero motion and constant velocity on
+   the same test frames; ``OUT/report.md``, ``OUT/report.json`` and the figures
+   (:mod:`savo.demo.report`).
+
+Evaluation protocol (the same for every method):
+
+- depth: every frame of both test sequences against the renderer's exact depth (0 = sky is
+  no ground truth); per-image median scaling, caps 80 and 50 m, no Garg crop (the crop
+  suits KITTI's velodyne coverage, not dense synthetic depth), ``min_depth = 1e-3`` m;
+- pose per test sequence: the snippet ATE / RE of the paper's Table 2 (5 frames,
+  least-squares scale per snippet) and the KITTI devkit metrics (t_err, r_err, ATE, RPE) of
+  the full trajectory after a least-squares scale. A prediction whose positions are all 0
+  (zero motion) has no least-squares scale (``p.p = 0``); any scale gives the same aligned
+  positions, so it is evaluated with scale 0 (``align=none``; the snippet protocol does the
+  same): its errors are those of the ground-truth motion itself.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from savo.errors import ConfigError, DataError, SavoError
+
+__all__ = [
+    "DemoWorld",
+    "DemoOptions",
+    "DemoResult",
+    "TestSequence",
+    "DEPTH_CAPS",
+    "METHODS",
+    "world_for_budget",
+    "split_sequences",
+    "depth_metrics",
+    "pose_metrics",
+    "run_demo",
+]
+
+#: Depth caps of the tables (metres), largest first as in the paper.
+DEPTH_CAPS = (80.0, 50.0)
+MIN_DEPTH = 1e-3
+SNIPPET_LENGTH = 5
+#: Rows of report.json: the trained model and its baselines.
+METHODS = ("trained", "untrained", "train_mean_depth", "zero_motion", "constant_velocity")
+MARKER = ".savo-demo"  # marks a folder this command wrote (so a rerun may clear it)
+# Outputs of an earlier demo that a rerun removes (the rendered world in data/ is kept).
+_OWN_OUTPUTS = ("train", "trajectories", "report.md", "report.json", "untrained.pt", "config.yaml")
+
+
+@dataclass
+class DemoWorld:
+    """Size of the rendered world: ``sequences`` in all (training + 1 validation + 2 test)."""
+
+    sequences: int = 7
+    frames: int = 200
+
+    def __post_init__(self) -> None:
+        if self.sequences < 4:
+            raise ConfigError(f"the demo world needs at least 4 sequences (train, val, 2 test), got {self.sequences}")
+        if self.frames < SNIPPET_LENGTH + 1:
+            raise ConfigError(f"the demo world needs at least {SNIPPET_LENGTH + 1} frames a sequence, got {self.frames}")
+
+
+def world_for_budget(minutes: float) -> DemoWorld:
+    """The world a budget affords: a full one from 5 minutes up, a small one below.
+
+    Test sequences of 200 frames (10 Hz, 5-13.5 m/s) are usually long enough for KITTI's
+    100 m segments; the small world keeps every phase inside a 1-minute look (its drives
+    are too short for t_err / r_err, which the report then shows as ``-``).
+    """
+    if minutes >= 5.0:
+        return DemoWorld(sequences=7, frames=200)
+    return DemoWorld(sequences=4, frames=100)
+
+
+@dataclass
+class DemoOptions:
+    """What ``savo demo`` was asked.
+
+    ``overrides``: config overrides on top of ``config`` (tests use tiny networks);
+    ``world``: None = :func:`world_for_budget`; ``max_steps``: cap of the training steps
+    (None: the config's ``optim.max_steps``); the time budget usually stops training first.
+    """
+
+    out: str | Path
+    minutes: float = 10.0
+    seed: int = 0
+    device: str = "auto"
+    config: str | Path = "cpu"
+    overrides: list[str] = field(default_factory=list)
+    world: DemoWorld | None = None
+    max_steps: int | None = None
+    progress: bool = True
+    depth_examples: int = 3
+
+
+@dataclass
+class DemoResult:
+    out: Path
+    report: dict[str, Any]
+    learned: bool
+
+
+@dataclass
+class TestSequence:
+    """One held-out sequence: frame images, exact depth (metres, 0 = sky), GT trajectory."""
+
+    name: str
+    images: list[Path]
+    depths: list[np.ndarray]
+    poses: np.ndarray  # (N, 4, 4) camera-to-world, relative to the first frame
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    @property
+    def path_length(self) -> float:
+        return float(np.linalg.norm(np.diff(self.poses[:, :3, 3], axis=0), axis=1).sum())
+
+
+# ---------------------------------------------------------------------------- helpers
+class PhaseClock:
+    """Wall time of each named phase, in order."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.phases: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, name: str, show: bool = True) -> Iterator[None]:
+        if show:
+            print(f"savo demo: {name} ...", file=sys.stderr, flush=True)
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.phases[name] = time.perf_counter() - t
+            if show:
+                print(f"savo demo: {name} done in {self.phases[name]:.1f} s", file=sys.stderr, flush=True)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+
+def _resolve_device(device: str) -> str:
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise SavoError(f"--device {device}: CUDA is not available on this machine (use cpu or auto)")
+    return device
+
+
+def _prepare_out(out: Path) -> None:
+    """Create ``out``; clear what an earlier demo wrote there; refuse a foreign non-empty folder."""
+    if out.exists() and not out.is_dir():
+        raise DataError(out, "exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not (out / MARKER).is_file():
+            raise DataError(out, "folder is not empty and was not written by savo demo; choose another --out")
+        for name in _OWN_OUTPUTS:
+            p = out / name
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+        for p in out.glob("*.png"):
+            p.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("written by savo demo; a rerun replaces everything here except data/\n")
+
+
+def split_sequences(names: list[str]) -> tuple[list[str], str, list[str]]:
+    """(train, val, test) of the world's sequence names: the last two test, the one before val."""
+    names = sorted(names)
+    if len(names) < 4:
+        raise DataError(None, f"the demo world needs at least 4 sequences, found {len(names)}: {names}")
+    return names[:-3], names[-3], names[-2:]
+
+
+def _copy_file(src: Path, dst: Path) -> None:
+    from savo.utils.atomic import atomic_write_bytes
+
+    atomic_write_bytes(dst, Path(src).read_bytes())
+
+
+def _reader(cfg, sequences: list[str]):
+    """A dataset object over ``sequences`` (for its file paths and readers only)."""
+    from savo.data.synthetic import SyntheticDataset
+
+    data = replace(cfg.data, val_sequences=list(sequences), augment=False)
+    return SyntheticDataset(data, split="val", with_flow=False)
+
+
+def load_test_sequence(cfg, name: str) -> TestSequence:
+    ds = _reader(cfg, [name])
+    frames = [int(f) for f in ds.list_frames(name)]
+    if len(frames) < SNIPPET_LENGTH:
+        raise DataError(ds.sequence_path(name), f"test sequence has {len(frames)} frames, need {SNIPPET_LENGTH}")
+    poses = np.asarray(ds.load_poses(name), dtype=np.float64)
+    if len(poses) < frames[-1] + 1:
+        raise DataError(ds.pose_path(name), f"{len(poses)} poses for frames up to {frames[-1]}")
+    poses = poses[frames]
+    poses = np.linalg.inv(poses[0]) @ poses
+    return TestSequence(
+        name=name,
+        images=[Path(ds.image_path(name, f)) for f in frames],
+        depths=[ds.load_depth(name, f) for f in frames],
+        poses=poses,
+    )
+
+
+def training_statistics(cfg, train_names: list[str]) -> tuple[float, np.ndarray, int]:
+    """(mean GT depth over every valid training pixel, mean GT relative motion, frames read)."""
+    from savo.demo.baselines import mean_relative_motion, train_mean_depth
+
+    ds = _reader(cfg, train_names)
+    trajectories, maps = [], []
+    for name in train_names:
+        frames = [int(f) for f in ds.list_frames(name)]
+        poses = np.asarray(ds.load_poses(name), dtype=np.float64)
+        trajectories.append(poses[frames])
+        maps.extend(ds.load_depth(name, f) for f in frames)
+    return train_mean_depth(maps, MIN_DEPTH), mean_relative_motion(trajectories), len(maps)
+
+
+# ---------------------------------------------------------------------------- metrics
+def depth_metrics(gts: list[np.ndarray], preds: list[np.ndarray], pred_is_depth: bool = False) -> dict[str, dict]:
+    """``{"80": {abs_rel, ..., a3, n, cap}, "50": {...}}`` of predictions (disparities by
+    default) against exact ground truth: median scaling, no Garg crop."""
+    from savo.eval.depth_metrics import evaluate_depth
+
+    return {
+        f"{cap:g}": evaluate_depth(
+            gts, preds, min_depth=MIN_DEPTH, max_depth=cap, garg_crop=False, median_scaling=True, pred_is_depth=pred_is_depth
+        )
+        for cap in DEPTH_CAPS
+    }
+
+
+def pose_metrics(gt_poses: np.ndarray, pred_poses: np.ndarray) -> tuple[dict[str, dict], np.ndarray, np.ndarray]:
+    """(``{"snippet": {...}, "kitti": {...}}``, GT positions, aligned predicted positions).
+
+    Positions are those of the KITTI protocol (relative to the first frame, the prediction
+    scaled by least squares; all-zero predictions with scale 0, see the module docstring).
+    """
+    from savo.eval.pose_metrics import evaluate_pose
+    from savo.io.poses import Trajectory
+
+    idx = np.arange(len(gt_poses), dtype=np.int64)
+    gt = Trajectory(np.asarray(gt_poses, dtype=np.float64), idx)
+    pred = Trajectory(np.asarray(pred_poses, dtype=np.float64), idx)
+    snippet = evaluate_pose(gt, pred, "snippet", snippet_length=SNIPPET_LENGTH)
+    rel = np.linalg.inv(pred.poses[0]) @ pred.poses
+    moves = bool(np.any(np.abs(rel[:, :3, 3]) > 0))
+    kitti = evaluate_pose(gt, pred, "kitti", align="scale" if moves else "none", details=True)
+    details = kitti.pop("details")
+    kitti["align"] = "scale" if moves else "none (all positions 0: scale 0)"
+    return {"snippet": snippet, "kitti": kitti}, details["gt_positions"], details["pred_positions"]
+
+
+# ---------------------------------------------------------------------------- phases
+def _predict(checkpoint: Path, tests: list[TestSequence], device: str, progress: bool) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per test sequence: (disparities (N, h, w), trajectory (N, 4, 4)), online from frame 0."""
+    from savo.infer.odometry import Odometry
+    from savo.infer.predict import predict_sequence
+
+    engine = Odometry.from_checkpoint(checkpoint, device=device)
+    try:
+        return {t.name: predict_sequence(engine, t.images, progress=progress) for t in tests}
+    finally:
+        engine.close()
+
+
+def _train(opts_kwargs: dict[str, Any]):
+    from savo.train.trainer import TrainOptions, train
+
+    return train(TrainOptions(**opts_kwargs))
+
+
+def _train_budget_s(budget_s: float, elapsed_s: float, eval_s: float, startup_s: float) -> float:
+    """Seconds of training loop the budget leaves: after what ran, the trained model's
+    evaluation (as long as the untrained one's), the trainer's start-up (as the init
+    phase's) and a reserve for baselines, figures, report, the process start-up and timing
+    noise on a busy machine (10 s + 3 % of the budget)."""
+    reserve = 10.0 + 0.03 * budget_s
+    return budget_s - elapsed_s - 1.1 * eval_s - startup_s - reserve
+
+
+def run_demo(opts: DemoOptions) -> DemoResult:
+    """Run every phase of the module docstring; returns the report (also in OUT/report.json)."""
+    from savo.config import load_config, save_config
+    from savo.data.synthetic import ensure_synthetic_world
+    from savo.demo import report as rep
+
+    if not (math.isfinite(opts.minutes) and opts.minutes > 0):
+        raise SavoError(f"--minutes must be a positive number, got {opts.minutes}")
+    out = Path(opts.out)
+    budget_s = 60.0 * float(opts.minutes)
+    clock = PhaseClock()
+    device = _resolve_device(opts.device)
+    world = opts.world or world_for_budget(opts.minutes)
+    _prepare_out(out)
+    show = opts.progress
+
+    base = [
+        f"data.synth.sequences={world.sequences}",
+        f"data.synth.frames={world.frames}",
+        f"data.synth.seed={opts.seed}",
+        "data.synth.val_sequences=1",
+        f"data.cache_dir={json.dumps(str((out / 'data').resolve()))}",
+        f"train.seed={opts.seed}",
+        f"train.device={device}",
+    ]
+    cfg = load_config(opts.config, base + list(opts.overrides))
+
+    # 1. render
+    with clock("render", show):
+        root = ensure_synthetic_world(cfg, progress=show)  # renders on all cores
+        for old in root.parent.glob("synth-*"):  # worlds of earlier demos with other settings
+            if old != root and old.is_dir():
+                shutil.rmtree(old, ignore_errors=True)
+    names = sorted(p.name for p in (root / "sequences").iterdir() if p.is_dir())
+    train_names, val_name, test_names = split_sequences(names)
+    cfg.data.root = str(root)
+    cfg.data.train_sequences = train_names
+    cfg.data.val_sequences = [val_name]
+    if opts.max_steps is not None:
+        cfg.optim.max_steps = int(opts.max_steps)
+    cfg.validate()
+    config_path = out / "config.yaml"
+    save_config(cfg, config_path)
+    tests = [load_test_sequence(cfg, n) for n in test_names]
+
+    # 2. initial weights: a zero-step run of the trainer
+    train_dir = out / "train"
+    with clock("init", show):
+        _train(dict(out=train_dir, config=config_path, max_steps=0, progress=show))
+        untrained_ckpt = out / "untrained.pt"
+        _copy_file(train_dir / "checkpoints" / "last.pt", untrained_ckpt)
+
+    # 3. the untrained network
+    with clock("evaluate untrained", show):
+        untrained_pred = _predict(untrained_ckpt, tests, device, show)
+
+    # 4. training within the budget
+    train_s = _train_budget_s(budget_s, clock.elapsed(), clock.phases["evaluate untrained"], clock.phases["init"])
+    train_s = max(train_s, 1.0)  # at least one step, even when the budget is spent
+    with clock("train", show):
+        if show:
+            print(
+                f"savo demo: training for up to {train_s / 60:.1f} min (or {cfg.optim.max_steps} steps)",
+                file=sys.stderr,
+                flush=True,
+            )
+        result = _train(
+            dict(
+                out=train_dir,
+                resume=True,
+                max_steps=cfg.optim.max_steps,  # the init run stored max_steps=0 in its config
+                overrides=[f"train.max_minutes={train_s / 60.0:.6f}"],
+                progress=show,
+            )
+        )
+    # The checkpoint of the best validation abs_rel (validation sequence only; the test
+    # sequences play no part in the choice), else the last one.
+    from savo.train.checkpoint import load_checkpoint
+
+    trained_ckpt = train_dir / "checkpoints" / "best.pt"
+    if not trained_ckpt.is_file():
+        trained_ckpt = train_dir / "checkpoints" / "last.pt"
+    trained_state = load_checkpoint(trained_ckpt)
+    selection = {
+        "checkpoint_step": int(trained_state["step"]),
+        "checkpoint_selected_by": f"best validation {trained_state.get('best_metric')} on sequence {val_name}"
+        if trained_ckpt.name == "best.pt"
+        else "last step",
+    }
+    del trained_state
+
+    # 5. the trained network
+    with clock("evaluate trained", show):
+        trained_pred = _predict(trained_ckpt, tests, device, show)
+
+    # 6. baselines, metrics, figures, report
+    with clock("baselines and report", show):
+        from savo.demo.baselines import constant_depth_predictions, constant_velocity_trajectory, zero_motion_trajectory
+
+        mean_depth, mean_step, n_train_frames = training_statistics(cfg, train_names)
+        gts = [d for t in tests for d in t.depths]
+        results: dict[str, dict[str, Any]] = {m: {} for m in METHODS}
+        for name, pred in (("trained", trained_pred), ("untrained", untrained_pred)):
+            results[name]["depth"] = depth_metrics(gts, [d for t in tests for d in pred[t.name][0]])
+        results["train_mean_depth"]["depth"] = depth_metrics(
+            gts, constant_depth_predictions(mean_depth, [g.shape for g in gts]), pred_is_depth=True
+        )
+        trajectories: dict[str, dict[str, np.ndarray]] = {}
+        positions: dict[str, dict[str, np.ndarray]] = {}
+        for t in tests:
+            trajectories[t.name] = {
+                "trained": trained_pred[t.name][1],
+                "untrained": untrained_pred[t.name][1],
+                "constant_velocity": constant_velocity_trajectory(mean_step, len(t)),
+                "zero_motion": zero_motion_trajectory(len(t)),
+            }
+            positions[t.name] = {}
+            for method, traj in trajectories[t.name].items():
+                metrics, gt_pos, pred_pos = pose_metrics(t.poses, traj)
+                results[method].setdefault("pose", {})[t.name] = metrics
+                positions[t.name][method] = pred_pos
+            positions[t.name]["ground_truth"] = gt_pos
+
+        info = {
+            "minutes": float(opts.minutes),
+            "seed": int(opts.seed),
+            "device": device,
+            "config": str(opts.config),
+            "overrides": list(opts.overrides),
+            "world": {"root": str(root), "sequences": world.sequences, "frames": world.frames},
+            "train_sequences": train_names,
+            "val_sequence": val_name,
+            "test_sequences": test_names,
+            "test_frames": {t.name: len(t) for t in tests},
+            "test_path_length_m": {t.name: t.path_length for t in tests},
+            "train_frames": n_train_frames,
+            "train_steps": int(result.step),
+            "train_budget_s": float(train_s),
+            "train_mean_depth_m": float(mean_depth),
+            "constant_velocity_step": mean_step.tolist(),
+            "image_size": [int(cfg.data.height), int(cfg.data.width)],
+            "checkpoint": str(trained_ckpt.relative_to(out)),
+            **selection,
+            "untrained_checkpoint": str(untrained_ckpt.relative_to(out)),
+        }
+        figures = rep.write_figures(out, tests, trained_pred, untrained_pred, positions, mean_depth, opts.depth_examples)
+        rep.write_trajectories(out, trajectories)
+        info["figures"] = figures
+    info["phases_s"] = dict(clock.phases)
+    info["total_s"] = clock.elapsed()
+    report = rep.assemble(results, info)
+    rep.write_report(out, report)
+    if show:
+        print(f"savo demo: report in {out / 'report.md'} ({info['total_s']:.0f} s in all)", file=sys.stderr, flush=True)
+    return DemoResult(out=out, report=report, learned=bool(report["verdict"]["learned"]))

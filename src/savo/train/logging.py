@@ -167,7 +167,18 @@ def _format_seconds(seconds: float) -> str:
 class Progress:
     """Progress of steps ``initial+1 .. total``: a tqdm bar on a terminal, else log lines."""
 
-    def __init__(self, total: int, initial: int, log_every: int, enabled: bool = True, stream: TextIO | None = None):
+    def __init__(
+        self,
+        total: int,
+        initial: int,
+        log_every: int,
+        enabled: bool = True,
+        stream: TextIO | None = None,
+        deadline: float | None = None,
+    ):
+        # deadline: time.perf_counter() at which a wall-clock budget (train.max_minutes) stops
+        # the run; the ETA is then the sooner of the two ends.
+        self.deadline = deadline
         self.total = total
         self.initial = initial
         self.log_every = max(1, log_every)
@@ -184,7 +195,10 @@ class Progress:
         if not self.enabled:
             return
         text = " ".join(f"{k} {v:.4g}" for k, v in summary.items())
+        left = None if self.deadline is None else max(0.0, self.deadline - time.perf_counter())
         if self.bar is not None:
+            if left is not None:
+                text += f" | time budget ends in {_format_seconds(left)}"
             self.bar.update(step - self.bar.n)
             self.bar.set_postfix_str(text, refresh=False)
             return
@@ -193,6 +207,8 @@ class Progress:
         elapsed = time.perf_counter() - self.started
         rate = (step - self.initial) / elapsed if elapsed > 0 else float("nan")
         eta = (self.total - step) / rate if rate > 0 else float("nan")
+        if left is not None and not eta < left:
+            eta = left
         print(
             f"step {step}/{self.total} {text} | {rate:.2f} it/s, elapsed {_format_seconds(elapsed)}, "
             f"ETA {_format_seconds(eta)}",

@@ -357,7 +357,7 @@ class Trainer:
         tc = cfg.train
         # train.max_minutes: a wall-clock limit from here (savo demo's time budget).
         deadline = time.perf_counter() + 60.0 * tc.max_minutes if tc.max_minutes > 0 else None
-        self.progress = Progress(max_steps, self.step, tc.log_every, enabled=self.show)
+        self.progress = Progress(max_steps, self.step, tc.log_every, enabled=self.show, deadline=deadline)
         last_saved = self.step if self.ckdir.latest() is not None else None
         try:
             if self.step == 0 and max_steps > 0 and tc.val_every > 0:

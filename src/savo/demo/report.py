@@ -41,7 +41,8 @@ LABELS = {
     "zero_motion": "Zero motion",
     "constant_velocity": "Constant velocity (train mean)",
 }
-_SUPERVISION = {"trained": "No", "untrained": "-", "train_mean_depth": "Depth"}
+# The paper marks self-supervised rows "-"; the train-set mean uses the training GT depth.
+_SUPERVISION = {"trained": "-", "untrained": "-", "train_mean_depth": "Depth (train mean)"}
 _DEPTH_ROWS = ("train_mean_depth", "untrained", "trained")
 _POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained")
 

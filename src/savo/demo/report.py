@@ -298,23 +298,10 @@ def write_trajectories(out: Path, trajectories: dict[str, dict[str, np.ndarray]]
             write_kitti_poses(out / "trajectories" / f"{method}_{seq}.txt", poses)
 
 
-def _colour_disparity(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """(H, W, 3) uint8 magma of ``1 / depth`` over the shared disparity range [lo, hi]
-    (so the panels of one row compare); no depth (<= 0) is black."""
-    import matplotlib
-
-    valid = np.isfinite(depth) & (depth > 0)
-    disp = np.where(valid, 1.0 / np.where(valid, depth, 1.0), 0.0)
-    rgb = matplotlib.colormaps["magma"](np.clip((disp - lo) / max(hi - lo, 1e-12), 0.0, 1.0), bytes=True)[..., :3]
-    rgb = np.ascontiguousarray(rgb)
-    rgb[~valid] = 0
-    return rgb
-
-
 def _depth_figure(path: Path, tests, trained_pred, untrained_pred, mean_depth: float, count: int) -> None:
     from matplotlib.figure import Figure
 
-    from savo.eval.plots import save_figure
+    from savo.eval.plots import colorize_depth, save_figure
     from savo.io.kitti import read_image
 
     count = max(1, count)
@@ -339,7 +326,7 @@ def _depth_figure(path: Path, tests, trained_pred, untrained_pred, mean_depth: f
                 depth = depth * np.median(gt[valid]) / np.median(depth[valid])
             depths.append(depth)
         depths.append(np.full_like(gt, mean_depth))
-        panels = [read_image(t.images[k])] + [_colour_disparity(d, lo, hi) for d in depths]
+        panels = [read_image(t.images[k])] + [colorize_depth(d, vmin=lo, vmax=hi) for d in depths]
         for c, (title, img) in enumerate(zip(cols, panels)):
             ax = fig.add_subplot(len(picks), len(cols), r * len(cols) + c + 1)
             ax.imshow(img)

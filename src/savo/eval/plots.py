@@ -25,7 +25,11 @@ __all__ = [
 
 
 def colorize_depth(
-    depth: np.ndarray, is_disparity: bool = False, vmax: float | None = None, percentile: float = 95.0
+    depth: np.ndarray,
+    is_disparity: bool = False,
+    vmax: float | None = None,
+    percentile: float = 95.0,
+    vmin: float | None = None,
 ) -> np.ndarray:
     """Colour a depth (or disparity) map: magma of the disparity, as depth figures usually are.
 
@@ -34,6 +38,8 @@ def colorize_depth(
             with ``is_disparity``, disparity.
         vmax: disparity mapped to the brightest colour; default: the ``percentile``-th
             percentile of the disparity (robust to a few very near pixels).
+        vmin: disparity mapped to the darkest colour; default: the smallest disparity
+            (0 where any pixel has no depth). Pass both to colour several maps alike.
     Returns:
         (H, W, 3) uint8 RGB; near is bright, far is dark, no depth is black.
     """
@@ -48,7 +54,8 @@ def colorize_depth(
     else:
         disp = np.zeros_like(d)
         disp[valid] = 1.0 / d[valid]
-    vmin = float(disp.min())
+    if vmin is None:
+        vmin = float(disp.min())
     if vmax is None:
         vmax = float(np.percentile(disp[valid], percentile)) if valid.any() else 1.0
     scale = max(vmax - vmin, 1e-12)

@@ -53,12 +53,12 @@ def devkit_rotation_angle(R: np.ndarray) -> np.ndarray:
 def rotation_angle_np(R: np.ndarray) -> np.ndarray:
     """Rotation angle (radians) of (..., 3, 3) matrices via ``atan2(|axis*sin|, cos)``:
     the same angle as :func:`devkit_rotation_angle`, accurate also near 0 and pi."""
-    R = np.asarray(R, dtype=np.float64)
-    s = 0.5 * np.sqrt(
-        (R[..., 2, 1] - R[..., 1, 2]) ** 2 + (R[..., 0, 2] - R[..., 2, 0]) ** 2 + (R[..., 1, 0] - R[..., 0, 1]) ** 2
-    )
-    c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
-    return np.arctan2(s, c)
+    import torch
+
+    from savo.geometry import rotation_angle
+
+    R = torch.from_numpy(np.ascontiguousarray(R, dtype=np.float64)[..., :3, :3])
+    return rotation_angle(R).numpy()
 
 
 def match_trajectories(

@@ -321,6 +321,9 @@ def export_model(
             except ImportError:
                 entry["max_abs_diff"] = None
         described.append(entry)
+    from savo.data.flow import FARNEBACK
+
+    farneback_args = ", ".join(f"{v:g}" for v in FARNEBACK.as_dict().values())
     info = {
         "format": fmt,
         "opset": opset if fmt == "onnx" else None,
@@ -328,7 +331,7 @@ def export_model(
         "image_size": [h, w],
         "preprocessing": {
             "image": "RGB float32 in [0, 1], resized to image_size (area interpolation when shrinking)",
-            "flow": "cv2.calcOpticalFlowFarneback(prev_grey, new_grey, None, 0.5, 3, 15, 3, 5, 1.2, 0) on the "
+            "flow": f"cv2.calcOpticalFlowFarneback(prev_grey, new_grey, None, {farneback_args}) on the "
             "uint8 grey versions of the resized frames, channels (u, v) divided by (W, H); zeros at frame 0",
             "state": "h_in/c_in zeros, prev_depth ones, prev_code zeros at frame 0",
         },

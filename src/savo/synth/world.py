@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from savo.errors import SavoError
+from savo.geometry.camera import resize_intrinsics
 from savo.synth.render import Renderer
 from savo.synth.scene import Scene, build_scene, make_centreline, sample_style
 from savo.synth.trajectory import CAMERA_HEIGHT, FRAME_RATE, CarPath, plan_path
@@ -46,14 +47,7 @@ MAX_SEQUENCES = 100  # two-digit sequence names
 def synth_intrinsics(height: int, width: int) -> np.ndarray:
     """(3, 3) KITTI intrinsics resized to ``height`` x ``width`` (the project's resize rule:
     ``fx' = fx w1/w0``, ``cx' = (cx + 0.5) w1/w0 - 0.5``, the same for y)."""
-    (h0, w0) = KITTI_SIZE
-    sx, sy = width / w0, height / h0
-    K = KITTI_K.copy()
-    K[0, 0] *= sx
-    K[1, 1] *= sy
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return K
+    return resize_intrinsics(KITTI_K, KITTI_SIZE, (height, width))
 
 
 @dataclass

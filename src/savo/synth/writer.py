@@ -28,7 +28,7 @@ from savo.io.poses import write_kitti_poses
 from savo.utils.atomic import atomic_save_image, atomic_write_json, atomic_write_text
 
 #: Bump when the renderer's output changes, so that cached worlds are re-rendered.
-SYNTH_VERSION = 1
+SYNTH_VERSION = 2
 WORLD_FILE = "world.json"
 GENERATOR = "savo.synth"
 STEREO_BASELINE = 0.54  # metres, KITTI's; only used for the P1/P3 lines of calib.txt

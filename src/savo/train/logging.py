@@ -92,15 +92,11 @@ class MetricsLog:
 
 
 def disparity_colormap(depth: torch.Tensor) -> np.ndarray:
-    """depth (1, H, W) or (H, W) -> (H, W, 3) float RGB in [0, 1]: magma of the disparity
-    normalised to its 95th percentile (near = bright), the usual way depth is shown."""
-    import matplotlib
+    """depth (1, H, W) or (H, W) -> (H, W, 3) uint8 RGB: magma of the disparity from 0 to its
+    95th percentile (near = bright), the usual way depth is shown."""
+    from savo.eval.plots import colorize_depth
 
-    d = depth.detach().float().cpu().reshape(depth.shape[-2:]).numpy()
-    disp = 1.0 / np.maximum(d, 1e-6)
-    top = np.percentile(disp, 95) if np.isfinite(disp).all() else 1.0
-    norm = np.clip(disp / max(float(top), 1e-6), 0.0, 1.0)
-    return matplotlib.colormaps["magma"](norm)[..., :3].astype(np.float32)
+    return colorize_depth(depth.detach().float().cpu().reshape(depth.shape[-2:]).numpy(), vmin=0.0)
 
 
 class TensorBoardLog:

@@ -142,7 +142,9 @@ class TestSequence:
 
     @property
     def path_length(self) -> float:
-        return float(np.linalg.norm(np.diff(self.poses[:, :3, 3], axis=0), axis=1).sum())
+        from savo.infer.writers import path_length
+
+        return path_length(self.poses)
 
 
 # ---------------------------------------------------------------------------- helpers

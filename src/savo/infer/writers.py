@@ -84,10 +84,9 @@ def write_calib(path: str | Path, K: np.ndarray) -> None:
 
 def path_length(poses: np.ndarray) -> float:
     """Sum of the distances between consecutive camera positions."""
-    poses = np.asarray(poses, dtype=np.float64)
-    if len(poses) < 2:
-        return 0.0
-    return float(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum())
+    from savo.eval.kitti_odometry_metrics import trajectory_distances
+
+    return float(trajectory_distances(poses)[-1]) if len(poses) else 0.0
 
 
 def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None) -> None:

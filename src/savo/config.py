@@ -34,6 +34,9 @@ class ModelConfig:
     use_tc: bool = True  # trajectory-consistency loss (extra direct pose predictions)
     use_mask: bool = True  # explainability mask decoder of PoseMaskNet
     pose_uses_code: bool = True  # PoseMaskNet also sees (c'_a, c'_b) at its bottleneck
+    pose_uses_flow: bool = False  # PoseMaskNet also sees the pair's Farneback flow (2 more input channels)
+    # Normalisation of the motion networks (FlowEncoder, PoseMaskNet): batch | group | none.
+    pose_norm: str = "batch"
     code_dim: int = 128
     lstm_hidden: int = 128
     lstm_layers: int = 1
@@ -60,6 +63,9 @@ class LossConfig:
     tc_spans: list[int] = field(default_factory=lambda: [2, 4, 8])
     tc_window: int = 8
     smooth_on_disparity: bool = True
+    # lambda_tc grows linearly from 0 to its value over the first tc_warmup_steps steps
+    # (0: full weight from step 0, the paper's literal form).
+    tc_warmup_steps: int = 0
 
 
 @dataclass
@@ -159,6 +165,10 @@ class Config:
                 f"loss.tc_spans {self.loss.tc_spans} needs data.seq_len > {max(self.loss.tc_spans)}; "
                 f"got {d.seq_len} (or set model.use_tc=false)"
             )
+        if m.pose_norm not in ("batch", "group", "none"):
+            raise ConfigError(f"model.pose_norm must be batch, group or none, got {m.pose_norm!r}")
+        if self.loss.tc_warmup_steps < 0:
+            raise ConfigError(f"loss.tc_warmup_steps must be >= 0, got {self.loss.tc_warmup_steps}")
         if self.train.amp not in ("none", "bf16", "fp16"):
             raise ConfigError(f"train.amp must be none, bf16 or fp16, got {self.train.amp!r}")
         return self

@@ -27,3 +27,8 @@ class DataError(SavoError):
 
 class ConfigError(SavoError):
     """A config file or override is invalid."""
+
+
+class ArgumentError(SavoError):
+    """A command-line argument or function argument is out of range or inconsistent
+    (the message names the argument, the value and what is expected)."""

@@ -45,7 +45,7 @@ def build_dataset(
 ) -> SequenceDataset:
     """The ``split`` (``train`` / ``val``) clips of the dataset ``cfg.data`` describes.
 
-    ``with_flow`` defaults to ``cfg.model.use_code``; augmentation to ``cfg.data.augment``
+    ``with_flow`` defaults to whether the model reads flow (``cfg.model.use_code`` or ``cfg.model.pose_uses_flow``); augmentation to ``cfg.data.augment``
     on the train split (never on val). Validation clips do not overlap (clip stride
     ``max(data.clip_stride, data.seq_len)``), so a few validation batches cover distinct
     frames. The item seed is ``cfg.train.seed``. Raises ConfigError for an unknown
@@ -60,7 +60,7 @@ def build_dataset(
     ds = cls(
         d,
         split,
-        with_flow=cfg.model.use_code if with_flow is None else with_flow,
+        with_flow=(cfg.model.use_code or cfg.model.pose_uses_flow) if with_flow is None else with_flow,
         augment=augment,
         seed=cfg.train.seed,
         clip_stride=stride,

@@ -34,6 +34,7 @@ from savo.geometry.transforms import (
     rotation_angle,
     skew,
 )
+from savo.geometry.flow import chain_flows
 from savo.geometry.camera import (
     backproject,
     crop_intrinsics,
@@ -61,6 +62,7 @@ __all__ = [
     "invert_pose",
     "compose",
     "relative_pose",
+    "chain_flows",
     "axis_angle_to_matrix",
     "matrix_to_axis_angle",
     "rotation_angle",

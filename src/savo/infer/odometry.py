@@ -206,7 +206,7 @@ class Odometry:
         self.height, self.width = int(cfg.data.height), int(cfg.data.width)
         self.depth_scale = float(depth_scale)
         self.checkpoint = None if checkpoint is None else str(checkpoint)
-        self.uses_flow = bool(getattr(model, "use_code", True))
+        self.uses_flow = bool(getattr(model, "needs_flow", True))
         self._K_native: np.ndarray | None = None
         self._K_hw: tuple[int, int] | None = None
         self._K_net: np.ndarray | None = None

@@ -27,7 +27,7 @@ from savo.losses.appearance import appearance_loss
 from savo.losses.smoothness import multiscale_smoothness
 from savo.losses.trajectory_consistency import trajectory_consistency_loss
 
-__all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair"]
+__all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight"]
 
 GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "smooth", "tc", "gan_g", "total")
 
@@ -69,8 +69,27 @@ def _discriminate(discriminator: nn.Module, real: torch.Tensor, fake: torch.Tens
     return logits[: real.shape[0]], logits[real.shape[0] :]
 
 
+def tc_weight(lambda_tc: float, warmup_steps: int, step: int) -> float:
+    """lambda_tc at iteration ``step``: a linear ramp from 0 over ``warmup_steps`` (0: none).
+
+    At initialisation the composed and the direct poses are both near zero, and zero
+    motion satisfies the consistency exactly, so at full weight the term first pulls the
+    rotations towards zero before the photometric loss has taught any motion.
+
+    >>> tc_weight(0.14, 0, 0), tc_weight(0.14, 100, 50), tc_weight(0.14, 100, 500)
+    (0.14, 0.07, 0.14)
+    """
+    if warmup_steps <= 0:
+        return lambda_tc
+    return lambda_tc * min(1.0, max(step, 0) / warmup_steps)
+
+
 def compute_generator_losses(
-    outputs: dict[str, Any], batch: dict[str, Any], cfg: Config, discriminator: nn.Module | None = None
+    outputs: dict[str, Any],
+    batch: dict[str, Any],
+    cfg: Config,
+    discriminator: nn.Module | None = None,
+    step: int | None = None,
 ) -> dict[str, torch.Tensor]:
     """Every generator term and their weighted sum ``total`` (a scalar to backpropagate).
 
@@ -80,6 +99,7 @@ def compute_generator_losses(
         cfg: the config (``cfg.loss`` weights, ``cfg.model`` switches).
         discriminator: required when ``cfg.model.use_gan``; it is frozen while the GAN
             term is built, so the generator's backward gives its parameters no gradient.
+        step: the training iteration, for ``loss.tc_warmup_steps`` (None: after the warm-up).
     """
     lc, mc = cfg.loss, cfg.model
     images = batch["images"]
@@ -115,7 +135,10 @@ def compute_generator_losses(
     else:
         terms["gan_g"] = zero
     terms["total"] = (
-        lc.lambda_ap * terms["ap"] + lc.lambda_smo * terms["smooth"] + lc.lambda_tc * terms["tc"] + lc.lambda_gan * terms["gan_g"]
+        lc.lambda_ap * terms["ap"]
+        + lc.lambda_smo * terms["smooth"]
+        + (lc.lambda_tc if step is None else tc_weight(lc.lambda_tc, lc.tc_warmup_steps, step)) * terms["tc"]
+        + lc.lambda_gan * terms["gan_g"]
     )
     return {k: terms[k] for k in GENERATOR_TERMS}
 

@@ -3,8 +3,10 @@
 Same architecture as the encoding part of DepthNet (6 stride-2 Conv-BN-ReLU layers),
 followed by global average pooling and a linear output layer to the code size (128 in the
 paper, ``model.code_dim``). The flow is the data loader's Farneback flow divided by (W, H),
-so the code does not depend on the image size; BatchNorm after the first layer absorbs
-its small magnitude.
+so the code does not depend on the image size; it enters the first layer multiplied by
+:data:`FLOW_INPUT_GAIN` (in per cent of the image size), so its values are of order 1:
+at the raw scale (a 0.6 px turn at 192 px is 0.003) the first layer's responses were as
+small as BatchNorm's epsilon, and a network without BatchNorm would start blind to them.
 """
 
 from __future__ import annotations
@@ -16,20 +18,23 @@ from torch import nn
 
 from savo.models.layers import ConvEncoder
 
-__all__ = ["FlowEncoder"]
+__all__ = ["FlowEncoder", "FLOW_INPUT_GAIN"]
+
+#: Factor of the normalised flow at the input of the networks that read it.
+FLOW_INPUT_GAIN = 100.0
 
 
 class FlowEncoder(nn.Module):
     """flows (B, 2, H, W) -> codes (B, code_dim)."""
 
-    def __init__(self, channels: Sequence[int], code_dim: int = 128):
+    def __init__(self, channels: Sequence[int], code_dim: int = 128, norm: str = "batch"):
         super().__init__()
         self.code_dim = code_dim
-        self.encoder = ConvEncoder(2, channels)
+        self.encoder = ConvEncoder(2, channels, norm=norm)
         self.to_code = nn.Linear(self.encoder.channels[-1], code_dim)
 
     def forward(self, flow: torch.Tensor) -> torch.Tensor:
         if flow.dim() != 4 or flow.shape[1] != 2:
             raise ValueError(f"FlowEncoder: flow must have shape (B, 2, H, W), got {tuple(flow.shape)}")
-        features = self.encoder(flow)[-1]
+        features = self.encoder(FLOW_INPUT_GAIN * flow)[-1]
         return self.to_code(features.mean(dim=(2, 3)))

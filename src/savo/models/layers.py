@@ -27,7 +27,9 @@ __all__ = [
     "ENCODER_LEVELS",
     "ConvEncoder",
     "SkipDecoder",
+    "NORMS",
     "conv_bn_relu",
+    "conv_norm_relu",
     "tile_code",
     "check_encoder_channels",
 ]
@@ -52,13 +54,40 @@ def check_encoder_channels(channels: Sequence[int]) -> list[int]:
     return channels
 
 
+#: Normalisation layers an encoder may use (``model.pose_norm``): ``batch`` (the paper's
+#: default reading), ``group`` (GroupNorm: per sample, so a clip's pose does not depend on
+#: which clips share its batch) and ``none`` (conv with bias, as SfMLearner's pose net).
+NORMS = ("batch", "group", "none")
+
+
+def _group_count(channels: int) -> int:
+    # 8 channels a group where possible (GroupNorm's paper found 8-32 per group alike).
+    for groups in (channels // 8, 4, 2, 1):
+        if groups >= 1 and channels % groups == 0:
+            return groups
+    return 1
+
+
+def conv_norm_relu(
+    in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1, norm: str = "batch"
+) -> nn.Sequential:
+    """Conv + normalisation (``batch``, ``group`` or ``none``) + ReLU, 'same' padding."""
+    if norm not in NORMS:
+        raise ValueError(f"conv_norm_relu: norm must be one of {', '.join(NORMS)}, got {norm!r}")
+    layers: list[nn.Module] = [
+        nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding=kernel_size // 2, bias=norm == "none")
+    ]
+    if norm == "batch":
+        layers.append(nn.BatchNorm2d(out_channels))
+    elif norm == "group":
+        layers.append(nn.GroupNorm(_group_count(out_channels), out_channels))
+    layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
 def conv_bn_relu(in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1) -> nn.Sequential:
     """Conv (no bias: BatchNorm has one) + BatchNorm + ReLU, 'same' padding."""
-    return nn.Sequential(
-        nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding=kernel_size // 2, bias=False),
-        nn.BatchNorm2d(out_channels),
-        nn.ReLU(inplace=True),
-    )
+    return conv_norm_relu(in_channels, out_channels, kernel_size, stride, "batch")
 
 
 def tile_code(code: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -74,19 +103,21 @@ class ConvEncoder(nn.Module):
     Args:
         in_channels: input channels (3 image, 2 flow, 8 RGBD pair, 6 discriminator pair).
         channels: the 6 output widths (``model.encoder_channels``).
+        norm: normalisation of every layer (:data:`NORMS`).
     Forward:
         x (B, in_channels, H, W) -> list of 6 tensors; entry ``k-1`` is (B, channels[k-1],
         ceil(H/2^k), ceil(W/2^k)) for k = 1..6.
     """
 
-    def __init__(self, in_channels: int, channels: Sequence[int]):
+    def __init__(self, in_channels: int, channels: Sequence[int], norm: str = "batch"):
         super().__init__()
         channels = check_encoder_channels(channels)
         self.in_channels = in_channels
         self.channels = channels
         widths = [in_channels] + channels
         self.layers = nn.ModuleList(
-            conv_bn_relu(widths[i], widths[i + 1], ENCODER_KERNELS[i], stride=2) for i in range(ENCODER_LEVELS)
+            conv_norm_relu(widths[i], widths[i + 1], ENCODER_KERNELS[i], stride=2, norm=norm)
+            for i in range(ENCODER_LEVELS)
         )
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
@@ -104,10 +135,10 @@ class _UpBlock(nn.Module):
     [skip, coarser prediction], 3x3 conv (monodepth2's order: the channel-reducing conv
     runs before the upsampling, at a quarter of the cost)."""
 
-    def __init__(self, in_channels: int, out_channels: int, skip_channels: int, extra_channels: int):
+    def __init__(self, in_channels: int, out_channels: int, skip_channels: int, extra_channels: int, norm: str = "batch"):
         super().__init__()
-        self.upconv = conv_bn_relu(in_channels, out_channels, 3)
-        self.iconv = conv_bn_relu(out_channels + skip_channels + extra_channels, out_channels, 3)
+        self.upconv = conv_norm_relu(in_channels, out_channels, 3, norm=norm)
+        self.iconv = conv_norm_relu(out_channels + skip_channels + extra_channels, out_channels, 3, norm=norm)
 
     def forward(self, x: torch.Tensor, size: tuple[int, int], extras: list[torch.Tensor]) -> torch.Tensor:
         # Upsampling to an explicit size handles odd-sized levels (e.g. 7 -> 13 columns).
@@ -132,6 +163,7 @@ class SkipDecoder(nn.Module):
         num_scales: number of output scales, 1..5 (scale s = 1/2^s of the input size).
         width_divisor: divide the decoder widths by this (the mask decoder uses 2: a
             soft per-pixel weight needs less capacity than depth).
+        norm: normalisation of every layer (:data:`NORMS`).
     Forward:
         bottleneck (B, C, h6, w6), skips (encoder features of levels 1..5), out_size (H, W)
         -> list of ``num_scales`` logits (B, 1, ceil(H/2^s), ceil(W/2^s)), finest first.
@@ -139,7 +171,12 @@ class SkipDecoder(nn.Module):
     """
 
     def __init__(
-        self, bottleneck_channels: int, encoder_channels: Sequence[int], num_scales: int = 4, width_divisor: int = 1
+        self,
+        bottleneck_channels: int,
+        encoder_channels: Sequence[int],
+        num_scales: int = 4,
+        width_divisor: int = 1,
+        norm: str = "batch",
     ):
         super().__init__()
         encoder_channels = check_encoder_channels(encoder_channels)
@@ -155,7 +192,7 @@ class SkipDecoder(nn.Module):
         for k in range(ENCODER_LEVELS - 1, -1, -1):
             skip = encoder_channels[k - 1] if k >= 1 else 0
             extra = 1 if k < num_scales - 1 else 0  # the coarser scale's prediction
-            self.blocks[str(k)] = _UpBlock(in_ch, widths[k], skip, extra)
+            self.blocks[str(k)] = _UpBlock(in_ch, widths[k], skip, extra, norm)
             if k < num_scales:
                 self.outputs[str(k)] = nn.Conv2d(widths[k], 1, 3, padding=1)
             in_ch = widths[k]

@@ -1,6 +1,8 @@
 """PoseMaskNet P of Sec. 3.4: T_{a}_{b} = P((I_a, D_a), (I_b, D_b)), plus the explainability mask.
 
-Input: two RGBD images stacked into 8 channels ``[I_a, d_a, I_b, d_b]``. The depth
+Input: two RGBD images stacked into 8 channels ``[I_a, d_a, I_b, d_b]`` (10 with
+``use_flow``: the pair's Farneback flow F(I_a, I_b), normalised as the flow encoder's
+input, appended; see docs/deviations.md). The depth
 channels are disparities ``1/D`` divided by the mean disparity of the pair: disparity is
 bounded (far points -> 0, no blow-up at 100 m), and dividing both maps by one joint mean
 removes the arbitrary global scale of monocular depth while keeping the relative scale
@@ -29,7 +31,8 @@ import torch
 from torch import nn
 
 from savo.models.depth_net import IMAGE_MEAN, IMAGE_STD
-from savo.models.layers import ConvEncoder, SkipDecoder, conv_bn_relu, tile_code
+from savo.models.flow_encoder import FLOW_INPUT_GAIN
+from savo.models.layers import ConvEncoder, SkipDecoder, conv_norm_relu, tile_code
 
 __all__ = ["PoseMaskNet", "normalised_disparity_pair"]
 
@@ -50,6 +53,9 @@ class PoseMaskNet(nn.Module):
         use_mask: build the mask decoder.
         num_scales: mask scales.
         pose_scale: multiplier of the raw pose outputs.
+        norm: normalisation of the encoder, the pose conv and the mask decoder
+            (``batch``, ``group`` or ``none``; :data:`savo.models.layers.NORMS`).
+        use_flow: the pair's flow is 2 more input channels.
     """
 
     def __init__(
@@ -59,18 +65,23 @@ class PoseMaskNet(nn.Module):
         use_mask: bool = True,
         num_scales: int = 4,
         pose_scale: float = 0.01,
+        norm: str = "batch",
+        use_flow: bool = False,
     ):
         super().__init__()
         self.code_dim = code_dim
         self.use_mask = use_mask
         self.num_scales = num_scales
         self.pose_scale = pose_scale
-        self.encoder = ConvEncoder(8, channels)
+        self.use_flow = use_flow
+        self.encoder = ConvEncoder(10 if use_flow else 8, channels, norm=norm)
         top = self.encoder.channels[-1]
-        self.pose_conv = conv_bn_relu(top + 2 * (code_dim or 0), top, 3)
+        self.pose_conv = conv_norm_relu(top + 2 * (code_dim or 0), top, 3, norm=norm)
         self.rotation = nn.Linear(top, 3)
         self.translation = nn.Linear(top, 3)
-        self.mask_decoder = SkipDecoder(top, self.encoder.channels, num_scales, width_divisor=2) if use_mask else None
+        self.mask_decoder = (
+            SkipDecoder(top, self.encoder.channels, num_scales, width_divisor=2, norm=norm) if use_mask else None
+        )
 
     def _check(self, name: str, x: torch.Tensor, channels: int, like: torch.Tensor | None = None) -> None:
         if x.dim() != 4 or x.shape[1] != channels:
@@ -90,6 +101,7 @@ class PoseMaskNet(nn.Module):
         code_b: torch.Tensor | None = None,
         with_mask: bool = True,
         mask_items: int | None = None,
+        flow: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
         """(img_a, depth_a) = source frame t-1, (img_b, depth_b) = target frame t.
 
@@ -101,6 +113,7 @@ class PoseMaskNet(nn.Module):
             mask_items: decode masks only for the first ``mask_items`` batch items (the
                 sequence model batches consecutive pairs, which need masks, with the
                 long-span pairs of the trajectory-consistency loss, which do not).
+            flow: (B, 2, H, W) normalised flow F(I_a, I_b) (required iff built with ``use_flow``).
         Returns:
             pose_vec (B, 6) of ``T_a_b``; masks: list of num_scales (n, 1, H/2^s, W/2^s)
             sigmoid maps for frame b (n = mask_items or B), or None.
@@ -114,11 +127,14 @@ class PoseMaskNet(nn.Module):
                 "PoseMaskNet: "
                 + ("this net takes code_a and code_b" if self.code_dim is not None else "this net was built without codes")
             )
+        if (flow is None) == self.use_flow:
+            raise ValueError("PoseMaskNet: " + ("this net takes the pair's flow" if self.use_flow else "this net was built without flow"))
         disp_a, disp_b = normalised_disparity_pair(depth_a, depth_b)
-        x = torch.cat(
-            [(img_a - IMAGE_MEAN) / IMAGE_STD, disp_a.to(img_a.dtype), (img_b - IMAGE_MEAN) / IMAGE_STD, disp_b.to(img_a.dtype)],
-            1,
-        )
+        parts = [(img_a - IMAGE_MEAN) / IMAGE_STD, disp_a.to(img_a.dtype), (img_b - IMAGE_MEAN) / IMAGE_STD, disp_b.to(img_a.dtype)]
+        if flow is not None:
+            self._check("flow", flow, 2, img_a)
+            parts.append(FLOW_INPUT_GAIN * flow.to(img_a.dtype))
+        x = torch.cat(parts, 1)
         features = self.encoder(x)
         bottleneck = features[-1]
         pose_in = bottleneck

@@ -132,7 +132,8 @@ class SequenceModel(nn.Module):
         if m.use_tc:
             tc_pairs(max(self.tc_spans) + 1, self.tc_spans, tc_window)  # validates spans/window early
         code_dim = m.code_dim if m.use_code else None
-        self.flow_encoder = FlowEncoder(channels, m.code_dim) if m.use_code else None
+        self.pose_uses_flow = m.pose_uses_flow
+        self.flow_encoder = FlowEncoder(channels, m.code_dim, norm=m.pose_norm) if m.use_code else None
         self.code_lstm = CodeLSTM(m.code_dim, m.lstm_hidden, m.lstm_layers) if m.use_lstm else None
         self.depth_net = DepthNet(channels, code_dim, m.num_scales, m.min_depth, m.max_depth)
         self.pose_net = PoseMaskNet(
@@ -141,8 +142,15 @@ class SequenceModel(nn.Module):
             use_mask=m.use_mask,
             num_scales=m.num_scales,
             pose_scale=m.pose_scale,
+            norm=m.pose_norm,
+            use_flow=m.pose_uses_flow,
         )
         self.discriminator = Discriminator(channels) if m.use_gan else None
+
+    @property
+    def needs_flow(self) -> bool:
+        """Whether the model reads optical flow (flow codes, or the pose net's flow input)."""
+        return self.use_code or self.pose_uses_flow
 
     @classmethod
     def from_config(cls, cfg: Config) -> "SequenceModel":
@@ -169,9 +177,9 @@ class SequenceModel(nn.Module):
         b, l, _, h, w = images.shape
         if l < 2:
             raise ValueError(f"SequenceModel: a clip needs at least 2 frames, got L={l}")
-        if self.use_code:
+        if self.needs_flow:
             if flows is None:
-                raise ValueError("SequenceModel: this model uses flow codes; pass flows (B, L, 2, H, W)")
+                raise ValueError("SequenceModel: this model uses optical flow; pass flows (B, L, 2, H, W)")
             if tuple(flows.shape) != (b, l, 2, h, w):
                 raise ValueError(f"SequenceModel: flows must have shape {(b, l, 2, h, w)}, got {tuple(flows.shape)}")
         if with_warp and (K is None or tuple(K.shape) != (b, 3, 3)):
@@ -234,6 +242,9 @@ class SequenceModel(nn.Module):
             # (B, L, ...) -> (n_pairs*B, ...) pair-major, so the consecutive pairs come first.
             return x[:, idx].transpose(0, 1).reshape((len(idx) * b,) + tuple(x.shape[2:]))
 
+        pair_flows = None
+        if self.pose_uses_flow:
+            pair_flows = self._pair_flows(flows, src_idx, tgt_idx)
         pose_vec, masks = self.pose_net(
             gather(images, src_idx),
             gather(depth0, src_idx),
@@ -243,6 +254,7 @@ class SequenceModel(nn.Module):
             gather(refined, tgt_idx) if pose_codes else None,
             with_mask=True,
             mask_items=(l - 1) * b,
+            flow=pair_flows,
         )
         # Geometry in float32 whatever the autocast dtype.
         pose_vec = pose_vec.float().reshape(n_pairs, b, 6).transpose(0, 1)  # (B, n_pairs, 6)
@@ -268,6 +280,25 @@ class SequenceModel(nn.Module):
         if with_warp:
             out["warped"], out["valid"] = self._warp(images, out["disp"], T, K)
         return out
+
+    @staticmethod
+    def _pair_flows(flows: torch.Tensor, src_idx: list[int], tgt_idx: list[int]) -> torch.Tensor:
+        """F(I_i, I_j) of every pose pair, pair-major (n_pairs*B, 2, H, W): consecutive flows
+        as given, longer spans chained from them (:func:`savo.geometry.chain_flows`)."""
+        from savo.geometry import chain_flows
+
+        chained: dict[tuple[int, int], torch.Tensor] = {}
+        with torch.no_grad():  # flows are inputs: no gradient flows into them
+            flows = flows.float()
+            out = []
+            for i, j in zip(src_idx, tgt_idx):
+                if (i, j) not in chained:
+                    f = flows[:, i + 1]
+                    for k in range(i + 2, j + 1):
+                        f = chain_flows(f, flows[:, k])
+                    chained[(i, j)] = f
+                out.append(chained[(i, j)])
+        return torch.cat(out, 0)
 
     def _warp(
         self, images: torch.Tensor, disps: list[torch.Tensor], T: torch.Tensor, K: torch.Tensor
@@ -328,11 +359,24 @@ class SequenceModel(nn.Module):
         depth_b: torch.Tensor,
         code_a: torch.Tensor | None = None,
         code_b: torch.Tensor | None = None,
+        flow: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Pose of ``T_a_b`` (points of frame b -> frame a) without the mask: (pose_vec (B, 6), T (B, 4, 4))."""
+        """Pose of ``T_a_b`` (points of frame b -> frame a) without the mask: (pose_vec (B, 6), T (B, 4, 4)).
+
+        ``flow`` (B, 2, H, W): normalised F(I_a, I_b), used when the pose net reads flow
+        (None there means zeros)."""
         use = self.pose_net.code_dim is not None
+        if self.pose_uses_flow and flow is None:
+            flow = img_a.new_zeros((img_a.shape[0], 2) + tuple(img_a.shape[-2:]))
         pose_vec, _ = self.pose_net(
-            img_a, depth_a, img_b, depth_b, code_a if use else None, code_b if use else None, with_mask=False
+            img_a,
+            depth_a,
+            img_b,
+            depth_b,
+            code_a if use else None,
+            code_b if use else None,
+            with_mask=False,
+            flow=flow if self.pose_uses_flow else None,
         )
         pose_vec = pose_vec.float()
         return pose_vec, pose_vec_to_mat(pose_vec)
@@ -355,6 +399,6 @@ class SequenceModel(nn.Module):
         disps, depths, refined, lstm_state = self.encode_frame(image, flow, None if state is None else state.lstm)
         pose_vec = T = None
         if state is not None:
-            pose_vec, T = self.relative_pose(state.image, state.depth, image, depths[0], state.code, refined)
+            pose_vec, T = self.relative_pose(state.image, state.depth, image, depths[0], state.code, refined, flow)
         new_state = StreamState(lstm=lstm_state, image=image, depth=depths[0], code=refined)
         return {"disp": disps[0], "depth": depths[0], "refined_code": refined, "pose_vec": pose_vec, "T": T}, new_state

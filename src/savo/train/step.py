@@ -119,7 +119,9 @@ class TrainStep:
             opt.step()
         return norm, finite
 
-    def __call__(self, batch: dict[str, Any]) -> StepResult:
+    def __call__(self, batch: dict[str, Any], step: int = 0) -> StepResult:
+        """One iteration on ``batch``; ``step`` is the number of iterations done before it
+        (it sets the trajectory-consistency warm-up, ``loss.tc_warmup_steps``)."""
         amp = self.cfg.train.amp
         # BatchNorm statistics move during the forward passes; a skipped step must not keep
         # statistics of a non-finite forward (they would poison every later step).
@@ -147,7 +149,7 @@ class TrainStep:
                     reasons.append("non-finite discriminator gradients")
 
         with autocast_context(amp, self.device):
-            g_losses = compute_generator_losses(outputs, batch, self.cfg, discriminator=self.discriminator)
+            g_losses = compute_generator_losses(outputs, batch, self.cfg, discriminator=self.discriminator, step=step)
         total = g_losses["total"]
         if any_true(not _finite(total), self.ctx):
             reasons.append("non-finite generator loss")

@@ -372,7 +372,7 @@ class Trainer:
             while self.step < max_steps:
                 self.position, batch = next(batches)
                 t_start = time.perf_counter()
-                result = self.train_step(batch)
+                result = self.train_step(batch, step=self.step)
                 self.step += 1
                 step = self.step
                 metrics = mean_scalars(result.metrics, self.ctx)

@@ -1,0 +1,50 @@
+"""Chaining dense optical flows (pure, batched torch functions).
+
+Flow convention (as :mod:`savo.data.flow`): ``F(a, b)`` is defined on the grid of image a,
+``a[y, x] ~ b[y + F[1, y, x], x + F[0, y, x]]``; channel 0 is u (columns), channel 1 is v
+(rows). The functions here take flows *normalised* by the image size, ``F / (W, H)``, as
+the batches carry them.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["chain_flows"]
+
+
+def _check(name: str, flow: torch.Tensor) -> None:
+    if not isinstance(flow, torch.Tensor) or flow.dim() != 4 or flow.shape[1] != 2:
+        got = tuple(flow.shape) if isinstance(flow, torch.Tensor) else type(flow).__name__
+        raise ValueError(f"chain_flows: {name} must have shape (B, 2, H, W), got {got}")
+
+
+def chain_flows(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+    """``F(a, c)`` from ``F(a, b)`` and ``F(b, c)``: ``first(x) + second(x + first(x))``.
+
+    Args:
+        first: (B, 2, H, W) normalised flow F(a, b) on the grid of a.
+        second: (B, 2, H, W) normalised flow F(b, c) on the grid of b.
+    Returns:
+        (B, 2, H, W) normalised flow F(a, c) on the grid of a. ``second`` is sampled
+        bilinearly where ``first`` lands (clamped to the border outside the image).
+
+    >>> f = torch.full((1, 2, 4, 6), 0.1)
+    >>> torch.allclose(chain_flows(f, f), torch.full((1, 2, 4, 6), 0.2))
+    True
+    """
+    _check("first", first)
+    _check("second", second)
+    if first.shape != second.shape:
+        raise ValueError(f"chain_flows: flows differ in shape: {tuple(first.shape)} vs {tuple(second.shape)}")
+    b, _, h, w = first.shape
+    ys = torch.arange(h, dtype=first.dtype, device=first.device)
+    xs = torch.arange(w, dtype=first.dtype, device=first.device)
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    # Pixel centres of grid_sample(align_corners=False): x_norm = (2x + 1) / W - 1; a
+    # normalised displacement d (a fraction of W) moves x_norm by 2 d.
+    base = torch.stack([(2.0 * gx + 1.0) / w - 1.0, (2.0 * gy + 1.0) / h - 1.0], -1)
+    grid = base.unsqueeze(0) + 2.0 * first.permute(0, 2, 3, 1)
+    sampled = F.grid_sample(second, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    return first + sampled

@@ -19,6 +19,12 @@ Usage::
     python benchmarks/infer_speed.py --device cuda --frames 100
     python benchmarks/infer_speed.py --threads 1           # torch intra-op threads
     python benchmarks/infer_speed.py --onnx                # + the exported graph in onnxruntime
+    python benchmarks/infer_speed.py --variants fp32-serial auto   # old path beside the default
+
+Variants (``--variants``, default ``fp32-serial auto``): ``fp32-serial`` is the landed
+path (fp32, Farneback then the networks), ``fp32`` adds the flow overlap (Farneback on a
+second thread beside DepthNet's encoder), ``bf16`` is bf16 autocast + channels-last with
+the overlap, ``auto`` is what ``savo infer`` does by default on this machine.
 """
 
 from __future__ import annotations
@@ -57,19 +63,34 @@ def load_frames(n: int) -> tuple[list[np.ndarray], str]:
     return [np.ascontiguousarray(big[:, 4 * i : 4 * i + w]) for i in range(n)], f"synthetic ({w}x{h})"
 
 
-def time_preset(preset: str, size: tuple[int, int], device: str, frames: list[np.ndarray], warmup: int) -> dict:
+VARIANTS = {  # name: (precision, overlap_flow)
+    "fp32-serial": ("fp32", False),
+    "fp32": ("fp32", True),
+    "bf16": ("bf16", True),
+    "auto": ("auto", True),
+}
+
+
+def time_preset(
+    preset: str, size: tuple[int, int], device: str, frames: list[np.ndarray], warmup: int, variant: str = "auto"
+) -> dict:
     cfg = load_config(preset, [f"data.height={size[0]}", f"data.width={size[1]}"])
     torch.manual_seed(0)
     model = SequenceModel.from_config(cfg)
     model.discriminator = None  # never runs at inference
     params = sum(p.numel() for p in model.parameters())
-    engine = Odometry(model, cfg, device=device)
+    precision, overlap = VARIANTS[variant]
+    engine = Odometry(model, cfg, device=device, precision=precision, overlap_flow=overlap)
     for f in frames:
         engine.step(f)
+    engine.close()
     # Frame 0 has no pose; the warm-up frames include it.
     ms = engine.median_timings(skip_first=max(warmup, 1))
     return {
         "preset": preset,
+        "variant": variant,
+        "precision": engine.precision,
+        "overlap_flow": engine.overlap_flow,
         "size": f"{size[0]}x{size[1]}",
         "params_M": params / 1e6,
         "ms": ms,
@@ -83,10 +104,10 @@ def time_onnx_step(preset: str, size: tuple[int, int], frames: int, warmup: int)
     import tempfile
     import time
 
+    import onnxruntime as ort
+
     from savo.infer.export import export_model
     from savo.train.checkpoint import make_checkpoint, save_checkpoint
-
-    import onnxruntime as ort
 
     cfg = load_config(preset, [f"data.height={size[0]}", f"data.width={size[1]}"])
     torch.manual_seed(0)
@@ -119,15 +140,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, help="torch.set_num_threads (default: torch's choice)")
     p.add_argument("--onnx", action="store_true", help="also time the exported ONNX step graph in onnxruntime (CPU)")
     p.add_argument("--json", type=Path, help="also write the results here")
+    p.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["fp32-serial", "auto"],
+                   help="engine variants to time (see the module docstring)")
     args = p.parse_args(argv)
+    if args.threads is not None and args.threads < 1:
+        p.error(f"--threads must be at least 1, got {args.threads}")
     if args.threads:
         torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.size.lower().split("x"))
     frames, what = load_frames(args.frames + args.warmup)
-    results = [time_preset(pr, (h, w), args.device, frames, args.warmup) for pr in args.presets]
+    results = [time_preset(pr, (h, w), args.device, frames, args.warmup, v) for pr in args.presets for v in args.variants]
     if args.onnx:
         for r in results:
-            r["onnx_net_ms"] = time_onnx_step(r["preset"], (h, w), args.frames, args.warmup)
+            if r["variant"] == args.variants[0]:
+                r["onnx_net_ms"] = time_onnx_step(r["preset"], (h, w), args.frames, args.warmup)
 
     dev = args.device
     if dev.startswith("cuda") and torch.cuda.is_available():
@@ -138,11 +164,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"median ms/frame over {args.frames} frames after {args.warmup} warm-up frames")
     cols = list(STAGES)
-    header = f"{'preset':<8} {'size':>8} {'params':>8} " + " ".join(f"{c:>10}" for c in cols) + f" {'networks':>9} {'fps':>6}"
+    header = (f"{'preset':<8} {'variant':<12} {'size':>8} {'params':>8} " + " ".join(f"{c:>10}" for c in cols)
+              + f" {'networks':>9} {'fps':>6}")
     print(header)
     print("-" * len(header))
     for r in results:
-        row = f"{r['preset']:<8} {r['size']:>8} {r['params_M']:>7.2f}M " + " ".join(f"{r['ms'][c]:>10.2f}" for c in cols)
+        name = r["variant"] + (f"({r['precision']})" if r["variant"] == "auto" else "")
+        row = (f"{r['preset']:<8} {name:<12} {r['size']:>8} {r['params_M']:>7.2f}M "
+               + " ".join(f"{r['ms'][c]:>10.2f}" for c in cols))
         print(row + f" {r['net_ms']:>9.2f} {r['fps']:>6.1f}")
     print("(each column is a median over frames, so the stages need not add up to the total's median)")
     for r in results:

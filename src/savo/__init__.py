@@ -5,7 +5,7 @@ A PyTorch toolkit for self-supervised monocular depth and visual odometry
 field's evaluation protocols.
 """
 
-__version__ = "0.1.0"
+from savo.version import __version__ as __version__  # (the redundant alias marks a re-export)
 
 
 def __getattr__(name: str):

@@ -13,6 +13,9 @@ The resolved config is saved beside every checkpoint (``config.yaml``).
 from __future__ import annotations
 
 import dataclasses
+import math
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,8 +38,10 @@ class ModelConfig:
     use_mask: bool = True  # explainability mask decoder of PoseMaskNet
     pose_uses_code: bool = True  # PoseMaskNet also sees (c'_a, c'_b) at its bottleneck
     pose_uses_flow: bool = False  # PoseMaskNet also sees the pair's Farneback flow (2 more input channels)
-    # Normalisation of the motion networks (FlowEncoder, PoseMaskNet): batch | group | none.
+    # Normalisation layers (batch | group | none) of PoseMaskNet, FlowEncoder and DepthNet.
     pose_norm: str = "batch"
+    flow_norm: str = "batch"
+    depth_norm: str = "batch"
     code_dim: int = 128
     lstm_hidden: int = 128
     lstm_layers: int = 1
@@ -66,6 +71,9 @@ class LossConfig:
     # lambda_tc grows linearly from 0 to its value over the first tc_warmup_steps steps
     # (0: full weight from step 0, the paper's literal form).
     tc_warmup_steps: int = 0
+    # monodepth2's auto-masking: pixels the unwarped source explains better than the warp
+    # get the identity error (no gradient); false = the paper's plain masked loss.
+    automask: bool = False
 
 
 @dataclass
@@ -111,6 +119,8 @@ class OptimConfig:
     beta1: float = 0.9
     beta2: float = 0.99
     weight_decay: float = 3e-4
+    # AdamW's decoupled decay for the generator (false: the paper's coupled L2 in Adam).
+    decoupled_weight_decay: bool = False
     lr_step: int = 15000
     lr_gamma: float = 0.5
     disc_lr: float = 1e-4
@@ -151,6 +161,7 @@ class Config:
         return dataclasses.asdict(self)
 
     def validate(self) -> "Config":
+        self._check_ranges()
         m, d = self.model, self.data
         if m.use_lstm and not m.use_code:
             raise ConfigError("model.use_lstm=true needs model.use_code=true (the LSTM refines the flow codes)")
@@ -165,19 +176,88 @@ class Config:
                 f"loss.tc_spans {self.loss.tc_spans} needs data.seq_len > {max(self.loss.tc_spans)}; "
                 f"got {d.seq_len} (or set model.use_tc=false)"
             )
-        if m.pose_norm not in ("batch", "group", "none"):
-            raise ConfigError(f"model.pose_norm must be batch, group or none, got {m.pose_norm!r}")
+        for key in ("pose_norm", "flow_norm", "depth_norm"):
+            if getattr(m, key) not in ("batch", "group", "none"):
+                raise ConfigError(f"model.{key} must be batch, group or none, got {getattr(m, key)!r}")
         if self.loss.tc_warmup_steps < 0:
             raise ConfigError(f"loss.tc_warmup_steps must be >= 0, got {self.loss.tc_warmup_steps}")
         if self.train.amp not in ("none", "bf16", "fp16"):
             raise ConfigError(f"train.amp must be none, bf16 or fp16, got {self.train.amp!r}")
         return self
 
+    # (section.key, lowest allowed value, what it means) of the counts and sizes.
+    _AT_LEAST = (
+        ("data.frame_step", 1, ""),
+        ("data.clip_stride", 1, ""),
+        ("data.num_workers", 0, " (0: load in the training process)"),
+        ("data.synth.sequences", 1, ""),
+        ("data.synth.frames", 1, ""),
+        ("data.synth.val_sequences", 0, ""),
+        ("model.code_dim", 1, ""),
+        ("model.lstm_hidden", 1, ""),
+        ("model.lstm_layers", 1, ""),
+        ("model.num_scales", 1, ""),
+        ("loss.ssim_window", 1, ""),
+        ("loss.tc_window", 1, ""),
+        ("optim.batch_size", 1, ""),
+        ("optim.max_steps", 0, " (0: only the untrained checkpoint)"),
+        ("optim.lr_step", 1, ""),
+        ("train.log_every", 1, ""),
+        ("train.image_every", 0, " (0: no images)"),
+        ("train.ckpt_every", 1, ""),
+        ("train.keep_last", 1, ""),
+        ("train.val_every", 0, " (0: no validation)"),
+        ("train.val_batches", 0, ""),
+        ("train.max_nonfinite", 1, ""),
+    )
+    # Real numbers that must be > 0, and those that must be >= 0.
+    _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter")
+
+    def _get(self, dotted: str) -> Any:
+        node: Any = self
+        for part in dotted.split("."):
+            node = getattr(node, part)
+        return node
+
+    def _check_ranges(self) -> None:
+        for key, lo, note in self._AT_LEAST:
+            value = self._get(key)
+            if value < lo:
+                raise ConfigError(f"{key} must be an integer >= {lo}{note}, got {value}")
+        for key in self._POSITIVE:
+            value = self._get(key)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{key} must be a positive number, got {value}")
+        for key in self._NON_NEGATIVE:
+            value = self._get(key)
+            if not (math.isfinite(value) and value >= 0):
+                note = " (0: no limit)" if key == "train.max_minutes" else ""
+                raise ConfigError(f"{key} must be a number >= 0{note}, got {value}")
+        if self.model.max_depth <= self.model.min_depth:
+            raise ConfigError(
+                f"model.max_depth must be larger than model.min_depth, got {self.model.max_depth} <= {self.model.min_depth}"
+            )
+        if self.data.zoom_max < 1.0:
+            raise ConfigError(f"data.zoom_max must be >= 1 (1: no zoom), got {self.data.zoom_max}")
+        if self.optim.grad_clip is not None and not (math.isfinite(self.optim.grad_clip) and self.optim.grad_clip > 0):
+            raise ConfigError(
+                f"optim.grad_clip must be a positive number or null (no clipping), got {self.optim.grad_clip}"
+            )
+        if not self.model.encoder_channels or any(
+            not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in self.model.encoder_channels
+        ):
+            raise ConfigError(f"model.encoder_channels must be positive integers, got {self.model.encoder_channels}")
+        spans = self.loss.tc_spans
+        if not spans or any(not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in spans):
+            raise ConfigError(f"loss.tc_spans must be a list of integers >= 1, got {self.loss.tc_spans}")
+
 
 def _from_dict(cls, values: dict[str, Any], where: str):
     if not isinstance(values, dict):
         raise ConfigError(f"{where}: expected a mapping, got {type(values).__name__}")
     known = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
     kwargs = {}
     for key, value in values.items():
         if key not in known:
@@ -186,8 +266,39 @@ def _from_dict(cls, values: dict[str, Any], where: str):
         if dataclasses.is_dataclass(default):
             kwargs[key] = _from_dict(type(default), value, _join(where, key))
         else:
-            kwargs[key] = _coerce(value, default, _join(where, key))
+            kwargs[key] = _coerce_typed(value, default, hints.get(key), _join(where, key))
     return cls(**kwargs)
+
+
+_TYPE_NAMES = {bool: "true or false", int: "int", float: "float", str: "str", list: "list"}
+
+
+def _coerce_typed(value: Any, default: Any, hint: Any, where: str) -> Any:
+    """``value`` as the field's declared type (``hint``); a ConfigError naming the key and the
+    expected type otherwise. ``None`` (YAML ``null`` or an empty override) only where the
+    field allows it."""
+    union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+    args = typing.get_args(hint) if union else ()
+    optional = type(None) in args
+    base = next((typing.get_origin(a) or a for a in args if a is not type(None)), typing.get_origin(hint) or hint)
+    expected = _TYPE_NAMES.get(base, getattr(base, "__name__", str(base)))
+    if value is None:
+        if optional or default is None:
+            return None
+        raise ConfigError(f"{where}: expected {expected}, got no value (null)")
+    if default is not None or base not in _TYPE_NAMES:
+        return _coerce(value, default, where)
+    # A field whose default is None: coerce to its declared type.
+    try:
+        if base is float and not isinstance(value, bool):
+            return float(value)
+        if base is str and isinstance(value, (str, int, float)) and not isinstance(value, bool):
+            return str(value)
+        if isinstance(value, base) and not (base is int and isinstance(value, bool)):
+            return value
+    except (TypeError, ValueError):
+        pass
+    raise ConfigError(f"{where}: expected {expected} or null, got {value!r}")
 
 
 def _join(where: str, key: str) -> str:

@@ -104,7 +104,9 @@ def test_colour_jitter_is_one_map_for_the_whole_clip():
 
 
 def test_sampling_is_deterministic_and_in_range():
-    draw = lambda seed: sample_augment_params(np.random.default_rng(seed), (64, 192), 5.0, 1.15, 0.2)
+    def draw(seed):
+        return sample_augment_params(np.random.default_rng(seed), (64, 192), 5.0, 1.15, 0.2)
+
     assert draw(7) == draw(7)
     params = [draw(s) for s in range(200)]
     assert len({p.crop_x for p in params}) > 5

@@ -11,7 +11,8 @@ from savo.cli.main import main
 from savo.config import load_config
 from savo.data import build_dataset
 from savo.data.flow import FarnebackParams
-from savo.data.flow_cache import FlowCache, prepare_flow_cache
+from savo.data.flow_cache import FlowCache
+from savo.data.prepare import prepare_flow_cache
 
 
 def overrides(root, cache, *extra):

@@ -2,7 +2,7 @@
 
 import pytest
 
-from data_fixtures import make_odometry, write_poses, straight_poses
+from data_fixtures import make_odometry, straight_poses, write_poses
 from savo.cli.main import main
 from savo.config import load_config
 from savo.data.check import check_dataset

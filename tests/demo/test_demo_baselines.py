@@ -108,24 +108,35 @@ def test_split_keeps_the_last_two_sequences_for_testing():
         split_sequences(["00", "01", "02"])
 
 
-def _results(trained_abs_rel: float, trained_ate: float) -> dict:
+def _results(trained_abs_rel: float, trained_ate: float, trained_re: float = 0.005, yaw_gain: float = 0.9) -> dict:
     depth = lambda v: {"80": {"abs_rel": v}, "50": {"abs_rel": v}}  # noqa: E731
-    pose = lambda v: {"08": {"snippet": {"ate_mean": v}}}  # noqa: E731
+
+    def pose(ate, re, motion=None):
+        entry = {"snippet": {"ate_mean": ate, "re_mean": re}}
+        if motion is not None:
+            entry["motion"] = motion
+        return {"08": entry}
+
     return {
-        "trained": {"depth": depth(trained_abs_rel), "pose": pose(trained_ate)},
-        "untrained": {"depth": depth(0.40), "pose": pose(0.50)},
+        "trained": {
+            "depth": depth(trained_abs_rel),
+            "pose": pose(trained_ate, trained_re, {"yaw_gain": yaw_gain, "yaw_corr": 0.95}),
+        },
+        "untrained": {"depth": depth(0.40), "pose": pose(0.50, 0.03)},
         "train_mean_depth": {"depth": depth(0.45)},
-        "zero_motion": {"pose": pose(0.60)},
-        "constant_velocity": {"pose": pose(0.05)},
+        "zero_motion": {"pose": pose(0.60, 0.02)},
+        "constant_velocity": {"pose": pose(0.05, 0.021)},
     }
 
 
 def test_verdict_follows_the_numbers():
     good = compute_verdict(_results(0.20, 0.30), ["08"], train_steps=500, minutes=10)
     assert good["learned"] is True
-    assert "The model learned" in good["summary"]
-    assert all(c["passed"] == (c["trained"] < 0.99 * c["other"]) for c in good["checks"])
-    assert sum(c["required"] for c in good["checks"]) == 5  # 2 caps x 2 depth baselines + zero motion
+    assert "The model learned depth and odometry" in good["summary"]
+    below = [c for c in good["checks"] if c["metric"] in ("abs_rel", "ate_mean")]
+    assert all(c["passed"] == (c["trained"] < 0.99 * c["other"]) for c in below)
+    # 2 caps x 2 depth baselines + zero-motion ATE + rotation (RE <= half zero motion's) + turns
+    assert sum(c["required"] for c in good["checks"]) == 7
     cv = [c for c in good["checks"] if c["baseline"] == "constant_velocity"]
     assert len(cv) == 1 and not cv[0]["passed"] and not cv[0]["required"] and "does NOT beat" in cv[0]["text"]
 
@@ -135,6 +146,19 @@ def test_verdict_follows_the_numbers():
     assert [c["baseline"] for c in failed] == ["untrained", "untrained"]  # beats train mean, not untrained
     assert "No clear learning" in bad["summary"] and "quick look" in bad["summary"]
     assert all(c["text"] in bad["summary"] for c in failed)
+
+
+def test_verdict_requires_rotation_and_turns():
+    # Good depth and ATE, but the rotations are those of zero motion: not learned.
+    flat = compute_verdict(_results(0.20, 0.30, trained_re=0.019, yaw_gain=0.04), ["08"], train_steps=500, minutes=10)
+    assert flat["learned"] is False
+    failed = {c["metric"]: c for c in flat["checks"] if c["required"] and not c["passed"]}
+    assert set(failed) == {"re_mean", "yaw_gain"}
+    assert "is NOT at most 0.5x" in failed["re_mean"]["text"] and "0.04" in failed["yaw_gain"]["text"]
+    # Exactly half of zero motion's RE passes; the yaw gain must lie in 0.5-1.5.
+    half = compute_verdict(_results(0.20, 0.30, trained_re=0.01, yaw_gain=1.6), ["08"], train_steps=500, minutes=10)
+    status = {c["metric"]: c["passed"] for c in half["checks"] if c["required"] and c["kind"] == "pose"}
+    assert status == {"ate_mean": True, "re_mean": True, "yaw_gain": False}
 
     # Less than 1 % better is a tie, not a win.
     tie = compute_verdict(_results(0.398, 0.30), ["08"], train_steps=3, minutes=10)

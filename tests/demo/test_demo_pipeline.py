@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from savo.demo import report as REPORT
 from savo.demo.pipeline import METHODS, DemoOptions, DemoWorld, run_demo
 from savo.demo.report import MIN_RELATIVE_GAIN
 
@@ -102,9 +103,10 @@ def test_checkpoints_are_the_initial_and_the_trained_weights(demo):
     trained = load_checkpoint(demo.out / "train" / "checkpoints" / "last.pt")
     assert untrained["step"] == 0 and trained["step"] == STEPS == demo.report["info"]["train_steps"]
     assert any(not torch.equal(untrained["model"][k], trained["model"][k]) for k in trained["model"])
-    # The evaluated checkpoint: the best validation step (validation runs every 2 steps here).
+    # The evaluated checkpoint: the last one (the demo's budget ends while the model still improves).
     info = demo.report["info"]
-    assert info["checkpoint"] == "train/checkpoints/best.pt" and info["checkpoint_step"] in (2, 4)
+    assert info["checkpoint"] == "train/checkpoints/last.pt" and info["checkpoint_step"] == STEPS
+    assert info["checkpoint_selected_by"] == "last step"
     assert load_checkpoint(demo.out / info["checkpoint"])["step"] == info["checkpoint_step"]
     model, cfg = load_model(demo.out / "train" / "checkpoints" / "last.pt")
     assert (cfg.data.height, cfg.data.width) == (64, 96)
@@ -155,18 +157,29 @@ def test_verdict_matches_the_numbers(demo):
     md = (demo.out / "report.md").read_text()
     checks = r["verdict"]["checks"]
     required = [c for c in checks if c["required"]]
-    assert len(required) == 4 + 2  # abs_rel vs untrained and train mean at 2 caps; ATE vs zero motion x 2
+    # abs_rel vs untrained and train mean at 2 caps; per test sequence: ATE vs zero motion,
+    # RE at most half of zero motion's, the turns followed (yaw gain)
+    assert len(required) == 4 + 2 * 3
     for c in checks:
         if c["kind"] == "depth":
             cap = c["where"].split("cap ")[1].split(" ")[0]
             assert c["trained"] == r["trained"]["depth"][cap]["abs_rel"]
             assert c["other"] == r[c["baseline"]]["depth"][cap]["abs_rel"]
+        elif c["metric"] == "yaw_gain":
+            seq = c["where"].rsplit(" ", 1)[1]
+            motion = r["trained"]["pose"][seq]["motion"]
+            assert c["trained"] == motion["yaw_gain"]
+            assert c["passed"] == (REPORT.YAW_GAIN_RANGE[0] <= motion["yaw_gain"] <= REPORT.YAW_GAIN_RANGE[1]
+                                   and motion["yaw_corr"] >= REPORT.MIN_YAW_CORR)
         else:
             seq = c["where"].rsplit(" ", 1)[1]
-            assert c["trained"] == r["trained"]["pose"][seq]["snippet"]["ate_mean"]
-            assert c["other"] == r[c["baseline"]]["pose"][seq]["snippet"]["ate_mean"]
-        assert c["passed"] == (c["trained"] < (1 - MIN_RELATIVE_GAIN) * c["other"])
-        assert ("does NOT beat" in c["text"]) == (not c["passed"])
+            assert c["trained"] == r["trained"]["pose"][seq]["snippet"][c["metric"]]
+            assert c["other"] == r[c["baseline"]]["pose"][seq]["snippet"][c["metric"]]
+        if c["metric"] in ("abs_rel", "ate_mean"):
+            assert c["passed"] == (c["trained"] < (1 - MIN_RELATIVE_GAIN) * c["other"])
+            assert ("does NOT beat" in c["text"]) == (not c["passed"])
+        elif c["metric"] == "re_mean":
+            assert c["passed"] == (c["trained"] <= REPORT.MAX_RE_RATIO * c["other"])
         assert f"{'✔' if c['passed'] else '✘'} {c['text']}" in md
     learned = all(c["passed"] for c in required)
     assert r["verdict"]["learned"] == learned == demo.learned

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 
 import numpy as np
@@ -34,7 +35,7 @@ def test_eval_depth_json_and_table(tmp_path, capsys):
     out = tmp_path / "m.json"
     assert main(["eval-depth", "--pred-npy", str(npy), "--gt-npz", str(npz), "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    header = next(l for l in text.splitlines() if l.startswith("Cap"))
+    header = next(line for line in text.splitlines() if line.startswith("Cap"))
     assert header.split()[1:4] == ["Abs", "Rel", "Sq"] and "δ<1.25³" in header
     m = json.loads(out.read_text())
     assert set(m) == DEPTH_KEYS and m["n"] == 3 and m["cap"] == 80.0
@@ -91,14 +92,18 @@ def test_eval_pose_snippet_and_kitti_json_and_plots(kitti_data, tmp_path, capsys
     out = tmp_path / "snip.json"
     assert main(["eval-pose", "--gt", str(gt), "--pred", str(pred), "--protocol", "snippet", "--json", str(out)]) == 0
     snip = json.loads(out.read_text())
-    assert set(snip) == {"ate_mean", "ate_std", "re_mean", "re_std", "n"} and snip["n"] == 1196
+    assert set(snip) == {"ate_mean", "ate_std", "re_mean", "re_std", "re_mean_deg", "re_std_deg", "n", "motion"}
+    assert snip["n"] == 1196 and snip["re_mean_deg"] == pytest.approx(math.degrees(snip["re_mean"]))
+    # Only the translation is perturbed: the turns are exactly those of the ground truth.
+    assert snip["motion"]["yaw_gain"] == pytest.approx(1.0) and snip["motion"]["rotation_error_deg"] == pytest.approx(0.0)
     assert 0 < snip["ate_mean"] < 0.05
     out = tmp_path / "kitti.json"
     plots = tmp_path / "plots"
     assert main(["eval-pose", "--gt", str(gt), "--pred", str(pred), "--align", "scale", "--json", str(out),
                  "--plot", str(plots)]) == 0
     k = json.loads(out.read_text())
-    assert set(k) == {"t_err", "r_err", "ate", "rpe_trans", "rpe_rot"} and k["t_err"] < 1.0
+    assert set(k) == {"t_err", "r_err", "ate", "rpe_trans", "rpe_rot", "motion"} and k["t_err"] < 1.0
+    assert k["motion"] == snip["motion"]  # one decomposition whatever the protocol
     assert {p.name for p in plots.iterdir()} == {"trajectory.png", "t_err_vs_length.png", "r_err_vs_length.png"}
     assert "t_err (%)" in capsys.readouterr().out
     # without alignment the halved scale shows: 50 % of each segment's chord, which on the

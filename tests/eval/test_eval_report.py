@@ -36,7 +36,7 @@ BASELINE = {
 def _md_rows(text: str, title_start: str) -> list[dict[str, str]]:
     """Rows of the Markdown table whose title starts with ``title_start``, as header -> cell."""
     lines = text.splitlines()
-    start = next(i for i, l in enumerate(lines) if l.startswith(f"**{title_start}"))
+    start = next(i for i, line in enumerate(lines) if line.startswith(f"**{title_start}"))
     table = []
     for line in lines[start + 2 :]:
         if not line.startswith("|"):

@@ -38,7 +38,7 @@ def test_snippet_count_on_the_real_sequences(kitti_data, seq, n):
     assert len(gt) == n + 4
     r = evaluate_pose(gt, _traj(_noisy(gt.poses)), protocol="snippet")
     assert r["n"] == n
-    assert set(r) == {"ate_mean", "ate_std", "re_mean", "re_std", "n"}
+    assert set(r) == {"ate_mean", "ate_std", "re_mean", "re_std", "re_mean_deg", "re_std_deg", "n"}
     assert 0 < r["ate_mean"] < 0.1  # 5 cm noise
     assert evaluate_pose(gt, gt, protocol="snippet", snippet_length=3)["n"] == n + 2
 

@@ -65,7 +65,9 @@ def test_umeyama_is_least_squares_under_noise(known_sim3):
     rng = np.random.default_rng(2)
     dst = s0 * src @ R0.T + t0 + rng.normal(size=src.shape) * 0.05
     R, t, s = umeyama_alignment(src, dst, with_scale=True)
-    cost = lambda R_, t_, s_: ((dst - (s_ * src @ R_.T + t_)) ** 2).sum()
+    def cost(R_, t_, s_):
+        return ((dst - (s_ * src @ R_.T + t_)) ** 2).sum()
+
     best = cost(R, t, s)
     assert best <= cost(R0, t0, s0)
     for ds in (0.99, 1.01):  # perturbing the scale (with t re-fitted) costs more
@@ -80,7 +82,9 @@ def test_least_squares_scale_known_answer_and_optimality():
     gt = 2.5 * pred + rng.normal(size=pred.shape) * 0.1
     s = least_squares_scale(pred, gt)
     assert np.isclose(s, (gt * pred).sum() / (pred * pred).sum())
-    err = lambda k: ((gt - k * pred) ** 2).sum()
+    def err(k):
+        return ((gt - k * pred) ** 2).sum()
+
     assert err(s) < err(s * 1.001) and err(s) < err(s * 0.999)
 
 

@@ -45,7 +45,9 @@ def test_euler_round_trip_and_orthonormal(dtype):
 
 def test_euler_order_is_rz_ry_rx():
     rx, ry, rz = 0.3, -0.5, 1.1
-    single = lambda i, a: euler_to_matrix(torch.tensor([a if j == i else 0.0 for j in range(3)], dtype=torch.float64))
+    def single(i, a):
+        return euler_to_matrix(torch.tensor([a if j == i else 0.0 for j in range(3)], dtype=torch.float64))
+
     expected = single(2, rz) @ single(1, ry) @ single(0, rx)
     got = euler_to_matrix(torch.tensor([rx, ry, rz], dtype=torch.float64))
     assert torch.allclose(got, expected, atol=1e-14)

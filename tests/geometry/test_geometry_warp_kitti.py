@@ -57,6 +57,9 @@ def _warp_error_ratios(kitti_data, pose_convention: str) -> list[float]:
     half_hw = (full_hw[0] // 2, full_hw[1] // 2)
     K = resize_intrinsics(P0[:, :3], full_hw, half_hw)
 
+    def as_t(a):
+        return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+
     ratios = []
     for t in FRAMES:
         target = _half(read_grey(seq / "image_0" / f"{t:06d}.png"))
@@ -67,7 +70,6 @@ def _warp_error_ratios(kitti_data, pose_convention: str) -> list[float]:
             T = relative_pose(poses[t + 1], poses[t])
         else:
             T = relative_pose(poses[t], poses[t + 1])
-        as_t = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
         warped, valid = inverse_warp(
             as_t(source)[None, None] / 255.0, as_t(depth)[None, None], as_t(T)[None], as_t(K)[None]
         )

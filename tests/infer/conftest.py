@@ -12,6 +12,13 @@ from infer_fixtures import make_checkpoint, scene_frames
 
 
 @pytest.fixture(autouse=True)
+def _fp32_engine(monkeypatch):
+    """The exactness tests compare the engine with fp32 training forwards; ``auto`` would pick
+    bf16 on a CPU with AMX (tests/infer/test_infer_precision.py covers that path)."""
+    monkeypatch.setenv("SAVO_PRECISION", "fp32")
+
+
+@pytest.fixture(autouse=True)
 def _one_torch_thread():
     """Tiny models on a shared 2-core machine: one thread avoids oversubscription (6x faster)."""
     before = torch.get_num_threads()
@@ -28,9 +35,11 @@ def tiny_ckpt(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def baseline_ckpt(tmp_path_factory) -> Path:
-    """No codes, no LSTM (the single-view baseline)."""
+    """No codes, no LSTM, no flow into the pose net (the paper's single-view baseline): no flow at all."""
     return make_checkpoint(
-        tmp_path_factory.mktemp("ckpt_base") / "base.pt", ["model.use_code=false", "model.use_lstm=false"], seed=1
+        tmp_path_factory.mktemp("ckpt_base") / "base.pt",
+        ["model.use_code=false", "model.use_lstm=false", "model.pose_uses_flow=false"],
+        seed=1,
     )
 
 

@@ -21,7 +21,8 @@ TINY = [
 def make_checkpoint(path: Path, overrides: list[str] = (), seed: int = 0) -> Path:
     from savo.config import load_config
     from savo.models.sequence_model import SequenceModel
-    from savo.train.checkpoint import make_checkpoint as assemble, save_checkpoint
+    from savo.train.checkpoint import make_checkpoint as assemble
+    from savo.train.checkpoint import save_checkpoint
 
     cfg = load_config("cpu", TINY + list(overrides))
     torch.manual_seed(seed)

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 import savo
-from savo.cli.main import main
-
 from infer_fixtures import scene_frames, write_folder
+from savo.cli.main import main
 
 
 def _infer(capsys, *args) -> tuple[int, str, str]:

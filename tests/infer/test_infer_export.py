@@ -9,9 +9,8 @@ import pytest
 import torch
 
 import savo
-from savo.cli.main import main
-
 from infer_fixtures import scene_frames
+from savo.cli.main import main
 
 ATOL = 1e-4
 
@@ -114,7 +113,7 @@ def test_per_network_graphs_match_torch(tiny_ckpt, tmp_path, fmt):
         for name, r in zip(spec.outputs, ref):
             np.testing.assert_allclose(got[name], r.numpy(), atol=ATOL, err_msg=f"{spec.name}.{name}")
     assert info["graphs"][1]["inputs"] == {"image": ["B", 3, 64, 96], "code": ["B", 16]}
-    assert list(info["graphs"][2]["inputs"]) == ["image_a", "depth_a", "image_b", "depth_b", "code_a", "code_b"]
+    assert list(info["graphs"][2]["inputs"]) == ["image_a", "depth_a", "image_b", "depth_b", "code_a", "code_b", "flow"]
 
 
 def test_baseline_export_has_no_code_inputs(baseline_ckpt, tmp_path):

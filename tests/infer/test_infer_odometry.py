@@ -9,9 +9,8 @@ import pytest
 import torch
 
 import savo
-from savo.errors import DataError, SavoError
-
 from infer_fixtures import scene_frames, write_folder
+from savo.errors import DataError, SavoError
 
 
 def _clip_reference(ckpt, folder, n):

@@ -9,9 +9,8 @@ import pytest
 import torch
 
 import savo
-from savo.errors import DataError
-
 from infer_fixtures import scene_frames, write_folder
+from savo.errors import DataError
 
 DRIVE = "2011_09_26/2011_09_26_drive_0001_sync"
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from savo.config import load_config
-from savo.losses import compute_discriminator_loss, compute_generator_losses, composite_fake
+from savo.losses import composite_fake, compute_discriminator_loss, compute_generator_losses
 from savo.models import SequenceModel
 
 OVERRIDES = [

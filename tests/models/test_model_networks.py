@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from savo.models import ConvEncoder, DepthNet, Discriminator, FlowEncoder, PoseMaskNet
 from savo.errors import ConfigError
+from savo.models import ConvEncoder, DepthNet, Discriminator, FlowEncoder, PoseMaskNet
 
 TINY = [8, 8, 16, 16, 16, 16]
 

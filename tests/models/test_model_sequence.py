@@ -32,10 +32,10 @@ def tiny_config(preset="paper", h=64, w=64, seq_len=3, spans="[2]", window=2, ex
     )
 
 
-def clip(b, l, h, w, seed=0):
+def clip(b, length, h, w, seed=0):
     g = torch.Generator().manual_seed(seed)
-    images = torch.rand(b, l, 3, h, w, generator=g)
-    flows = torch.randn(b, l, 2, h, w, generator=g) * 0.01
+    images = torch.rand(b, length, 3, h, w, generator=g)
+    flows = torch.randn(b, length, 2, h, w, generator=g) * 0.01
     K = torch.tensor([[0.6 * w, 0.0, (w - 1) / 2], [0.0, 0.6 * w, (h - 1) / 2], [0.0, 0.0, 1.0]]).repeat(b, 1, 1)
     return images, flows, K
 
@@ -144,7 +144,7 @@ def test_generator_loss_reaches_every_generator_parameter_and_no_discriminator_p
     images, flows, K = clip(2, 3, 64, 64)
     out = model(images, flows, K)
     losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
-    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "smooth", "tc", "gan_g", "total"}
+    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "gan_g", "total"}
     assert all(v > 0 for k, v in losses.items())
     losses["total"].backward()
     for name, p in model.named_parameters():

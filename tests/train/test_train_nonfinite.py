@@ -16,9 +16,9 @@ def test_nonfinite_steps_are_skipped_then_the_run_stops(tiny, tmp_path, monkeypa
     calls = {"n": 0}
     poisoned_steps = {3} | set(range(5, 100))  # one isolated bad step, then bad for good
 
-    def poisoned(outputs, batch, cfg, discriminator=None):
+    def poisoned(outputs, batch, cfg, discriminator=None, step=None):
         calls["n"] += 1
-        losses = real(outputs, batch, cfg, discriminator=discriminator)
+        losses = real(outputs, batch, cfg, discriminator=discriminator, step=step)
         if calls["n"] in poisoned_steps:
             losses["total"] = losses["total"] * float("nan")
         return losses

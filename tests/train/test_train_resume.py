@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from train_helpers import assert_records_close, read_records, savo_command, subprocess_env, train_run, training_records
 from savo.train.checkpoint import CheckpointDir, load_checkpoint
+from train_helpers import assert_records_close, read_records, savo_command, subprocess_env, train_run, training_records
 
 STEPS = 8
 

@@ -22,6 +22,10 @@ def run(args: argparse.Namespace) -> int:
     from savo.config import load_config
     from savo.data.check import check_dataset
 
+    if args.workers is not None and args.workers < 1:
+        from savo.errors import ArgumentError
+
+        raise ArgumentError(f"--workers must be at least 1 (decoding threads; leave it out for all cores), got {args.workers}")
     cfg = load_config(args.config, args.overrides)
     report = check_dataset(cfg, quick=args.quick, workers=args.workers)
     print(report.format())

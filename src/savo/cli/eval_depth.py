@@ -60,7 +60,7 @@ def _predictor():
 
 
 def run(args: argparse.Namespace) -> int:
-    from savo.errors import SavoError
+    from savo.errors import ArgumentError, SavoError
     from savo.eval.depth_metrics import (
         DEPTH_METRIC_KEYS,
         DEPTH_METRIC_TITLES,
@@ -79,6 +79,17 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint is not None and args.data_root is None:
         raise SavoError("--checkpoint needs --data-root KITTI_RAW")
     predict = _predictor() if args.checkpoint is not None else None  # fail early, before the GT work
+    if args.json is not None and args.json.is_dir():
+        raise ArgumentError(f"--json {args.json}: is a folder; expected the name of the JSON file to write")
+    engine = None
+    if args.checkpoint is not None:
+        # Load the checkpoint before the ground truth: a damaged file fails in a second, not
+        # after the velodyne projection.
+        from savo.infer.odometry import Odometry
+        from savo.infer.predict import check_device
+
+        check_device(args.device)
+        engine = Odometry.from_checkpoint(args.checkpoint, device=args.device)
 
     if args.gt_dir is not None:
         gt, _ = load_depth_png_dir(args.gt_dir)
@@ -94,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     garg_crop = args.garg_crop if args.garg_crop is not None else args.gt_dir is None
 
     if args.checkpoint is not None:
-        preds = list(predict(args.checkpoint, args.data_root, args.split, device=args.device))
+        preds = list(predict(engine, args.data_root, args.split, device=args.device))
         pred_is_depth, pred_source = False, str(args.checkpoint)
     else:
         preds, pred_is_depth, pred_source = load_predictions(args.pred_npy), args.pred_is_depth, str(args.pred_npy)

@@ -4,6 +4,11 @@ Protocols: ``kitti`` (KITTI odometry devkit t_err / r_err, ATE, RPE, as kitti-od
 and ``snippet`` (SfMLearner's 5-frame ATE of the paper's Table 2). Trajectories are KITTI
 (12 numbers a line), indexed KITTI (frame index + 12: only those frames are evaluated)
 or TUM files.
+
+Both protocols also print the rotation error in degrees and how the motion is off
+(:mod:`savo.eval.motion_diagnostics`: yaw gain and correlation against the ground truth,
+translation-direction error, step-size spread), computed over the frames both
+trajectories have; ``--json`` stores them under ``"motion"``.
 """
 
 from __future__ import annotations
@@ -43,13 +48,15 @@ def run(args: argparse.Namespace) -> int:
     result = evaluate_pose(gt, pred, protocol=args.protocol, align=args.align,
                            snippet_length=args.snippet_length, pred_name=str(args.pred), details=True)
     details = result.pop("details")
+    result["motion"] = _motion(gt, pred, str(args.pred))
 
     if args.protocol == "snippet":
         table = Table(
             title=f"Snippet ATE ({args.snippet_length} frames, {result['n']} snippets) of {args.pred}",
-            headers=["ATE (m)", "RE (rad)", "snippets"],
+            headers=["ATE (m)", "RE (rad)", "RE (deg)", "snippets"],
             rows=[[f"{_fmt(result['ate_mean'])} ± {_fmt(result['ate_std'])}",
-                   f"{_fmt(result['re_mean'])} ± {_fmt(result['re_std'])}", str(result["n"])]],
+                   f"{_fmt(result['re_mean'])} ± {_fmt(result['re_std'])}",
+                   f"{_fmt(result['re_mean_deg'], 3)} ± {_fmt(result['re_std_deg'], 3)}", str(result["n"])]],
         )
     else:
         table = Table(
@@ -59,6 +66,13 @@ def run(args: argparse.Namespace) -> int:
                    _fmt(result["rpe_trans"], 4), _fmt(result["rpe_rot"], 4)]],
         )
     print(to_text(table), end="")
+    m = result["motion"]
+    print(to_text(Table(
+        title=f"Frame-to-frame motion against the ground truth ({m['frames']} steps, {m['moving_frames']} moving)",
+        headers=["rot. err. (deg, median)", "yaw gain", "yaw corr.", "direction err. (deg, median)", "step-size spread"],
+        rows=[[_fmt(m["rotation_error_deg"], 3), _fmt(m["yaw_gain"], 3), _fmt(m["yaw_corr"], 3),
+               _fmt(m["direction_error_deg"], 2), _fmt(m["step_spread"], 3)]],
+    )), end="")
     if args.protocol == "kitti" and result["t_err"] is None:
         print("note: the ground truth is shorter than 100 m, so there is no devkit segment (t_err, r_err)")
 
@@ -68,6 +82,15 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         _plots(args, gt, pred, details)
     return 0
+
+
+def _motion(gt, pred, pred_name: str) -> dict:
+    """Motion decomposition over the predicted frames that have ground truth."""
+    from savo.eval.motion_diagnostics import motion_diagnostics
+    from savo.eval.pose_metrics import match_trajectories
+
+    matched = match_trajectories(gt.poses, gt.indices, pred.poses, pred.indices, pred_name)
+    return motion_diagnostics(matched.gt, matched.pred)
 
 
 def _plots(args: argparse.Namespace, gt, pred, details: dict) -> None:

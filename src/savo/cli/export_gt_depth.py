@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
         return tqdm(it, total=len(frames), desc="projecting scans", unit="scan", file=sys.stderr)
 
     depths = export_gt_depths(args.kitti_raw, frames, vel_depth=args.vel_depth,
-                              progress=None if args.no_progress else progress)
+                              progress=None if args.no_progress or args.quiet else progress)
     save_gt_depths(args.out, depths)
     points = sum(int((d > 0).sum()) for d in depths)
     print(f"wrote {len(depths)} depth maps ({points / len(depths):.0f} points per map on average) to {args.out}")

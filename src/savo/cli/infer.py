@@ -6,7 +6,9 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--checkpoint", required=True, metavar="CKPT", help="savo checkpoint (.pt)")
+    parser.add_argument(
+        "--checkpoint", metavar="CKPT", help="savo checkpoint (.pt); default: the weights shipped with savo (savo.weights)"
+    )
     parser.add_argument("--input", required=True, metavar="DIR|VIDEO", help="folder of images (natural name order) or a video file")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (depth/, trajectories, summary.json)")
     cam = parser.add_argument_group(
@@ -27,11 +29,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="multiply depth and translations by this (monocular outputs are up to an unknown scale; default 1)",
     )
     parser.add_argument(
+        "--camera-height", type=float, metavar="H",
+        help="camera height above the ground in metres (KITTI: 1.65): fit the ground plane in the predicted depth "
+        "and scale depth and trajectory to metres (needs the intrinsics; the scale and fit quality go to summary.json)",
+    )
+    parser.add_argument(
         "--lstm-window", type=int, metavar="N",
         help="reset the CodeLSTM state every N frames (default: carry it over the whole stream)",
     )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--precision", default="auto", choices=["auto", "fp32", "bf16"],
+        help="auto (default): bf16 autocast + channels-last on a CPU with AMX/AVX512-BF16 or a bf16 GPU, fp32 elsewhere",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,12 +66,25 @@ def run(args: argparse.Namespace) -> int:
             depth_scale=args.scale,
             lstm_window=args.lstm_window,
             progress=not args.quiet,
+            camera_height=args.camera_height,
+            precision=args.precision,
         )
     )
     ms = summary["ms_per_frame"]
     print(
         f"{summary['frames']} frames -> {args.out}: {ms['total']:.1f} ms/frame "
         f"(flow {ms['flow']:.1f}, encoder {ms['encoder']:.1f}, lstm {ms['lstm']:.1f}, depth {ms['depth']:.1f}, "
-        f"pose {ms['pose']:.1f}), path length {summary['path_length']:.2f} (model units)"
+        f"pose {ms['pose']:.1f}), path length {summary['path_length']:.2f} {_units(summary)}"
     )
     return 0
+
+
+def _units(summary: dict) -> str:
+    """``(metres, ground plane scale x)`` or ``(model units)`` for the closing line."""
+    ground = summary.get("ground_plane")
+    if ground and ground.get("scale") is not None:
+        return (
+            f"m (camera height {ground['camera_height_m']:g} m: scale {ground['scale']:.4g}, ground found in "
+            f"{ground['frames_fitted']}/{ground['frames']} frames)"
+        )
+    return "(model units)"

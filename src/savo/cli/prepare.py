@@ -1,7 +1,8 @@
 """``savo prepare --config PRESET [KEY=VALUE ...] [--workers N]``: fill the optical-flow cache.
 
 Computes the Farneback flow of every frame pair the train and val clips use, on the
-un-augmented network-size frames, into ``data.flow_cache`` (see :mod:`savo.data.flow_cache`).
+un-augmented network-size frames, into ``data.flow_cache`` (see :mod:`savo.data.flow_cache`;
+the job is :func:`savo.data.prepare.prepare_flow_cache`).
 Already cached pairs are skipped, so an interrupted run continues where it stopped.
 """
 
@@ -20,10 +21,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from savo.config import load_config
-    from savo.data.flow_cache import prepare_flow_cache
+    from savo.data.prepare import prepare_flow_cache
 
+    if args.workers is not None and args.workers < 1:
+        from savo.errors import ArgumentError
+
+        raise ArgumentError(f"--workers must be at least 1 (processes; leave it out for all cores), got {args.workers}")
     cfg = load_config(args.config, args.overrides)
-    result = prepare_flow_cache(cfg, workers=args.workers)
+    result = prepare_flow_cache(cfg, workers=args.workers, progress=False if args.quiet else None)
     print(f"flow cache {result.cache_dir}: {result.pairs} frame pairs, {result.computed} computed, "
           f"{result.pairs - result.computed} already cached")
     return 0

@@ -14,7 +14,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives identical files (default 0)")
     parser.add_argument("--workers", type=int, default=1, help="processes rendering sequences in parallel (default 1)")
     parser.add_argument("--overwrite", action="store_true", help="replace a synthetic world with other parameters in --out")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-
 EPILOG = """\
 examples:
   savo train --config cpu --out runs/cpu                       # the synthetic world, on a laptop CPU
@@ -13,7 +12,7 @@ examples:
   savo train --config paper data.root=/data/kitti_raw --init runs/cs/checkpoints/last.pt --out runs/cs_k
   torchrun --standalone --nproc_per_node 4 -m savo.cli.main train --config paper ... --out runs/ddp
 
-Overrides (key=value) go together, e.g. right after --config. Under torchrun,
+Overrides (key=value) may stand anywhere, also between options. Under torchrun,
 optim.batch_size is per process: the global batch is batch_size x processes;
 only rank 0 writes the run folder.
 """
@@ -57,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             init=args.init,
             device=args.device,
+            progress=not args.quiet,
         )
     )
     if result.is_main:

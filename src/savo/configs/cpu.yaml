@@ -7,17 +7,27 @@
 # - lambda_smo 1e-3 (paper 0.1): the smoothness term is on mean-normalised disparity
 #   (monodepth2's form, whose weight is 1e-3); at 0.1 it holds the depth flat for the
 #   first ~700 steps, at 1e-3 depth structure appears after ~200;
-# - clips of 5 frames with TC spans 2 and 4 over the whole clip (paper: 15, spans 2/4/8).
+# - clips of 5 frames with TC spans 2 and 4 over the whole clip (paper: 15, spans 2/4/8);
+# and, so that rotation and translation are learned within a laptop budget (measured A/Bs in
+# docs/deviations.md, "Learning odometry"):
+# - no BatchNorm in the motion networks (PoseMaskNet, FlowEncoder);
+# - PoseMaskNet also reads the pair's optical flow;
+# - trajectory consistency ramps up over the first 300 steps;
+# - AdamW (decoupled weight decay) for the generator.
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
   encoder_channels: [16, 32, 32, 64, 64, 64]
   code_dim: 64
   lstm_hidden: 64
+  pose_norm: none
+  flow_norm: none
+  pose_uses_flow: true
 loss:
   lambda_smo: 0.001
   tc_spans: [2, 4]
   tc_window: 4
+  tc_warmup_steps: 300
 data:
   kind: synthetic
   height: 64
@@ -29,6 +39,7 @@ optim:
   max_steps: 3000
   lr: 1.0e-3
   lr_step: 1000
+  decoupled_weight_decay: true
 train:
   log_every: 10
   ckpt_every: 100

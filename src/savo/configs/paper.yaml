@@ -2,6 +2,10 @@
 # alpha 0.85, lambdas 0.75/0.1/0.14/0.01, Adam(0.9, 0.99) lr 1e-4 halved every 15k,
 # batch 4, weight decay 3e-4, 100k iterations; depth trained on the KITTI raw Eigen split.
 # Set data.root=/path/to/kitti_raw on the command line.
+# This is the paper's literal form. savo's measured changes for learning odometry (see
+# docs/deviations.md, "Learning odometry"; on in configs/cpu.yaml) are one override away:
+#   model.pose_norm=none model.flow_norm=none model.pose_uses_flow=true
+#   loss.tc_warmup_steps=300 optim.decoupled_weight_decay=true
 model:
   use_code: true
   use_lstm: true

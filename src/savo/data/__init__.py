@@ -10,7 +10,8 @@ from savo.data.base import SPLITS, SequenceDataset
 from savo.data.check import DataReport, check_dataset
 from savo.data.factory import DATASET_KINDS, build_dataset
 from savo.data.flow import FARNEBACK, FarnebackParams, farneback_flow, normalise_flow
-from savo.data.flow_cache import FlowCache, prepare_flow_cache
+from savo.data.flow_cache import FlowCache
+from savo.data.prepare import prepare_flow_cache
 
 __all__ = [
     "SPLITS",

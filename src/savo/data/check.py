@@ -5,7 +5,8 @@
 - missing frames: gaps in the frame numbering, or frames a ``times.txt`` /
   ``timestamps.txt`` lists that are not on disk;
 - unreadable images: every frame is decoded (``quick=True``: existence only), and a frame
-  whose size differs from its sequence's first frame;
+  whose size differs from its sequence's first frame, or that is grey where the first is
+  colour (or the reverse: PNG / JPEG / PGM / PPM headers);
 - missing or malformed calibration (the intrinsics of every sequence are read);
 - pose files that do not parse or have fewer lines than the frames need;
 - missing or unreadable depth maps (datasets with depth);
@@ -20,10 +21,13 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from savo.config import Config
 from savo.data.base import SPLITS, SequenceDataset
+from savo.data.factory import build_dataset
 from savo.errors import DataError, SavoError
+from savo.io.kitti import image_colour
 
 __all__ = ["DataReport", "check_dataset", "check_split"]
 
@@ -94,7 +98,9 @@ def _check_frame(ds: SequenceDataset, seq: str, fid: int, quick: bool):
         img = ds.load_frames(seq, [fid])[0]
         if ds.has_depth:
             ds.load_depth(seq, fid)
-        return ("size", tuple(img.shape[:2]))
+        p = ds.image_path(seq, fid)
+        colour = image_colour(p) if p is not None else None
+        return ("size", (tuple(img.shape[:2]), colour))
     except DataError as e:
         return ("missing", (str(e.path) if e.path is not None else ds.frame_name(seq, fid), e.problem))
 
@@ -164,6 +170,7 @@ def check_split(
                 else (_check_frame(ds, seq, f, quick) for f in ids)
             )
             first_size = None
+            first_colour = None  # (kind, frame name) of the first frame whose header says
             for fid, r in zip(ids, results):
                 if bar is not None:
                     bar.update(1)
@@ -172,13 +179,24 @@ def check_split(
                 tag, value = r
                 if tag == "missing":
                     report.problem(*value)
-                elif first_size is None:
-                    first_size = value
-                elif value != first_size:
+                    continue
+                size, colour = value
+                if first_size is None:
+                    first_size = size
+                elif size != first_size:
                     report.problem(
                         ds.frame_name(seq, fid),
-                        f"frame size {value[1]}x{value[0]} differs from the sequence's {first_size[1]}x{first_size[0]}",
+                        f"frame size {size[1]}x{size[0]} differs from the sequence's {first_size[1]}x{first_size[0]}",
                     )
+                if colour is not None:
+                    if first_colour is None:
+                        first_colour = (colour, ds.frame_name(seq, fid))
+                    elif colour != first_colour[0]:
+                        report.problem(
+                            ds.frame_name(seq, fid),
+                            f"{colour} image in a sequence that starts with {first_colour[0]} ones "
+                            f"({Path(first_colour[1]).name}); all frames must be colour or all grey",
+                        )
     finally:
         if pool is not None:
             pool.shutdown()
@@ -193,8 +211,6 @@ def check_dataset(
     tqdm bar on a terminal only.
     """
     from tqdm import tqdm
-
-    from savo.data.factory import build_dataset
 
     report = DataReport(kind=cfg.data.kind, root=cfg.data.root)
     for split in SPLITS:

@@ -4,18 +4,17 @@ from __future__ import annotations
 
 from savo.config import Config
 from savo.data.base import SPLITS, SequenceDataset
+from savo.data.cityscapes import CityscapesDataset
+from savo.data.folder import ImageFolderDataset, VideoDataset
+from savo.data.kitti_odometry import KittiOdometryDataset
+from savo.data.kitti_raw import KittiRawDataset
+from savo.data.synthetic import SyntheticDataset
 from savo.errors import ConfigError, DataError
 
 __all__ = ["build_dataset", "DATASET_KINDS", "dataset_class"]
 
 
 def _classes() -> dict[str, type[SequenceDataset]]:
-    from savo.data.cityscapes import CityscapesDataset
-    from savo.data.folder import ImageFolderDataset, VideoDataset
-    from savo.data.kitti_odometry import KittiOdometryDataset
-    from savo.data.kitti_raw import KittiRawDataset
-    from savo.data.synthetic import SyntheticDataset
-
     return {
         "synthetic": SyntheticDataset,
         "kitti_raw": KittiRawDataset,

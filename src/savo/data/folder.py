@@ -33,10 +33,11 @@ import numpy as np
 
 from savo.config import DataConfig
 from savo.data.base import SequenceDataset
+from savo.data.flow_cache import source_signature
 from savo.errors import ConfigError, DataError
 from savo.io.kitti import intrinsics_from_calib, read_image
 
-__all__ = ["ImageFolderDataset", "VideoDataset", "read_intrinsics_file", "IMAGE_EXTENSIONS"]
+__all__ = ["ImageFolderDataset", "VideoDataset", "read_intrinsics_file", "check_video_file", "IMAGE_EXTENSIONS"]
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
 
@@ -46,7 +47,9 @@ def _natural_key(name: str):
 
 
 def read_intrinsics_file(path: str | Path) -> np.ndarray:
-    """(3, 3) K from a KITTI calib file (P2, else P0) or a text file of 9 (K) or 12 (P) numbers."""
+    """(3, 3) K from a KITTI calib file (P2, else P0) or a text file of 9 (K) or 12 (P) numbers.
+
+    A P2 line that is there but malformed is an error (P0 is used only when P2 is absent)."""
     path = Path(path).expanduser()
     if not path.is_file():
         raise DataError(path, "calibration file (data.calib) not found")
@@ -55,13 +58,17 @@ def read_intrinsics_file(path: str | Path) -> np.ndarray:
     except (OSError, UnicodeDecodeError) as e:
         raise DataError(path, f"cannot read calibration file ({e})") from None
     if ":" in text:
-        first_error = None
         for camera in ("image_2", "image_0"):
             try:
                 return intrinsics_from_calib(path, camera)
             except DataError as e:
-                first_error = first_error or e
-        raise first_error
+                if "no projection matrix" not in e.problem:
+                    raise  # a P2 (or P0) line that is there but malformed: never another camera's K
+        raise DataError(
+            path,
+            "no P2 / P_rect_02 (colour camera) and no P0 / P_rect_00 line: expected a KITTI calib file "
+            "with one of them (12 numbers each), or a file of 9 (K) / 12 (P) numbers",
+        )
     try:
         values = np.array([float(t) for t in text.replace(",", " ").split()], dtype=np.float64)
     except ValueError:
@@ -72,6 +79,27 @@ def read_intrinsics_file(path: str | Path) -> np.ndarray:
     if not (np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0 and abs(K[2, 2] - 1.0) < 1e-6 and not K[2, :2].any()):
         raise DataError(path, f"does not look like intrinsics (need fx, fy > 0 and last row 0 0 1): {K.tolist()}")
     return K
+
+
+def check_video_file(path: str | Path) -> None:
+    """DataError for a file that cannot be a video: empty, or plain text (a video named
+    ``.mp4`` that is really a text file, an HTML error page saved by a download)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError as e:
+        raise DataError(path, f"cannot read video ({e.strerror or e})") from None
+    if not head:
+        raise DataError(path, "empty file (0 bytes), not a video")
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as e:
+        if e.start < len(head) - 3:  # not just a character cut at the end of the block
+            return
+        text = head[: e.start].decode("utf-8")
+    if "\x00" not in text and all(c.isprintable() or c in "\r\n\t" for c in text):
+        raise DataError(path, f"a text file, not a video (it starts with {text.strip()[:40]!r})")
 
 
 class _SingleSequence(SequenceDataset):
@@ -166,6 +194,7 @@ class VideoDataset(_SingleSequence):
         self.root = Path(cfg.root).expanduser()
         if not self.root.is_file():
             raise DataError(self.root, "video file not found (data.root)")
+        check_video_file(self.root)
         self._cap = None
         self._cap_pid = -1
         self._pos = -1  # index of the frame the next read() returns
@@ -206,8 +235,6 @@ class VideoDataset(_SingleSequence):
         return f"{self.root} frame {frame}"
 
     def pair_signature(self, seq: str, prev_id: int, next_id: int) -> str:
-        from savo.data.flow_cache import source_signature
-
         return source_signature(self.root)
 
     def native_size(self) -> tuple[int, int]:

@@ -32,7 +32,7 @@ from savo.config import DataConfig
 from savo.data.base import SequenceDataset
 from savo.errors import ConfigError, DataError
 from savo.io.kitti import intrinsics_from_calib, read_image
-from savo.eval.velodyne import generate_depth_map  # noqa: F401  (re-export: public API)
+from savo.io.velodyne import generate_depth_map  # noqa: F401  (re-export: public API)
 
 __all__ = ["KittiRawDataset", "eigen_test_scenes", "static_frames", "SPLITS_DIR", "default_val_drives"]
 

@@ -14,8 +14,10 @@ Phases (each timed; the report lists the wall times):
 4. **train**: the run resumes from step 0 with the wall-clock limit ``train.max_minutes``
    set to what the budget has left after the evaluation still to come (progress bars,
    ``OUT/train/metrics.jsonl``, TensorBoard ``OUT/train/tb``, ``OUT/train/checkpoints``).
-5. **evaluate trained**: the checkpoint with the best validation abs_rel (chosen on the
-   validation sequence; the last checkpoint when no validation ran), as phase 3.
+5. **evaluate trained**: the last checkpoint (``checkpoint="best"``: the one with the best
+   validation abs_rel on the validation sequence), as phase 3. Within a demo's budget the
+   model is still improving: selecting by depth alone picked step 400 of 605, whose
+   snippet ATE was 1.9x and RE 1.2x the last step's (docs/deviations.md).
 6. **baselines and report**: training-set mean depth, zero motion and constant velocity on
    the same test frames; ``OUT/report.md``, ``OUT/report.json`` and the figures
    (:mod:`savo.demo.report`).
@@ -119,6 +121,10 @@ class DemoOptions:
     max_steps: int | None = None
     progress: bool = True
     depth_examples: int = 3
+    world_seed: int | None = None  # seed of the rendered world (None: ``seed``)
+    checkpoint: str = "last"  # which checkpoint is evaluated: last | best (validation abs_rel)
+    precision: str = "auto"  # inference precision of the evaluation (savo.infer.odometry.choose_precision)
+    data_dir: str | Path | None = None  # where the world is rendered (None: OUT/data; may be shared)
 
 
 @dataclass
@@ -269,7 +275,11 @@ def depth_metrics(gts: list[np.ndarray], preds: list[np.ndarray], pred_is_depth:
 
 
 def pose_metrics(gt_poses: np.ndarray, pred_poses: np.ndarray) -> tuple[dict[str, dict], np.ndarray, np.ndarray]:
-    """(``{"snippet": {...}, "kitti": {...}}``, GT positions, aligned predicted positions).
+    """(``{"snippet": {...}, "kitti": {...}, "motion": {...}}``, GT positions, aligned predicted positions).
+
+    ``motion`` is the
+    decomposition of :func:`savo.eval.motion_diagnostics.motion_diagnostics` (yaw gain and
+    correlation, translation-direction error, step-size spread).
 
     Positions are those of the KITTI protocol (relative to the first frame, the prediction
     scaled by least squares; all-zero predictions with scale 0, see the module docstring).
@@ -280,22 +290,28 @@ def pose_metrics(gt_poses: np.ndarray, pred_poses: np.ndarray) -> tuple[dict[str
     idx = np.arange(len(gt_poses), dtype=np.int64)
     gt = Trajectory(np.asarray(gt_poses, dtype=np.float64), idx)
     pred = Trajectory(np.asarray(pred_poses, dtype=np.float64), idx)
+    from savo.eval.motion_diagnostics import motion_diagnostics
+
     snippet = evaluate_pose(gt, pred, "snippet", snippet_length=SNIPPET_LENGTH)
     rel = np.linalg.inv(pred.poses[0]) @ pred.poses
     moves = bool(np.any(np.abs(rel[:, :3, 3]) > 0))
     kitti = evaluate_pose(gt, pred, "kitti", align="scale" if moves else "none", details=True)
     details = kitti.pop("details")
     kitti["align"] = "scale" if moves else "none (all positions 0: scale 0)"
-    return {"snippet": snippet, "kitti": kitti}, details["gt_positions"], details["pred_positions"]
+    motion = motion_diagnostics(gt.poses, pred.poses)
+    return {"snippet": snippet, "kitti": kitti, "motion": motion}, details["gt_positions"], details["pred_positions"]
 
 
 # ---------------------------------------------------------------------------- phases
-def _predict(checkpoint: Path, tests: list[TestSequence], device: str, progress: bool) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Per test sequence: (disparities (N, h, w), trajectory (N, 4, 4)), online from frame 0."""
+def _predict(
+    checkpoint: Path, tests: list[TestSequence], device: str, progress: bool, precision: str = "auto"
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per test sequence: (disparities (N, h, w), trajectory (N, 4, 4)), online from frame 0,
+    through the same engine and default precision as ``savo infer``."""
     from savo.infer.odometry import Odometry
     from savo.infer.predict import predict_sequence
 
-    engine = Odometry.from_checkpoint(checkpoint, device=device)
+    engine = Odometry.from_checkpoint(checkpoint, device=device, precision=precision)
     try:
         return {t.name: predict_sequence(engine, t.images, progress=progress) for t in tests}
     finally:
@@ -325,6 +341,8 @@ def run_demo(opts: DemoOptions) -> DemoResult:
 
     if not (math.isfinite(opts.minutes) and opts.minutes > 0):
         raise SavoError(f"--minutes must be a positive number, got {opts.minutes}")
+    if opts.checkpoint not in ("last", "best"):
+        raise SavoError(f"checkpoint must be last or best, got {opts.checkpoint!r}")
     out = Path(opts.out)
     budget_s = 60.0 * float(opts.minutes)
     clock = PhaseClock()
@@ -336,9 +354,9 @@ def run_demo(opts: DemoOptions) -> DemoResult:
     base = [
         f"data.synth.sequences={world.sequences}",
         f"data.synth.frames={world.frames}",
-        f"data.synth.seed={opts.seed}",
+        f"data.synth.seed={opts.seed if opts.world_seed is None else opts.world_seed}",
         "data.synth.val_sequences=1",
-        f"data.cache_dir={json.dumps(str((out / 'data').resolve()))}",
+        f"data.cache_dir={json.dumps(str(Path(opts.data_dir or out / 'data').resolve()))}",
         f"train.seed={opts.seed}",
         f"train.device={device}",
     ]
@@ -347,9 +365,10 @@ def run_demo(opts: DemoOptions) -> DemoResult:
     # 1. render
     with clock("render", show):
         root = ensure_synthetic_world(cfg, progress=show)  # renders on all cores
-        for old in root.parent.glob("synth-*"):  # worlds of earlier demos with other settings
-            if old != root and old.is_dir():
-                shutil.rmtree(old, ignore_errors=True)
+        if opts.data_dir is None:  # the demo's own data folder: drop worlds of earlier settings
+            for old in root.parent.glob("synth-*"):
+                if old != root and old.is_dir():
+                    shutil.rmtree(old, ignore_errors=True)
     names = sorted(p.name for p in (root / "sequences").iterdir() if p.is_dir())
     train_names, val_name, test_names = split_sequences(names)
     cfg.data.root = str(root)
@@ -371,7 +390,7 @@ def run_demo(opts: DemoOptions) -> DemoResult:
 
     # 3. the untrained network
     with clock("evaluate untrained", show):
-        untrained_pred = _predict(untrained_ckpt, tests, device, show)
+        untrained_pred = _predict(untrained_ckpt, tests, device, show, opts.precision)
 
     # 4. training within the budget
     train_s = _train_budget_s(budget_s, clock.elapsed(), clock.phases["evaluate untrained"], clock.phases["init"])
@@ -392,11 +411,11 @@ def run_demo(opts: DemoOptions) -> DemoResult:
                 progress=show,
             )
         )
-    # The checkpoint of the best validation abs_rel (validation sequence only; the test
-    # sequences play no part in the choice), else the last one.
+    # The last checkpoint, or that of the best validation abs_rel (validation sequence
+    # only; the test sequences play no part in the choice).
     from savo.train.checkpoint import load_checkpoint
 
-    trained_ckpt = train_dir / "checkpoints" / "best.pt"
+    trained_ckpt = train_dir / "checkpoints" / ("best.pt" if opts.checkpoint == "best" else "last.pt")
     if not trained_ckpt.is_file():
         trained_ckpt = train_dir / "checkpoints" / "last.pt"
     trained_state = load_checkpoint(trained_ckpt)
@@ -410,7 +429,7 @@ def run_demo(opts: DemoOptions) -> DemoResult:
 
     # 5. the trained network
     with clock("evaluate trained", show):
-        trained_pred = _predict(trained_ckpt, tests, device, show)
+        trained_pred = _predict(trained_ckpt, tests, device, show, opts.precision)
 
     # 6. baselines, metrics, figures, report
     with clock("baselines and report", show):

@@ -17,10 +17,15 @@ ate_std, re_mean, re_std, n}, "kitti": {t_err, r_err, ate, rpe_trans, rpe_rot, a
 (:func:`savo.eval.pose_metrics.evaluate_pose`; ``t_err``/``r_err`` are null for a sequence
 shorter than the devkit's 100 m segments).
 
-The verdict's *required* checks are: trained abs_rel below the untrained network's and
-the training-set mean's at both caps, and trained snippet ATE below zero motion's on each
-test sequence; "below" means by at least :data:`MIN_RELATIVE_GAIN` (1 %). Comparisons with
-constant velocity and the untrained network's ATE are reported but not required (constant velocity is a strong baseline for a car on a road).
+The verdict's *required* checks are, on each test sequence: trained abs_rel below the
+untrained network's and the training-set mean's at both caps; trained snippet ATE below
+zero motion's; trained snippet RE at most half of zero motion's (:data:`MAX_RE_RATIO`:
+rotation is learned, not just the mean forward motion); and the turns followed, a yaw
+gain in [:data:`YAW_GAIN_RANGE`] with a yaw correlation of at least
+:data:`MIN_YAW_CORR` (:mod:`savo.eval.motion_diagnostics`). "Below" means by at least
+:data:`MIN_RELATIVE_GAIN` (1 %). Comparisons with constant velocity and the untrained
+network's ATE are reported but not required (constant velocity, the training set's mean
+step, is a strong baseline for a car on a road); the summary says whether it was beaten.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["LABELS", "MIN_RELATIVE_GAIN", "compute_verdict", "assemble", "render_markdown", "write_report", "write_figures", "write_trajectories"]
+__all__ = ["LABELS", "MIN_RELATIVE_GAIN", "MAX_RE_RATIO", "YAW_GAIN_RANGE", "MIN_YAW_CORR", "compute_verdict", "assemble", "render_markdown", "write_report", "write_figures", "write_trajectories"]
 
 #: Row names of the tables.
 LABELS = {
@@ -51,17 +56,36 @@ _POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained")
 #: A comparison is won when the trained model's error is lower by at least this fraction:
 #: a difference in the third digit is noise, not learning.
 MIN_RELATIVE_GAIN = 0.01
+#: Rotation is learned when the snippet RE is at most this fraction of zero motion's.
+MAX_RE_RATIO = 0.5
+#: The turns are followed when the per-frame yaw gain lies in this range ...
+YAW_GAIN_RANGE = (0.5, 1.5)
+#: ... and the predicted yaw correlates with the ground truth's at least this much.
+MIN_YAW_CORR = 0.7
+
+_UNITS = {"abs_rel": "abs_rel", "ate_mean": "snippet ATE", "re_mean": "snippet RE"}
 
 
-def _check(kind: str, metric: str, where: str, baseline: str, trained: float, other: float, required: bool) -> dict:
-    passed = bool(trained < (1.0 - MIN_RELATIVE_GAIN) * other)
-    unit = "abs_rel" if kind == "depth" else "snippet ATE"
-    verb = "beats" if passed else "does NOT beat"
+def _check(
+    kind: str, metric: str, where: str, baseline: str, trained: float, other: float, required: bool, ratio: float | None = None
+) -> dict:
+    """trained < other by MIN_RELATIVE_GAIN, or (with ``ratio``) trained <= ratio * other."""
+    threshold = (1.0 - MIN_RELATIVE_GAIN) * other if ratio is None else ratio * other
+    passed = bool(trained < threshold) if ratio is None else bool(trained <= threshold)
+    unit = _UNITS[metric]
     change = 100.0 * (trained - other) / other if other > 0 else float("nan")
-    text = (
-        f"{where}: the trained model's {unit} {trained:.4f} {verb} the {LABELS[baseline].lower()}'s {other:.4f} "
-        f"({change:+.1f} %)"
-    )
+    if ratio is None:
+        verb = "beats" if passed else "does NOT beat"
+        text = (
+            f"{where}: the trained model's {unit} {trained:.4f} {verb} the {LABELS[baseline].lower()}'s {other:.4f} "
+            f"({change:+.1f} %)"
+        )
+    else:
+        verb = "is" if passed else "is NOT"
+        text = (
+            f"{where}: the trained model's {unit} {trained:.4f} {verb} at most {ratio:g}x the "
+            f"{LABELS[baseline].lower()}'s {other:.4f} ({trained / other if other > 0 else float('nan'):.2f}x)"
+        )
     return {
         "kind": kind,
         "metric": metric,
@@ -87,13 +111,22 @@ def compute_verdict(results: dict[str, dict], test_sequences: Sequence[str], tra
         for base, required in (("zero_motion", True), ("untrained", False), ("constant_velocity", False)):
             other = results[base]["pose"][seq]["snippet"]["ate_mean"]
             checks.append(_check("pose", "ate_mean", f"Pose, sequence {seq}", base, t, other, required))
+        re_t = results["trained"]["pose"][seq]["snippet"]["re_mean"]
+        re_zero = results["zero_motion"]["pose"][seq]["snippet"]["re_mean"]
+        checks.append(
+            _check("pose", "re_mean", f"Rotation, sequence {seq}", "zero_motion", re_t, re_zero, True, ratio=MAX_RE_RATIO)
+        )
+        motion = results["trained"]["pose"][seq].get("motion")
+        if motion is not None:
+            checks.append(_turn_check(seq, motion))
     failed = [c for c in checks if c["required"] and not c["passed"]]
     learned = not failed
     if learned:
         summary = (
-            f"The model learned: after {train_steps} training steps it beats the untrained network and the "
-            f"training-set mean depth in abs_rel (caps {', '.join(results['trained']['depth'])} m) and zero motion "
-            f"in snippet ATE on every test sequence."
+            f"The model learned depth and odometry: after {train_steps} training steps it beats the untrained network "
+            f"and the training-set mean depth in abs_rel (caps {', '.join(results['trained']['depth'])} m), beats "
+            f"zero motion in snippet ATE, has at most {MAX_RE_RATIO:g}x zero motion's snippet RE and follows the "
+            "turns (yaw gain and correlation) on every test sequence."
         )
     else:
         summary = (
@@ -112,6 +145,28 @@ def compute_verdict(results: dict[str, dict], test_sequences: Sequence[str], tra
     n_cv = sum(c["baseline"] == "constant_velocity" for c in extra)
     summary += f" Against constant velocity (not required) it wins on {len(beaten_cv)} of {n_cv} test sequences."
     return {"learned": learned, "summary": summary, "checks": checks}
+
+
+def _turn_check(seq: str, motion: dict) -> dict:
+    gain, corr = motion.get("yaw_gain"), motion.get("yaw_corr")
+    lo, hi = YAW_GAIN_RANGE
+    passed = gain is not None and corr is not None and lo <= gain <= hi and corr >= MIN_YAW_CORR
+    shown = "undefined" if gain is None or corr is None else f"{gain:.2f} (correlation {corr:.2f})"
+    text = (
+        f"Turns, sequence {seq}: the trained model's yaw gain {shown} "
+        f"{'is' if passed else 'is NOT'} within {lo:g}-{hi:g} with correlation >= {MIN_YAW_CORR:g}"
+    )
+    return {
+        "kind": "pose",
+        "metric": "yaw_gain",
+        "where": f"Turns, sequence {seq}",
+        "baseline": "ground_truth",
+        "trained": None if gain is None else float(gain),
+        "other": 1.0,
+        "passed": bool(passed),
+        "required": True,
+        "text": text,
+    }
 
 
 # ---------------------------------------------------------------------------- tables
@@ -179,6 +234,29 @@ def _kitti_table(results: dict, seqs: Sequence[str]) -> str:
     return to_markdown(table)
 
 
+def motion_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "untrained")) -> str:
+    """Snippet RE in degrees and the motion decomposition (:mod:`savo.eval.motion_diagnostics`)."""
+    from savo.eval.tables import Table, to_markdown
+
+    rows = []
+    for s in seqs:
+        for method in methods:
+            pose = results[method]["pose"][s]
+            m, sn = pose.get("motion") or {}, pose["snippet"]
+            rows.append(
+                [LABELS.get(method, method), s, _fmt(sn.get("re_mean_deg"), 3), _fmt(m.get("rotation_error_deg"), 3),
+                 _fmt(m.get("yaw_gain"), 2), _fmt(m.get("yaw_corr"), 2), _fmt(m.get("direction_error_deg"), 2),
+                 _fmt(m.get("step_spread"), 3)]
+            )
+    table = Table(
+        title="How the motion is off: rotation in degrees and the frame-to-frame decomposition against the ground truth",
+        headers=["Method", "Seq", "Snippet RE (°)", "Frame rot. err. (°, median)", "Yaw gain", "Yaw corr.",
+                 "Transl. direction err. (°, median)", "Step-size spread"],
+        rows=rows,
+    )
+    return to_markdown(table)
+
+
 def render_markdown(report: dict) -> str:
     info = report["info"]
     verdict = report["verdict"]
@@ -215,6 +293,12 @@ def render_markdown(report: dict) -> str:
         "",
         _ate_table(report, seqs),
         _kitti_table(report, seqs),
+        motion_table(report, seqs),
+        "Yaw gain: least-squares slope of the predicted per-frame yaw on the ground truth's (1 = turns right, "
+        "0 = turns missed); yaw corr.: their correlation; translation direction: median angle between the predicted "
+        "and true step directions; step-size spread: std/mean of the predicted/true step-length ratio (0 = the speed "
+        "profile is right up to one scale).",
+        "",
         "Test sequences: "
         + ", ".join(
             f"{s}: {info['test_frames'][s]} frames, {info['test_path_length_m'][s]:.0f} m" for s in seqs

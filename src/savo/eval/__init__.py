@@ -1,13 +1,15 @@
 """Evaluation with the field's protocols.
 
 - :mod:`savo.eval.velodyne`: Eigen-split ground truth from KITTI velodyne scans
-  (``generate_depth_map``, ``generate_depth_map_object``, ``read_eigen_test_files``,
-  ``export_gt_depths``, ``save_gt_depths``, ``load_gt_depths``);
+  (``read_eigen_test_files``, ``export_gt_depths``, ``save_gt_depths``, ``load_gt_depths``;
+  the scan reader ``generate_depth_map``, ``generate_depth_map_object`` is
+  :mod:`savo.io.velodyne`, re-exported);
 - :mod:`savo.eval.depth_metrics`: ``compute_depth_errors``, ``evaluate_depth`` (Garg crop,
   median scaling, caps);
 - :mod:`savo.eval.snippet`: SfMLearner's 5-frame snippet ATE (Table 2);
 - :mod:`savo.eval.kitti_odometry_metrics`: KITTI devkit t_err / r_err, ATE, RPE;
 - :mod:`savo.eval.pose_metrics`: ``evaluate_pose`` (both protocols), full-trajectory ATE;
+- :mod:`savo.eval.trajectory_match`: the frame matching and rotation angles both protocols use;
 - :mod:`savo.eval.plots`: trajectory / error-vs-length figures, ``colorize_depth``;
 - :mod:`savo.eval.report`, :mod:`savo.eval.tables`: the paper's tables from result JSONs.
 

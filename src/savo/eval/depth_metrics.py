@@ -19,11 +19,13 @@ metrics, Garg crop, per-image median scaling; SfMLearner / Monodepth2 evaluation
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from savo.errors import SavoError
+from savo.errors import DataError, SavoError
+from savo.io.kitti import read_depth_png
 
 __all__ = [
     "DEPTH_METRIC_KEYS",
@@ -182,10 +184,6 @@ def load_predictions(path) -> list[np.ndarray]:
     Raises DataError (naming the file) when it is missing, unreadable, of another shape,
     or holds NaN / infinite values.
     """
-    from pathlib import Path
-
-    from savo.errors import DataError
-
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "prediction file not found")
@@ -199,8 +197,10 @@ def load_predictions(path) -> list[np.ndarray]:
         arr = arr[:, 0]
     if arr.ndim != 3:
         raise DataError(path, f"predictions must be (N, h, w) or (N, 1, h, w), got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.number):
-        raise DataError(path, f"predictions must be numbers, got dtype {arr.dtype}")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise DataError(path, f"predictions must be real numbers (float32 / float64), got dtype {arr.dtype}")
+    if min(arr.shape[1:]) < 2:
+        raise DataError(path, f"predictions must be maps of at least 2x2 pixels, got (N, h, w) = {arr.shape}")
     bad = ~np.isfinite(arr).reshape(len(arr), -1).all(axis=1)
     if bad.any():
         raise DataError(path, f"prediction {int(np.argmax(bad))} contains NaN or infinite values")
@@ -209,11 +209,6 @@ def load_predictions(path) -> list[np.ndarray]:
 
 def load_depth_png_dir(directory) -> tuple[list[np.ndarray], list[str]]:
     """All KITTI depth PNGs of a folder (sorted by name): (maps in metres, file names)."""
-    from pathlib import Path
-
-    from savo.errors import DataError
-    from savo.io.kitti import read_depth_png
-
     directory = Path(directory)
     if not directory.is_dir():
         raise DataError(directory, "ground-truth depth folder not found")

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from savo.errors import SavoError
-from savo.eval.pose_metrics import devkit_rotation_angle, match_trajectories
+from savo.eval.trajectory_match import devkit_rotation_angle, match_trajectories
 
 __all__ = ["SEGMENT_LENGTHS", "STEP_SIZE", "trajectory_distances", "segment_errors", "kitti_odometry_errors"]
 
@@ -116,6 +116,7 @@ def kitti_odometry_errors(
         ``details``: ``details = {segments (S, 5) as segment_errors, gt_positions (N, 3),
         pred_positions (M, 3) aligned, pred_indices (M,), align: (R, t, s)}``.
     """
+    # savo.geometry loads torch: imported on use, so savo.eval loads without it
     from savo.geometry.alignment import ALIGNMENT_MODES, align_trajectory, apply_alignment_to_poses
 
     if align not in ALIGNMENT_MODES:

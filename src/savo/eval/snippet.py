@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from savo.errors import SavoError
-from savo.eval.pose_metrics import match_trajectories, rotation_angle_np
+from savo.eval.trajectory_match import match_trajectories, rotation_angle_np
 
 __all__ = ["snippet_windows", "snippet_errors"]
 
@@ -59,7 +59,7 @@ def snippet_errors(
         gt_indices, pred_indices: their frame indices; frames are matched by index.
         length: snippet length L >= 2.
     Returns:
-        ``{ate_mean, ate_std, re_mean (rad), re_std (rad), n}``; with ``details``, also
+        ``{ate_mean, ate_std, re_mean (rad), re_std (rad), re_mean_deg, re_std_deg, n}``; with ``details``, also
         ``details = {ate (n,), re (n,), first_frame (n,)}``.
     """
     if length < 2:
@@ -87,6 +87,8 @@ def snippet_errors(
         "ate_std": float(ate.std()),
         "re_mean": float(re.mean()),
         "re_std": float(re.std()),
+        "re_mean_deg": float(np.degrees(re.mean())),
+        "re_std_deg": float(np.degrees(re.std())),
         "n": int(len(ate)),
     }
     if details:

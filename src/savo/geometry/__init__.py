@@ -21,6 +21,24 @@ Torch functions are batched over leading dimensions and differentiable; the traj
 alignment functions work on numpy float64.
 """
 
+from savo.geometry.alignment import (
+    ALIGNMENT_MODES,
+    Alignment,
+    AlignmentError,
+    align_trajectory,
+    apply_alignment_to_poses,
+    least_squares_scale,
+    umeyama_alignment,
+)
+from savo.geometry.camera import (
+    backproject,
+    crop_intrinsics,
+    pixel_grid,
+    project,
+    resize_intrinsics,
+    scale_intrinsics,
+)
+from savo.geometry.flow import chain_flows
 from savo.geometry.transforms import (
     axis_angle_to_matrix,
     compose,
@@ -34,25 +52,7 @@ from savo.geometry.transforms import (
     rotation_angle,
     skew,
 )
-from savo.geometry.flow import chain_flows
-from savo.geometry.camera import (
-    backproject,
-    crop_intrinsics,
-    pixel_grid,
-    project,
-    resize_intrinsics,
-    scale_intrinsics,
-)
 from savo.geometry.warp import MIN_WARP_DEPTH, inverse_warp
-from savo.geometry.alignment import (
-    ALIGNMENT_MODES,
-    Alignment,
-    AlignmentError,
-    align_trajectory,
-    apply_alignment_to_poses,
-    least_squares_scale,
-    umeyama_alignment,
-)
 
 __all__ = [
     "euler_to_matrix",

@@ -5,6 +5,9 @@
 - :mod:`savo.infer.predict`: ``infer_to_folder`` (``savo infer``), ``predict_split_depths``
   (``savo eval-depth --checkpoint``), ``predict_sequence``;
 - :mod:`savo.infer.export`: ``export_model`` (``savo export``, ONNX / TorchScript);
+- :mod:`savo.infer.adapt`: ``adapt_to_folder`` (``savo adapt``: a few minutes of
+  self-supervised training on one video, then inference over it);
+- :mod:`savo.infer.ground_scale`: metric scale from a known camera height (``--camera-height``);
 - :mod:`savo.infer.video_source`, :mod:`savo.infer.writers`: input streams, output files.
 
 Names are imported lazily so that ``import savo.infer`` stays cheap.
@@ -22,6 +25,8 @@ _EXPORTS = {
     "predict_split_depths": "predict",
     "predict_sequence": "predict",
     "export_model": "export",
+    "AdaptOptions": "adapt",
+    "adapt_to_folder": "adapt",
     "open_source": "video_source",
 }
 

@@ -4,7 +4,7 @@ Graphs (``B`` is dynamic in ONNX; TorchScript traces are shape-generic in B as w
 ``H x W`` is the training size ``cfg.data.height x cfg.data.width`` and is fixed; ``D`` =
 ``model.code_dim``, ``NL`` = ``model.lstm_layers``, ``NH`` = ``model.lstm_hidden``).
 All tensors float32. Inputs/outputs in brackets exist only when the model has that part
-(``use_code``, ``use_lstm``, ``pose_uses_code``).
+(``use_code``, ``use_lstm``, ``pose_uses_code``; ``flow`` also with ``pose_uses_flow``).
 
 ``step`` (the default, one file): one whole online step with explicit state.
 
@@ -32,8 +32,8 @@ accumulate ``pose[t] = pose[t-1] @ T``.
   [, ``h_out``, ``c_out``] (FlowEncoder + one CodeLSTM step);
 - ``name.depth.ext``: ``image`` [, ``code``] -> ``disp``, ``depth`` (DepthNet);
 - ``name.pose.ext``: ``image_a``, ``depth_a``, ``image_b``, ``depth_b`` [, ``code_a``,
-  ``code_b``] -> ``pose_vec``, ``T`` of ``T_a_b`` (a = previous, b = new; PoseMaskNet pose
-  head, no mask decoder).
+  ``code_b``] [, ``flow``] -> ``pose_vec``, ``T`` of ``T_a_b`` (a = previous, b = new;
+  PoseMaskNet pose head, no mask decoder; ``flow`` = F(a, b) / (W, H) with ``pose_uses_flow``).
 
 Beside every export a ``name.json`` lists the graphs with their input/output names and
 shapes, the image size and the pre-processing (so a deployment needs no savo code).
@@ -53,7 +53,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from savo.checkpoint_io import load_model
+from savo.data.flow import FARNEBACK
 from savo.errors import SavoError
+from savo.utils.atomic import atomic_write_bytes, atomic_write_json
 
 __all__ = ["export_model", "build_graphs", "GraphSpec", "FORMATS", "run_onnx", "run_torchscript"]
 
@@ -116,9 +119,11 @@ class _Pose(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, image_a, depth_a, image_b, depth_b, *codes):
-        a, b = (codes[0], codes[1]) if codes else (None, None)
-        return self.model.relative_pose(image_a, depth_a, image_b, depth_b, a, b)
+    def forward(self, image_a, depth_a, image_b, depth_b, *extra):
+        extra = list(extra)
+        flow = extra.pop() if self.model.pose_uses_flow else None
+        a, b = (extra[0], extra[1]) if extra else (None, None)
+        return self.model.relative_pose(image_a, depth_a, image_b, depth_b, a, b, flow)
 
 
 class _Step(nn.Module):
@@ -128,18 +133,19 @@ class _Step(nn.Module):
         super().__init__()
         self.model = model
         self.use_code = model.flow_encoder is not None
+        self.use_flow = model.needs_flow
         self.use_lstm = model.code_lstm is not None
         self.pose_code = model.pose_net.code_dim is not None
 
     def forward(self, *args: torch.Tensor):
         args = list(args)
         image = args.pop(0)
-        flow = args.pop(0) if self.use_code else None
+        flow = args.pop(0) if self.use_flow else None
         state = (args.pop(0), args.pop(0)) if self.use_lstm else None
         prev_image, prev_depth = args.pop(0), args.pop(0)
         prev_code = args.pop(0) if self.pose_code else None
         disps, depths, code, state = self.model.encode_frame(image, flow, state)
-        pose_vec, T = self.model.relative_pose(prev_image, prev_depth, image, depths[0], prev_code, code)
+        pose_vec, T = self.model.relative_pose(prev_image, prev_depth, image, depths[0], prev_code, code, flow)
         out = [disps[0], depths[0]]
         if self.use_code:
             out.append(code)
@@ -182,7 +188,7 @@ def build_graphs(model: nn.Module, height: int, width: int, per_network: bool, b
     state_axes = {"h_in": 1, "c_in": 1, "h_out": 1, "c_out": 1}
     graphs = []
     if not per_network:
-        names = ["image"] + (["flow"] if use_code else []) + (["h_in", "c_in"] if use_lstm else [])
+        names = ["image"] + (["flow"] if model.needs_flow else []) + (["h_in", "c_in"] if use_lstm else [])
         names += ["prev_image", "prev_depth"] + (["prev_code"] if pose_code else [])
         outs = ["disp", "depth"] + (["code"] if use_code else []) + (["h_out", "c_out"] if use_lstm else [])
         graphs.append(GraphSpec("step", _Step(model).eval(), {n: ex[n] for n in names}, outs + ["pose_vec", "T"], state_axes))
@@ -201,6 +207,8 @@ def build_graphs(model: nn.Module, height: int, width: int, per_network: bool, b
     inputs = {"image_a": ex["prev_image"], "depth_a": ex["prev_depth"], "image_b": ex["image"], "depth_b": ex["prev_depth"].flip(-1)}
     if pose_code:
         inputs.update(code_a=ex["prev_code"], code_b=ex["code"].flip(0) if batch > 1 else 0.9 * ex["code"])
+    if model.pose_uses_flow:
+        inputs["flow"] = ex["flow"]
     graphs.append(GraphSpec("pose", _Pose(model).eval(), inputs, ["pose_vec", "T"]))
     return graphs
 
@@ -290,9 +298,6 @@ def export_model(
     ``verify``: run each exported file (onnxruntime / torch.jit.load) on fresh inputs with
     batch 2 and record the largest absolute difference to PyTorch (``max_abs_diff``).
     """
-    from savo.train.checkpoint import load_model
-    from savo.utils.atomic import atomic_write_bytes, atomic_write_json
-
     if fmt not in FORMATS:
         raise SavoError(f"unknown export format {fmt!r}; choose {' or '.join(FORMATS)}")
     if fmt == "onnx" and not 7 <= opset <= 21:
@@ -321,8 +326,6 @@ def export_model(
             except ImportError:
                 entry["max_abs_diff"] = None
         described.append(entry)
-    from savo.data.flow import FARNEBACK
-
     farneback_args = ", ".join(f"{v:g}" for v in FARNEBACK.as_dict().values())
     info = {
         "format": fmt,
@@ -339,7 +342,8 @@ def export_model(
         "pose_vec = [rx, ry, rz, tx, ty, tz], R = Rz Ry Rx; depth and translation share one unknown monocular scale",
         "model": {
             k: getattr(cfg.model, k)
-            for k in ("use_code", "use_lstm", "pose_uses_code", "code_dim", "lstm_hidden", "lstm_layers", "encoder_channels")
+            for k in ("use_code", "use_lstm", "pose_uses_code", "pose_uses_flow", "code_dim", "lstm_hidden", "lstm_layers",
+                      "encoder_channels")
         },
         "graphs": described,
     }

@@ -22,6 +22,13 @@ Per frame (:meth:`Odometry.step`):
 
 Everything runs under ``torch.inference_mode()`` with the model in eval mode.
 
+**Precision** (``precision``): ``fp32``; ``bf16`` (autocast to bfloat16 for the
+convolutions, channels-last memory; depth, poses and the trajectory stay float32/64);
+``auto`` (the default) picks bf16 on a CPU with AMX or AVX512-BF16 (where bf16 matrix
+units make it about 1.6x faster, ``benchmarks/infer_speed.py``) and on a CUDA GPU that
+supports it, fp32 elsewhere (the environment variable ``SAVO_PRECISION=fp32|bf16`` overrides
+``auto``); :attr:`Odometry.precision` says what was chosen and why.
+
 **Scale.** A monocular model recovers depth and translation only up to one unknown
 global scale: the returned depth is the network's depth in [min_depth, max_depth] "metres"
 of the training data, and translations are in the same units (view synthesis ties the two
@@ -36,7 +43,9 @@ images at their native size as ``K`` and :attr:`Odometry.intrinsics` gives them 
 network size (:func:`savo.geometry.resize_intrinsics`). Without K everything else works.
 
 Stage timings (ms per frame; :attr:`Odometry.timings`): ``preprocess`` (resize, grey,
-tensor), ``flow`` (Farneback), ``encoder`` (FlowEncoder), ``depth`` (DepthNet), ``pose``
+tensor), ``flow`` (Farneback; with ``overlap_flow``, the wall time of Farneback on a second
+thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
+decoder only when the encoder overlapped the flow), ``pose``
 (PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
 pose-vector-to-matrix glue), ``total``. Network stages are measured with forward hooks on
 the model's components; on CUDA each boundary synchronises the device, so the stage times
@@ -46,6 +55,7 @@ are the GPU's, not the launch times.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -55,9 +65,39 @@ from typing import Any
 import numpy as np
 import torch
 
-from savo.errors import DataError
+from savo.checkpoint_io import load_model
+from savo.data.augment import IDENTITY, plan_geometry, warp_image
+from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
+from savo.errors import ArgumentError, DataError
+from savo.geometry import resize_intrinsics
 
-__all__ = ["Odometry", "FrameResult", "STAGES"]
+__all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "choose_precision"]
+
+#: Accepted ``precision`` values.
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+def choose_precision(requested: str, device: torch.device) -> tuple[str, str]:
+    """(``fp32`` or ``bf16``, the reason) for ``requested`` in :data:`PRECISIONS` on ``device``."""
+    if requested not in PRECISIONS:
+        raise ArgumentError(f"precision must be one of {', '.join(PRECISIONS)}, got {requested!r}")
+    if requested != "auto":
+        return requested, "requested"
+    forced = os.environ.get("SAVO_PRECISION", "").strip().lower()
+    if forced in ("fp32", "bf16"):
+        return forced, f"auto: SAVO_PRECISION={forced}"
+    if device.type == "cuda":
+        if torch.cuda.is_bf16_supported():
+            return "bf16", "auto: this CUDA GPU supports bf16"
+        return "fp32", "auto: this CUDA GPU has no bf16"
+    if device.type == "cpu":
+        cpu = torch.cpu
+        amx = getattr(cpu, "_is_amx_tile_supported", lambda: False)()
+        avx_bf16 = getattr(cpu, "_is_avx512_bf16_supported", lambda: False)()
+        if amx or avx_bf16:
+            return "bf16", f"auto: this CPU has {'AMX' if amx else 'AVX512-BF16'}"
+        return "fp32", "auto: this CPU has no bf16 matrix units (AMX / AVX512-BF16), fp32 is faster there"
+    return "fp32", f"auto: fp32 on {device.type}"
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.
 STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "total")
@@ -106,17 +146,17 @@ def _to_uint8_rgb(image: Any) -> np.ndarray:
     if arr.ndim == 2:
         arr = np.repeat(arr[:, :, None], 3, axis=2)
     if arr.ndim != 3 or arr.shape[2] != 3 or min(arr.shape[:2]) < 2:
-        raise DataError(None, f"an image must be (H, W, 3) RGB (or a (3, H, W) tensor), got shape {arr.shape}")
+        raise ArgumentError(f"an image must be (H, W, 3) RGB (or a (3, H, W) tensor), got shape {arr.shape}")
     if arr.dtype == np.uint8:
         return np.ascontiguousarray(arr)
     if np.issubdtype(arr.dtype, np.floating):
         if not np.all(np.isfinite(arr)):
-            raise DataError(None, "image contains NaN or infinite values")
+            raise ArgumentError("image contains NaN or infinite values")
         # Training reads 8-bit files; quantising keeps the flow input identical.
         return np.clip(np.rint(arr * 255.0), 0, 255).astype(np.uint8)
     if np.issubdtype(arr.dtype, np.integer) and arr.min(initial=0) >= 0 and arr.max(initial=0) <= 255:
         return arr.astype(np.uint8)
-    raise DataError(None, f"image must be uint8 or float in [0, 1], got dtype {arr.dtype}")
+    raise ArgumentError(f"image must be uint8 or float in [0, 1], got dtype {arr.dtype}")
 
 
 class _StageClock:
@@ -191,22 +231,31 @@ class Odometry:
         depth_scale: float = 1.0,
         lstm_window: int | None = None,
         checkpoint: str | Path | None = None,
+        precision: str = "auto",
+        overlap_flow: bool = True,
     ):
         if lstm_window is not None and lstm_window < 1:
-            raise DataError(None, f"lstm_window must be at least 1 (or None), got {lstm_window}")
+            raise ArgumentError(f"lstm_window must be at least 1 (or None), got {lstm_window}")
         self.lstm_window = lstm_window
         if not (np.isfinite(depth_scale) and depth_scale > 0):
-            raise DataError(None, f"depth_scale must be a positive number, got {depth_scale}")
+            raise ArgumentError(f"depth_scale must be a positive number, got {depth_scale}")
         if device is None:
             param = next(model.parameters(), None)
             device = param.device if param is not None else "cpu"
         self.device = torch.device(device)
+        self.precision, self.precision_reason = choose_precision(precision, self.device)
         self.model = model.to(self.device).eval()
+        if self.precision == "bf16":
+            self.model = self.model.to(memory_format=torch.channels_last)
         self.cfg = cfg
         self.height, self.width = int(cfg.data.height), int(cfg.data.width)
         self.depth_scale = float(depth_scale)
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self.uses_flow = bool(getattr(model, "needs_flow", True))
+        # Farneback (OpenCV, releases the GIL) runs on a second thread while DepthNet's
+        # encoder, which needs no flow, runs here: on 2 cores the flow costs no wall time.
+        self.overlap_flow = bool(overlap_flow) and self.uses_flow and hasattr(getattr(model, "depth_net", None), "encode")
+        self._pool = None
         self._K_native: np.ndarray | None = None
         self._K_hw: tuple[int, int] | None = None
         self._K_net: np.ndarray | None = None
@@ -227,24 +276,24 @@ class Odometry:
         K_image_hw: tuple[int, int] | None = None,
         depth_scale: float = 1.0,
         lstm_window: int | None = None,
+        precision: str = "auto",
+        overlap_flow: bool = True,
     ) -> "Odometry":
-        """Load a ``savo-checkpoint/1`` file (:func:`savo.train.checkpoint.load_model`).
+        """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
 
         Raises SavoError naming the file when it is missing, corrupt or does not fit its config.
         """
-        from savo.train.checkpoint import load_model
-
         model, cfg = load_model(path, device)
         return cls(
             model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
-            lstm_window=lstm_window, checkpoint=path,
+            lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
         )
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
         """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's)."""
         K = np.asarray(K, dtype=np.float64)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise DataError(None, f"intrinsics must be a finite 3x3 matrix with fx, fy > 0, got {K.tolist()}")
+            raise ArgumentError(f"intrinsics must be a finite 3x3 matrix with fx, fy > 0, got {K.tolist()}")
         self._K_native = K
         self._K_hw = None if image_hw is None else (int(image_hw[0]), int(image_hw[1]))
         self._K_net = None
@@ -252,8 +301,6 @@ class Odometry:
             self._update_net_K(self._K_hw)
 
     def _update_net_K(self, native_hw: tuple[int, int]) -> None:
-        from savo.geometry import resize_intrinsics
-
         self._K_hw = native_hw
         self._K_net = np.asarray(resize_intrinsics(self._K_native, native_hw, (self.height, self.width)), dtype=np.float64)
 
@@ -268,8 +315,12 @@ class Odometry:
         self._native_hw: tuple[int, int] | None = None
 
     def close(self) -> None:
-        """Remove the timing hooks from the model (only needed when the model is reused)."""
+        """Remove the timing hooks from the model (only needed when the model is reused)
+        and stop the flow thread."""
         self._clock.close()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     @property
     def network_hw(self) -> tuple[int, int]:
@@ -306,8 +357,6 @@ class Odometry:
     # ------------------------------------------------------------------ per frame
     def prepare(self, image: Any) -> np.ndarray:
         """Any accepted image -> (h, w, 3) uint8 RGB at the network size (the training resize)."""
-        from savo.data.augment import IDENTITY, plan_geometry, warp_image
-
         rgb = _to_uint8_rgb(image)
         native_hw = rgb.shape[:2]
         if native_hw == (self.height, self.width):
@@ -318,8 +367,6 @@ class Odometry:
 
     def flow_tensor(self, prev_grey: np.ndarray | None, grey: np.ndarray) -> torch.Tensor | None:
         """(1, 2, h, w) normalised Farneback flow F(prev, new) on the device; None = zeros."""
-        from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow
-
         if prev_grey is None:
             return None
         flow = normalise_flow(farneback_flow(prev_grey, grey, FARNEBACK), self.width, self.height)
@@ -327,7 +374,15 @@ class Odometry:
 
     def image_tensor(self, small: np.ndarray) -> torch.Tensor:
         """(h, w, 3) uint8 -> (1, 3, h, w) float32 in [0, 1] on the device (as the data loader)."""
-        return torch.from_numpy(small).to(self.device).permute(2, 0, 1)[None].float().div_(255.0)
+        t = torch.from_numpy(small).to(self.device).permute(2, 0, 1)[None].float().div_(255.0)
+        return t.contiguous(memory_format=torch.channels_last) if self.precision == "bf16" else t
+
+    def _autocast(self):
+        import contextlib
+
+        if self.precision != "bf16":
+            return contextlib.nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
 
     def step(self, image: Any) -> tuple[np.ndarray, np.ndarray]:
         """Process the next frame; returns (depth (h, w) float32, camera-to-world pose (4, 4) float64).
@@ -342,8 +397,6 @@ class Odometry:
 
     def process(self, image: Any) -> FrameResult:
         """:meth:`step`, returning the whole :class:`FrameResult`."""
-        from savo.data.flow import to_grey
-
         t0 = time.perf_counter()
         rgb = _to_uint8_rgb(image)
         native_hw = rgb.shape[:2]
@@ -362,12 +415,25 @@ class Odometry:
         with torch.inference_mode():
             image_t = self.image_tensor(small)
             t1 = self._clock.now()
-            flow_t = self.flow_tensor(self._prev_grey, grey) if self.uses_flow else None
+            features = None
+            if self.overlap_flow and self._prev_grey is not None:
+                if self._pool is None:
+                    from concurrent.futures import ThreadPoolExecutor
+
+                    self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-flow")
+                pending = self._pool.submit(self.flow_tensor, self._prev_grey, grey)
+                with self._autocast():
+                    features = self.model.depth_net.encode(image_t)
+                flow_t = pending.result()
+            else:
+                flow_t = self.flow_tensor(self._prev_grey, grey) if self.uses_flow else None
             t2 = self._clock.now()
             self._clock.take()
             if self.lstm_window is not None and self._state is not None and self.frames % self.lstm_window == 0:
                 self._state = dataclasses.replace(self._state, lstm=None)
-            out, self._state = self.model.step(image_t, flow_t, self._state)
+            with self._autocast():
+                extra = {} if features is None else {"image_features": features}
+                out, self._state = self.model.step(image_t, flow_t, self._state, **extra)
             depth_net = out["depth"][0, 0].float().cpu().numpy()
             disp = out["disp"][0, 0].float().cpu().numpy()
             T = None if out["T"] is None else out["T"][0].double().cpu().numpy()

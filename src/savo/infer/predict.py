@@ -29,7 +29,15 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from savo.errors import DataError, SavoError
+from savo import weights
+from savo.errors import ArgumentError, DataError, SavoError
+from savo.eval.velodyne import read_eigen_test_files, split_file
+from savo.infer import writers
+from savo.infer.ground_scale import DepthSpill, GroundScale
+from savo.io.kitti import read_image
+
+# The modules that load torch or OpenCV (the engine, video sources, datasets, flow) are
+# imported where they are used: importing this module stays cheap.
 
 __all__ = [
     "InferOptions",
@@ -97,9 +105,15 @@ def resolve_intrinsics(
 # ---------------------------------------------------------------------------- savo infer
 @dataclass
 class InferOptions:
-    """Arguments of :func:`infer_to_folder` (the ``savo infer`` flags)."""
+    """Arguments of :func:`infer_to_folder` (the ``savo infer`` flags).
 
-    checkpoint: str | Path
+    ``checkpoint`` None: the shipped default weights (:func:`savo.weights.default_checkpoint`).
+    ``camera_height`` (metres): scale depth and trajectory so that the ground plane fitted in
+    the predicted depth lies that far below the camera (:mod:`savo.infer.ground_scale`);
+    needs the intrinsics, excludes ``depth_scale``.
+    """
+
+    checkpoint: str | Path | None
     input: str | Path
     out: str | Path
     calib: str | Path | None = None
@@ -116,6 +130,53 @@ class InferOptions:
     depth_scale: float = 1.0
     lstm_window: int | None = None
     progress: bool = True
+    camera_height: float | None = None
+    precision: str = "auto"  # auto | fp32 | bf16 (savo.infer.odometry.choose_precision)
+
+
+def check_device(spec: str, flag: str = "--device") -> None:
+    """ArgumentError when ``spec`` names a device this machine lacks (CUDA without CUDA)."""
+    from savo.train.distributed import resolve_device
+
+    if isinstance(spec, str):
+        try:
+            resolve_device(spec)
+        except SavoError as e:
+            raise ArgumentError(f"{flag}: {e}") from None
+
+
+def check_infer_arguments(opts: InferOptions) -> None:
+    """ArgumentError naming the flag for out-of-range ``savo infer`` arguments (before any work)."""
+    scale = opts.depth_scale
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise ArgumentError(f"--scale must be a positive number, got {scale}")
+    if opts.lstm_window is not None and opts.lstm_window < 1:
+        raise ArgumentError(
+            f"--lstm-window must be at least 1 frame (or left out: carry the state over the stream), got {opts.lstm_window}"
+        )
+    if opts.max_frames is not None and opts.max_frames < 1:
+        raise ArgumentError(f"--max-frames must be at least 1, got {opts.max_frames}")
+    if opts.fps is not None and not (math.isfinite(opts.fps) and opts.fps > 0):
+        raise ArgumentError(f"--fps must be a positive number, got {opts.fps}")
+    check_camera_height(opts.camera_height, opts.calib, opts.fx, scale)
+    check_device(opts.device)
+
+
+def check_camera_height(height: float | None, calib, fx, depth_scale: float = 1.0) -> None:
+    """ArgumentError for a ``--camera-height`` that is not a positive number of metres, that
+    comes without intrinsics (the ground is found by back-projecting the depth with K) or
+    together with ``--scale``."""
+    if height is None:
+        return
+    if not (isinstance(height, (int, float)) and math.isfinite(height) and height > 0):
+        raise ArgumentError(f"--camera-height must be a positive number of metres, got {height}")
+    if calib is None and fx is None:
+        raise ArgumentError(
+            "--camera-height needs the camera intrinsics (--calib FILE or --fx F [--cx X --cy Y]): "
+            "the ground plane is found by back-projecting the predicted depth"
+        )
+    if depth_scale != 1.0:
+        raise ArgumentError("give --scale or --camera-height, not both (--camera-height finds the scale itself)")
 
 
 def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
@@ -124,16 +185,27 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
     Returns the summary (also written to ``OUT/summary.json``). Raises SavoError for a
     missing or unreadable input or checkpoint, naming the file.
     """
-    from savo.infer import writers
     from savo.infer.video_source import open_source
 
     out = Path(opts.out)
+    check_infer_arguments(opts)
     source = open_source(opts.input, max_frames=opts.max_frames, fps=opts.fps)  # checks the input first
     if out.exists() and not out.is_dir():
         raise DataError(out, "output path exists and is not a folder")
     if opts.calib is not None:  # a bad calib file fails before the model loads
         resolve_intrinsics(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, (1, 1))
-    engine = _engine(opts.checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window)
+    checkpoint = opts.checkpoint
+    if checkpoint is None:
+
+        checkpoint = weights.default_checkpoint()
+    engine = _engine(
+        checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision
+    )
+    ground = spill = None
+    if opts.camera_height is not None:
+
+        # Depth maps wait in a temporary file until the scale of the whole stream is known.
+        ground, spill = GroundScale(opts.camera_height), DepthSpill(out)
 
     names: list[str] = []
     read_ms: list[float] = []
@@ -157,16 +229,33 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
                     engine.set_intrinsics(K, native_hw)
             result = engine.process(frame.image)
             t2 = time.perf_counter()
-            writers.write_depth_frame(out, result.index, result.depth, save_npy=opts.save_npy, colormap=opts.colormap)
+            if spill is None:
+                writers.write_depth_frame(out, result.index, result.depth, save_npy=opts.save_npy, colormap=opts.colormap)
+            else:
+                ground.add(result.depth, engine.intrinsics)
+                spill.write(result.depth)
             write_ms.append(1000.0 * (time.perf_counter() - t2))
             read_ms.append(1000.0 * (t1 - t0))
             names.append(frame.name)
             bar.update(1)
+        poses = engine.trajectory
+        ground_fit = None
+        if ground is not None:
+            ground_fit = ground.result()
+            metric = ground_fit["scale"] or 1.0
+            poses = poses.copy()
+            poses[:, :3, 3] *= metric
+            write_ms = []
+            for i, depth in enumerate(spill.frames()):
+                t2 = time.perf_counter()
+                writers.write_depth_frame(out, i, depth * np.float32(metric), save_npy=opts.save_npy, colormap=opts.colormap)
+                write_ms.append(1000.0 * (time.perf_counter() - t2))
     finally:
         bar.close()
+        if spill is not None:
+            spill.close()
     wall = time.perf_counter() - start
 
-    poses = engine.trajectory
     paths = writers.write_trajectory_files(out, poses, source.fps)
     outputs = {"depth": "depth/", "trajectory_kitti": paths["kitti"].name, "trajectory_tum": paths["tum"].name}
     if opts.save_npy:
@@ -186,7 +275,8 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
     stages["write"] = float(np.median(write_ms[skip:]))
     cfg = engine.cfg
     # A run folder keeps its resolved config beside checkpoints/.
-    run_config = Path(opts.checkpoint).resolve().parent.parent / "config.yaml"
+    run_config = Path(checkpoint).resolve().parent.parent / "config.yaml"
+    scaled = ground_fit is not None and ground_fit["scale"] is not None
     summary = {
         "frames": len(poses),
         "input": str(opts.input),
@@ -200,20 +290,26 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
         "read/write are decoding the input and writing the outputs",
         "throughput_fps": round(len(poses) / wall, 3) if wall > 0 else None,
         "path_length": writers.path_length(poses),
-        "units": "monocular: depth and translation share one unknown scale (model units x depth_scale)",
-        "depth_scale": engine.depth_scale,
+        "units": "metres: scaled so that the fitted ground plane is camera_height below the camera (ground_plane)"
+        if scaled
+        else "monocular: depth and translation share one unknown scale (model units x depth_scale)",
+        "depth_scale": engine.depth_scale * ground_fit["scale"] if scaled else engine.depth_scale,
         "lstm_window": engine.lstm_window,
+        "precision": engine.precision,
+        "precision_reason": engine.precision_reason,
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
-        "checkpoint": str(opts.checkpoint),
+        "checkpoint": str(checkpoint),
         "config": str(run_config) if run_config.is_file() else None,
         "model": {
             k: getattr(cfg.model, k)
-            for k in ("use_code", "use_lstm", "use_gan", "use_tc", "use_mask", "pose_uses_code", "encoder_channels")
+            for k in ("use_code", "use_lstm", "use_gan", "use_tc", "use_mask", "pose_uses_code", "pose_uses_flow", "encoder_channels")
         },
         "train_seq_len": cfg.data.seq_len,
         "outputs": outputs,
         "sources": names,
     }
+    if ground_fit is not None:
+        summary["ground_plane"] = ground_fit
     writers.write_summary(out / "summary.json", summary)
     return summary
 
@@ -269,8 +365,6 @@ def clip_disparity(
     ``(disparity, refined code (D,) or None)``.
     """
     import torch
-
-    from savo.io.kitti import read_image
 
     if not frames:
         raise ValueError("clip_disparity: a clip needs at least one frame")
@@ -355,8 +449,6 @@ def predict_split_depths(
     The values are disparities ``1 / depth`` in the model's (unknown-scale) units: evaluate
     them with median scaling.
     """
-    from savo.eval.velodyne import read_eigen_test_files, split_file
-
     root = Path(data_root)
     if not root.is_dir():
         raise DataError(root, "KITTI raw folder not found")
@@ -387,6 +479,7 @@ def predict_sequence(
     depth_scale: float = 1.0,
     lstm_window: int | None = None,
     progress: bool = False,
+    precision: str = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run the online engine over one whole sequence from its first frame.
 
@@ -396,15 +489,13 @@ def predict_sequence(
             to a checkpoint path).
         images: a folder or video path, or an iterable of images (arrays / tensors as
             :meth:`Odometry.step` accepts, or image file paths).
-        lstm_window: see :class:`~savo.infer.odometry.Odometry`.
+        lstm_window, precision: see :class:`~savo.infer.odometry.Odometry`.
     Returns:
         ``disps`` (N, h, w) float32 network disparities (``1 / depth``, no depth_scale) and
         ``trajectory`` (N, 4, 4) float64 camera-to-world poses (pose[0] = identity,
         translations times ``depth_scale``).
     """
-    from savo.io.kitti import read_image
-
-    engine = _engine(checkpoint, device, depth_scale=depth_scale, lstm_window=lstm_window)
+    engine = _engine(checkpoint, device, depth_scale=depth_scale, lstm_window=lstm_window, precision=precision)
     engine.reset()
     if isinstance(images, (str, Path)):
         from savo.infer.video_source import open_source
@@ -421,5 +512,7 @@ def predict_sequence(
             item = read_image(item)
         disps.append(engine.process(item).disp)
     if not disps:
-        raise DataError(None if not isinstance(images, (str, Path)) else images, "no frames to predict")
+        if isinstance(images, (str, Path)):
+            raise DataError(images, "no frames to predict")
+        raise ArgumentError("no frames to predict: images is empty")
     return np.stack(disps).astype(np.float32), engine.trajectory

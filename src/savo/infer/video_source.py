@@ -15,7 +15,9 @@ came from (the file name, or ``video.mp4#17``) for messages and the summary.
 
 Errors a user can cause raise :class:`savo.errors.SavoError` / ``DataError`` naming the
 file: a missing path, an empty folder, a video OpenCV cannot open or that holds no frame,
-an unreadable image in the middle of a folder, frames of another size than the first.
+an unreadable image in the middle of a folder, frames of another size than the first,
+a grey image in a folder of colour ones (or the reverse; told by the file header), an
+empty or plain-text file given as a video. 16-bit images are read scaled to 8 bits.
 """
 
 from __future__ import annotations
@@ -28,10 +30,11 @@ from typing import Iterator
 
 import numpy as np
 
-from savo.data.folder import IMAGE_EXTENSIONS
-from savo.errors import DataError
+from savo.data.folder import IMAGE_EXTENSIONS, check_video_file
+from savo.errors import ArgumentError, DataError
+from savo.io.kitti import image_colour, read_image
 
-__all__ = ["Frame", "FrameSource", "open_source", "IMAGE_SUFFIXES", "DEFAULT_FOLDER_FPS"]
+__all__ = ["Frame", "FrameSource", "open_source", "check_video_file", "IMAGE_SUFFIXES", "DEFAULT_FOLDER_FPS"]
 
 #: Suffixes of image files (shared with the ``folder`` training dataset, so both see the same frames).
 IMAGE_SUFFIXES = IMAGE_EXTENSIONS
@@ -89,9 +92,18 @@ class FrameSource:
             yield frame
 
     def _iter_folder(self) -> Iterator[Frame]:
-        from savo.io.kitti import read_image
-
+        first: tuple[str, str] | None = None  # (colour kind, file name) of the first frame that says
         for i, f in enumerate(self._files[: self.expected_frames]):
+            kind = image_colour(f)
+            if kind is not None:
+                if first is None:
+                    first = (kind, f.name)
+                elif kind != first[0]:
+                    raise DataError(
+                        f,
+                        f"{kind} image in a stream that started with {first[0]} ones ({first[1]}); "
+                        "all frames of one stream must be colour or all grey",
+                    )
             yield Frame(i, f.name, read_image(f))  # DataError names an unreadable file
 
     def _iter_video(self) -> Iterator[Frame]:
@@ -126,12 +138,13 @@ def open_source(path: str | Path, max_frames: int | None = None, fps: float | No
             or :data:`DEFAULT_FOLDER_FPS` for folders.
     Raises:
         DataError: missing path, folder without images, video that cannot be opened.
+        ArgumentError: ``max_frames`` below 1, ``fps`` not a positive number.
     """
     path = Path(path)
     if max_frames is not None and max_frames < 1:
-        raise DataError(None, f"--max-frames must be at least 1, got {max_frames}")
+        raise ArgumentError(f"--max-frames must be at least 1, got {max_frames}")
     if fps is not None and not (math.isfinite(fps) and fps > 0):
-        raise DataError(None, f"fps must be a positive number, got {fps}")
+        raise ArgumentError(f"fps must be a positive number, got {fps}")
     if not path.exists():
         raise DataError(path, "input not found (expected a folder of images or a video file)")
     if path.is_dir():
@@ -145,12 +158,16 @@ def open_source(path: str | Path, max_frames: int | None = None, fps: float | No
 
     import cv2
 
+    check_video_file(path)
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
             raise DataError(path, "cannot open video (not a video file, or a codec OpenCV lacks)")
         video_fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        ok, first = cap.read()
+        if not ok or first is None:
+            raise DataError(path, "video holds no frames (or none OpenCV can decode)")
     finally:
         cap.release()
     if not (math.isfinite(video_fps) and 0 < video_fps < 1000):

@@ -23,7 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from savo.utils.atomic import atomic_open, atomic_write_json, atomic_write_text
+from savo.eval.kitti_odometry_metrics import trajectory_distances
+from savo.eval.plots import colorize_depth, plot_trajectory
+from savo.io.kitti import write_depth_png
+from savo.io.poses import write_kitti_poses, write_tum
+from savo.utils.atomic import atomic_open, atomic_save_image, atomic_write_json, atomic_write_text
 
 __all__ = [
     "frame_stem",
@@ -44,8 +48,6 @@ def write_depth_frame(
     out_dir: str | Path, index: int, depth: np.ndarray, *, save_npy: bool = False, colormap: bool = True
 ) -> None:
     """Write frame ``index``'s depth (h, w) as PNG (+ npy, + colour map) under ``out_dir``."""
-    from savo.io.kitti import write_depth_png
-
     out_dir = Path(out_dir)
     stem = frame_stem(index)
     write_depth_png(out_dir / "depth" / f"{stem}.png", depth)
@@ -53,16 +55,11 @@ def write_depth_frame(
         with atomic_open(out_dir / "depth_npy" / f"{stem}.npy", "wb") as f:
             np.save(f, np.asarray(depth, dtype=np.float32))
     if colormap:
-        from savo.eval.plots import colorize_depth
-        from savo.utils.atomic import atomic_save_image
-
         atomic_save_image(out_dir / "depth_color" / f"{stem}.png", colorize_depth(np.asarray(depth)))
 
 
 def write_trajectory_files(out_dir: str | Path, poses: np.ndarray, fps: float) -> dict[str, Path]:
     """``trajectory_kitti.txt`` and ``trajectory_tum.txt`` (timestamps index / fps)."""
-    from savo.io.poses import write_kitti_poses, write_tum
-
     out_dir = Path(out_dir)
     poses = np.asarray(poses, dtype=np.float64)
     paths = {"kitti": out_dir / "trajectory_kitti.txt", "tum": out_dir / "trajectory_tum.txt"}
@@ -84,15 +81,11 @@ def write_calib(path: str | Path, K: np.ndarray) -> None:
 
 def path_length(poses: np.ndarray) -> float:
     """Sum of the distances between consecutive camera positions."""
-    from savo.eval.kitti_odometry_metrics import trajectory_distances
-
     return float(trajectory_distances(poses)[-1]) if len(poses) else 0.0
 
 
 def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None) -> None:
     """Top view (x right, z forward) of a trajectory without ground truth, atomically."""
-    from savo.eval.plots import plot_trajectory
-
     xyz = np.asarray(poses, dtype=np.float64)[:, :3, 3]
     plot_trajectory(None, xyz, path, labels=("Prediction",), title=title, units="model units")
 

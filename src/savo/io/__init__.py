@@ -1,1 +1,2 @@
-"""Readers and writers of the on-disk formats of the field (KITTI, TUM)."""
+"""Readers and writers of the on-disk formats of the field (KITTI images, calib, poses and
+velodyne scans; TUM trajectories)."""

@@ -26,6 +26,7 @@ __all__ = [
     "read_odometry_calib",
     "intrinsics_from_calib",
     "read_image",
+    "image_colour",
     "read_grey",
     "read_depth_png",
     "write_depth_png",
@@ -164,8 +165,56 @@ def _imread(path: str | Path, flags: int, what: str) -> np.ndarray:
     return img
 
 
+def image_colour(path: str | Path) -> str | None:
+    """``"grey"`` or ``"colour"`` as an image file's header says (PNG colour type, JPEG
+    component count, PGM/PPM magic), without decoding it; None for other formats or an
+    unreadable header. :func:`read_image` replicates grey to 3 channels, so a stream that
+    mixes both can only be told apart here."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(32)
+            if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and len(head) >= 26:
+                return "grey" if head[25] in (0, 4) else "colour"  # 0 grey, 4 grey+alpha
+            if head[:2] in (b"P2", b"P5"):
+                return "grey"
+            if head[:2] in (b"P3", b"P6"):
+                return "colour"
+            if head[:2] == b"\xff\xd8":
+                return _jpeg_colour(f)
+    except OSError:
+        return None
+    return None
+
+
+def _jpeg_colour(f) -> str | None:
+    """Walk the JPEG markers to the frame header (SOFn) and read its component count."""
+    f.seek(2)
+    for _ in range(256):
+        marker = f.read(2)
+        if len(marker) < 2 or marker[0] != 0xFF:
+            return None
+        kind = marker[1]
+        if kind == 0xFF:  # fill byte before a marker
+            f.seek(-1, 1)
+            continue
+        if kind in (0xD8, 0x01) or 0xD0 <= kind <= 0xD7:
+            continue  # markers without a length
+        size = f.read(2)
+        if len(size) < 2:
+            return None
+        length = int.from_bytes(size, "big")
+        if kind in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+            frame = f.read(6)  # precision, height (2), width (2), components
+            return None if len(frame) < 6 else ("grey" if frame[5] == 1 else "colour")
+        f.seek(length - 2, 1)
+    return None
+
+
 def read_image(path: str | Path) -> np.ndarray:
-    """Read an image as uint8 (H, W, 3) RGB; grey images are replicated to 3 channels."""
+    """Read an image as uint8 (H, W, 3) RGB; grey images are replicated to 3 channels.
+
+    16-bit images (PNG, TIFF) are read scaled to 8 bits (value / 256, as OpenCV converts
+    them); an alpha channel is dropped."""
     import cv2
 
     img = _imread(path, cv2.IMREAD_COLOR, "image")  # BGR, grey replicated

@@ -127,11 +127,38 @@ def read_trajectory(path: str | Path) -> Trajectory:
         fmt = "kitti_indexed"
     else:
         timestamps = a[:, 0]
+        norms = np.linalg.norm(a[:, 4:8], axis=1)
+        if np.any(norms < 1e-9):
+            bad = int(np.argmax(norms < 1e-9))
+            raise DataError(path, f"line {line_numbers[bad]}: the quaternion qx qy qz qw is zero, not a rotation")
         poses[:, :3, 3] = a[:, 1:4]
         poses[:, :3, :3] = quaternion_to_matrix(a[:, 4:8])
         indices = np.arange(N, dtype=np.int64)
         fmt = "tum"
+    if fmt != "tum":
+        _check_rotations(path, poses[:, :3, :3], line_numbers)
     return Trajectory(poses=poses, indices=indices, timestamps=timestamps, format=fmt)
+
+
+#: Largest ``|R^T R - I|`` entry accepted as a rotation: far above the rounding of printed
+#: poses (KITTI's 6 decimals: ~1e-6) or float32 accumulation, far below any scaled,
+#: sheared or garbled matrix.
+ROTATION_TOLERANCE = 1e-3
+
+
+def _check_rotations(path: Path, R: np.ndarray, line_numbers: list[int]) -> None:
+    """DataError naming the first line whose 3x3 block is not a rotation (orthonormal, det +1)."""
+    err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(R)
+    bad = (err > ROTATION_TOLERANCE) | (det < 0)
+    if bad.any():
+        i = int(np.argmax(bad))
+        what = "a reflection (det -1)" if err[i] <= ROTATION_TOLERANCE else f"R^T R is off the identity by {err[i]:.3g}"
+        raise DataError(
+            path,
+            f"line {line_numbers[i]}: the rotation part is not a rotation matrix ({what}, det {det[i]:.4g}; "
+            f"{int(bad.sum())} such line(s)); expected row-major 3x4 [R | t] poses",
+        )
 
 
 def read_kitti_poses(path: str | Path) -> np.ndarray:

@@ -11,6 +11,15 @@
   1 (``-log M``), averaged over pixels.
 
 Each term is computed per scale and averaged over the scales.
+
+Auto-masking (``sources`` given; ``loss.automask``, monodepth2's): a pixel whose
+*unwarped* source already matches the target better than the warped one (a camera that
+stands still, an object moving with it, a texture-less area) is not evidence about depth
+or motion. Its per-pixel error is replaced by the identity error (a constant for the
+networks), so it adds no gradient and cannot be exploited: warping worse never lowers
+the loss below the identity error. Without it, frames in which the camera stops teach
+the depth net to put the centre of the image at infinity (the only depth that makes a
+non-zero predicted translation reproduce an unchanged image).
 """
 
 from __future__ import annotations
@@ -60,6 +69,17 @@ def ssim_dissimilarity(
     return _weighted_mean(error, valid.float(), mask)
 
 
+#: Margin by which the identity error must beat the warp's to mask a pixel.
+AUTOMASK_TIE = 1e-5
+
+
+def _pixel_errors(a: torch.Tensor, b: torch.Tensor, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-pixel (L1, (1 - SSIM)/2), each averaged over the colour channels: (N, 1, H, W) twice."""
+    l1 = (a.float() - b.float()).abs().mean(1, keepdim=True)
+    dssim = ((1.0 - ssim(a, b, window)) / 2.0).mean(1, keepdim=True)
+    return l1, dssim
+
+
 def mask_regularization(masks: list[torch.Tensor]) -> torch.Tensor:
     """Mean over scales of the BCE of each mask against 1 (``-log M`` per pixel)."""
     if not masks:
@@ -75,6 +95,7 @@ def appearance_loss(
     alpha: float = 0.85,
     ssim_window: int = 10,
     mask_reg_weight: float = 0.2,
+    sources: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """L_ap averaged over scales.
 
@@ -86,24 +107,47 @@ def appearance_loss(
             to H x W for the photometric terms), or None for mask = 1 and no L_reg.
         alpha: SSIM weight (0.85); ssim_window: SSIM window (10);
         mask_reg_weight: weight of L_reg.
+        sources: (N, 3, H, W) the unwarped source frames: turns on auto-masking (module
+            docstring); None for none.
     Returns:
-        ``{"ap", "pho", "ssim", "mask_reg"}`` (scale averages; mask_reg is 0 without masks).
+        ``{"ap", "pho", "ssim", "mask_reg", "automask"}`` (scale averages; mask_reg is 0
+        without masks; ``automask`` is the fraction of valid pixels the warp explains
+        better than the identity, 1 without auto-masking).
     """
     if len(warped) != len(valid) or not warped or (masks is not None and len(masks) != len(warped)):
         raise ValueError(
             f"appearance_loss: need one warped, valid (and mask) per scale, got {len(warped)}, {len(valid)}, "
             f"{None if masks is None else len(masks)}"
         )
-    pho, dssim = [], []
+    identity = None
+    if sources is not None:
+        if sources.shape != target.shape:
+            raise ValueError(f"appearance_loss: sources must have the target's shape {tuple(target.shape)}, got {tuple(sources.shape)}")
+        with torch.no_grad():
+            id_l1, id_dssim = _pixel_errors(sources, target, ssim_window)
+            identity = (id_l1, id_dssim, (1.0 - alpha) * id_l1 + alpha * id_dssim)
+    pho, dssim, kept = [], [], []
     for s, (w_s, v_s) in enumerate(zip(warped, valid)):
+        _check_pair("appearance_loss", w_s, target, v_s, None)
         m_s = None
         if masks is not None:
             m_s = masks[s]
             if tuple(m_s.shape[-2:]) != tuple(target.shape[-2:]):
                 m_s = torch.nn.functional.interpolate(m_s.float(), size=tuple(target.shape[-2:]), mode="bilinear", align_corners=False)
-        pho.append(photometric_l1(w_s, target, v_s, m_s))
-        dssim.append(ssim_dissimilarity(w_s, target, v_s, m_s, ssim_window))
+        l1, ds = _pixel_errors(w_s, target, ssim_window)
+        v_s = v_s.float()
+        if identity is not None:
+            id_l1, id_dssim, id_err = identity
+            # Ties go to the warp (monodepth2 adds 1e-5 noise to the identity error for the
+            # same reason): at initialisation the predicted motion is ~0, the warp equals
+            # the source, and masking ties would leave no gradient to leave zero motion.
+            use = ((1.0 - alpha) * l1.detach() + alpha * ds.detach()) <= id_err + AUTOMASK_TIE
+            l1, ds = torch.where(use, l1, id_l1), torch.where(use, ds, id_dssim)
+            kept.append((use.float() * v_s).sum() / v_s.sum().clamp_min(1.0))
+        pho.append(_weighted_mean(l1, v_s, m_s))
+        dssim.append(_weighted_mean(ds, v_s, m_s))
     pho_t, ssim_t = torch.stack(pho).mean(), torch.stack(dssim).mean()
     reg = mask_regularization(masks) if masks is not None else pho_t.new_zeros(())
     ap = mask_reg_weight * reg + (1.0 - alpha) * pho_t + alpha * ssim_t
-    return {"ap": ap, "pho": pho_t, "ssim": ssim_t, "mask_reg": reg}
+    automask = torch.stack(kept).mean() if kept else pho_t.new_ones(())
+    return {"ap": ap, "pho": pho_t, "ssim": ssim_t, "mask_reg": reg, "automask": automask.detach()}

@@ -39,13 +39,22 @@ def ssim(x: torch.Tensor, y: torch.Tensor, window: int = 10, c1: float = SSIM_C1
     before, after = (window - 1) // 2, window // 2
     pad = (before, after, before, after)
 
-    def local_mean(t: torch.Tensor) -> torch.Tensor:
-        return F.avg_pool2d(F.pad(t, pad, mode="reflect") if window > 1 else t, window, stride=1)
-
-    mu_x, mu_y = local_mean(x), local_mean(y)
-    var_x = local_mean(x * x) - mu_x * mu_x
-    var_y = local_mean(y * y) - mu_y * mu_y
-    cov = local_mean(x * y) - mu_x * mu_y
+    # The five local means in one call, the box filter as two 1-D depthwise convolutions
+    # (columns, then rows): the same averages as a window x window avg_pool2d, 6x faster
+    # forward and backward on the CPU (the 2-D pool was a third of a CPU training step).
+    # Autocast off: in bf16, E[x^2] - E[x]^2 would cancel to noise.
+    c = x.shape[1]
+    stacked = torch.cat([x, y, x * x, y * y, x * y], 1)
+    if window > 1:
+        n = stacked.shape[1]
+        box = torch.full((n, 1, window, 1), 1.0 / window, dtype=stacked.dtype, device=stacked.device)
+        with torch.autocast(device_type=stacked.device.type, enabled=False):
+            stacked = F.pad(stacked, pad, mode="reflect")
+            stacked = F.conv2d(F.conv2d(stacked, box, groups=n), box.transpose(2, 3), groups=n)
+    mu_x, mu_y, mean_xx, mean_yy, mean_xy = stacked.split(c, 1)
+    var_x = mean_xx - mu_x * mu_x
+    var_y = mean_yy - mu_y * mu_y
+    cov = mean_xy - mu_x * mu_y
     numerator = (2 * mu_x * mu_y + c1) * (2 * cov + c2)
     denominator = (mu_x * mu_x + mu_y * mu_y + c1) * (var_x + var_y + c2)
     return (numerator / denominator).clamp(-1.0, 1.0)

@@ -2,7 +2,8 @@
 L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper).
 
 :func:`compute_generator_losses` returns every term, always with the same keys
-(``ap, pho, ssim, mask_reg, smooth, tc, gan_g, total``); a switched-off component's
+(``ap, pho, ssim, mask_reg, automask, smooth, tc, gan_g, total``; ``automask`` is the
+fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
 term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
 is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward` and
 the data batch (only ``batch["images"]`` (B, L, 3, H, W) is used).
@@ -29,7 +30,7 @@ from savo.losses.trajectory_consistency import trajectory_consistency_loss
 
 __all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight"]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "smooth", "tc", "gan_g", "total")
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "gan_g", "total")
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -105,7 +106,7 @@ def compute_generator_losses(
     images = batch["images"]
     if images.dim() != 5 or "warped" not in outputs:
         raise ValueError("compute_generator_losses: need batch['images'] (B, L, 3, H, W) and outputs with warps")
-    b, l = images.shape[:2]
+    b, n_frames = images.shape[:2]
     targets = _fold(images[:, 1:])
     masks = [_fold(m) for m in outputs["mask"]] if (mc.use_mask and "mask" in outputs) else None
     terms = appearance_loss(
@@ -116,6 +117,7 @@ def compute_generator_losses(
         alpha=lc.alpha_ssim,
         ssim_window=lc.ssim_window,
         mask_reg_weight=lc.mask_reg_weight,
+        sources=_fold(images[:, :-1]) if lc.automask else None,
     )
     zero = terms["ap"].new_zeros(())
     maps = outputs["disp"] if lc.smooth_on_disparity else outputs["depth"]

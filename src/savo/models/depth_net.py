@@ -43,6 +43,7 @@ class DepthNet(nn.Module):
         num_scales: int = 4,
         min_depth: float = 0.1,
         max_depth: float = 100.0,
+        norm: str = "batch",
     ):
         super().__init__()
         if not 0 < min_depth < max_depth:
@@ -51,20 +52,29 @@ class DepthNet(nn.Module):
         self.num_scales = num_scales
         self.min_depth = min_depth
         self.max_depth = max_depth
-        self.encoder = ConvEncoder(3, channels)
+        self.encoder = ConvEncoder(3, channels, norm=norm)
         bottleneck = self.encoder.channels[-1] + (code_dim or 0)
-        self.decoder = SkipDecoder(bottleneck, self.encoder.channels, num_scales)
+        self.decoder = SkipDecoder(bottleneck, self.encoder.channels, num_scales, norm=norm)
+
+    def encode(self, image: torch.Tensor) -> list[torch.Tensor]:
+        """The encoder half: image (B, 3, H, W) -> the 6 feature maps (no code needed, so an
+        online engine can run it while the flow of the frame is still being computed)."""
+        if image.dim() != 4 or image.shape[1] != 3:
+            raise ValueError(f"DepthNet: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
+        return self.encoder((image - IMAGE_MEAN) / IMAGE_STD)
 
     def forward(
-        self, image: torch.Tensor, code: torch.Tensor | None = None
+        self, image: torch.Tensor, code: torch.Tensor | None = None, features: list[torch.Tensor] | None = None
     ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """``features``: :meth:`encode` of this ``image``, if already computed."""
         if image.dim() != 4 or image.shape[1] != 3:
             raise ValueError(f"DepthNet: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
         if (code is None) != (self.code_dim is None):
             raise ValueError(
                 "DepthNet: " + ("this net takes a code (B, D)" if code is None else "this net was built without a code")
             )
-        features = self.encoder((image - IMAGE_MEAN) / IMAGE_STD)
+        if features is None:
+            features = self.encode(image)
         bottleneck = features[-1]
         if code is not None:
             if tuple(code.shape) != (image.shape[0], self.code_dim):

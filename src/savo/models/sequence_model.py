@@ -133,9 +133,9 @@ class SequenceModel(nn.Module):
             tc_pairs(max(self.tc_spans) + 1, self.tc_spans, tc_window)  # validates spans/window early
         code_dim = m.code_dim if m.use_code else None
         self.pose_uses_flow = m.pose_uses_flow
-        self.flow_encoder = FlowEncoder(channels, m.code_dim, norm=m.pose_norm) if m.use_code else None
+        self.flow_encoder = FlowEncoder(channels, m.code_dim, norm=m.flow_norm) if m.use_code else None
         self.code_lstm = CodeLSTM(m.code_dim, m.lstm_hidden, m.lstm_layers) if m.use_lstm else None
-        self.depth_net = DepthNet(channels, code_dim, m.num_scales, m.min_depth, m.max_depth)
+        self.depth_net = DepthNet(channels, code_dim, m.num_scales, m.min_depth, m.max_depth, norm=m.depth_norm)
         self.pose_net = PoseMaskNet(
             channels,
             code_dim if m.pose_uses_code else None,
@@ -174,14 +174,14 @@ class SequenceModel(nn.Module):
     def _check_inputs(self, images: torch.Tensor, flows: torch.Tensor | None, K: torch.Tensor | None, with_warp: bool) -> None:
         if images.dim() != 5 or images.shape[2] != 3:
             raise ValueError(f"SequenceModel: images must have shape (B, L, 3, H, W), got {tuple(images.shape)}")
-        b, l, _, h, w = images.shape
-        if l < 2:
-            raise ValueError(f"SequenceModel: a clip needs at least 2 frames, got L={l}")
+        b, n_frames, _, h, w = images.shape
+        if n_frames < 2:
+            raise ValueError(f"SequenceModel: a clip needs at least 2 frames, got L={n_frames}")
         if self.needs_flow:
             if flows is None:
                 raise ValueError("SequenceModel: this model uses optical flow; pass flows (B, L, 2, H, W)")
-            if tuple(flows.shape) != (b, l, 2, h, w):
-                raise ValueError(f"SequenceModel: flows must have shape {(b, l, 2, h, w)}, got {tuple(flows.shape)}")
+            if tuple(flows.shape) != (b, n_frames, 2, h, w):
+                raise ValueError(f"SequenceModel: flows must have shape {(b, n_frames, 2, h, w)}, got {tuple(flows.shape)}")
         if with_warp and (K is None or tuple(K.shape) != (b, 3, 3)):
             raise ValueError(f"SequenceModel: K must have shape {(b, 3, 3)}, got {None if K is None else tuple(K.shape)}")
 
@@ -214,7 +214,7 @@ class SequenceModel(nn.Module):
             {span: (B, n_span, 6)} direct and composed pose vectors of ``T_i_{i+span}``.
         """
         self._check_inputs(images, flows, K, with_warp)
-        b, l, _, h, w = images.shape
+        b, n_frames, _, h, w = images.shape
         out: dict[str, Any] = {}
 
         refined = None
@@ -229,9 +229,9 @@ class SequenceModel(nn.Module):
         depth0 = out["depth"][0]
 
         # Pose pairs: the L-1 consecutive ones first (they get masks), then the TC pairs.
-        src_idx = list(range(l - 1))
-        tgt_idx = list(range(1, l))
-        pairs = tc_pairs(l, self.tc_spans, self.tc_window) if (self.use_tc and with_tc) else {}
+        src_idx = list(range(n_frames - 1))
+        tgt_idx = list(range(1, n_frames))
+        pairs = tc_pairs(n_frames, self.tc_spans, self.tc_window) if (self.use_tc and with_tc) else {}
         for span_pairs in pairs.values():
             src_idx += [i for i, _ in span_pairs]
             tgt_idx += [j for _, j in span_pairs]
@@ -253,20 +253,20 @@ class SequenceModel(nn.Module):
             gather(refined, src_idx) if pose_codes else None,
             gather(refined, tgt_idx) if pose_codes else None,
             with_mask=True,
-            mask_items=(l - 1) * b,
+            mask_items=(n_frames - 1) * b,
             flow=pair_flows,
         )
         # Geometry in float32 whatever the autocast dtype.
         pose_vec = pose_vec.float().reshape(n_pairs, b, 6).transpose(0, 1)  # (B, n_pairs, 6)
-        consecutive = pose_vec[:, : l - 1]
+        consecutive = pose_vec[:, : n_frames - 1]
         T = pose_vec_to_mat(consecutive)
         out["pose_vec"], out["T"] = consecutive, T
         if masks is not None:
-            out["mask"] = [m.reshape((l - 1, b) + tuple(m.shape[1:])).transpose(0, 1) for m in masks]
+            out["mask"] = [m.reshape((n_frames - 1, b) + tuple(m.shape[1:])).transpose(0, 1) for m in masks]
 
         if pairs:
             out["tc_pairs"], out["tc_direct"], out["tc_composed"] = pairs, {}, {}
-            offset = l - 1
+            offset = n_frames - 1
             for span, span_pairs in pairs.items():
                 n = len(span_pairs)
                 out["tc_direct"][span] = pose_vec[:, offset : offset + n]
@@ -304,8 +304,8 @@ class SequenceModel(nn.Module):
         self, images: torch.Tensor, disps: list[torch.Tensor], T: torch.Tensor, K: torch.Tensor
     ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         """Source frames 0..L-2 warped into targets 1..L-1 at full resolution, every scale in one call."""
-        b, l, _, h, w = images.shape
-        n = b * (l - 1)
+        b, n_frames, _, h, w = images.shape
+        n = b * (n_frames - 1)
         target_depths = []
         for disp in disps:
             d = _fold(disp[:, 1:])
@@ -318,7 +318,7 @@ class SequenceModel(nn.Module):
             src,
             torch.cat(target_depths, 0),
             _fold(T).repeat(s, 1, 1),
-            K[:, None].expand(b, l - 1, 3, 3).reshape(n, 3, 3).float().repeat(s, 1, 1),
+            K[:, None].expand(b, n_frames - 1, 3, 3).reshape(n, 3, 3).float().repeat(s, 1, 1),
         )
         warped = [_unfold(x, b) for x in warped.split(n, 0)]
         valid = [_unfold(x, b) for x in valid.split(n, 0)]
@@ -326,13 +326,19 @@ class SequenceModel(nn.Module):
 
     # ------------------------------------------------------------------ streaming
     def encode_frame(
-        self, image: torch.Tensor, flow: torch.Tensor | None = None, lstm_state: LSTMState | None = None
+        self,
+        image: torch.Tensor,
+        flow: torch.Tensor | None = None,
+        lstm_state: LSTMState | None = None,
+        image_features: list[torch.Tensor] | None = None,
     ) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor | None, LSTMState | None]:
         """One new frame -> (disps, depths (lists over scales of (B, 1, h_s, w_s)), refined code
         (B, D) or None, new LSTM state).
 
         ``flow`` (B, 2, H, W) is F(I_prev, I_new) normalised by (W, H); None means zeros
-        (the first frame of a stream). Ignored without codes.
+        (the first frame of a stream). Ignored without codes. ``image_features``:
+        ``depth_net.encode(image)`` if already computed (the online engine runs it while
+        the flow is computed).
         """
         if image.dim() != 4 or image.shape[1] != 3:
             raise ValueError(f"SequenceModel.encode_frame: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
@@ -348,7 +354,7 @@ class SequenceModel(nn.Module):
             refined = self.flow_encoder(flow)
             if self.code_lstm is not None:
                 refined, lstm_state = self.code_lstm.step(refined, lstm_state)
-        disps, depths = self.depth_net(image, refined)
+        disps, depths = self.depth_net(image, refined, features=image_features)
         return disps, depths, refined, lstm_state
 
     def relative_pose(
@@ -382,7 +388,11 @@ class SequenceModel(nn.Module):
         return pose_vec, pose_vec_to_mat(pose_vec)
 
     def step(
-        self, image: torch.Tensor, flow: torch.Tensor | None = None, state: StreamState | None = None
+        self,
+        image: torch.Tensor,
+        flow: torch.Tensor | None = None,
+        state: StreamState | None = None,
+        image_features: list[torch.Tensor] | None = None,
     ) -> tuple[dict[str, torch.Tensor | None], StreamState]:
         """Process ONE new frame online (no discriminator, no mask decoder).
 
@@ -396,7 +406,9 @@ class SequenceModel(nn.Module):
             (None for the first frame), and the new :class:`StreamState`.
         In eval mode the outputs equal those of :meth:`forward` on the same clip.
         """
-        disps, depths, refined, lstm_state = self.encode_frame(image, flow, None if state is None else state.lstm)
+        disps, depths, refined, lstm_state = self.encode_frame(
+            image, flow, None if state is None else state.lstm, image_features=image_features
+        )
         pose_vec = T = None
         if state is not None:
             pose_vec, T = self.relative_pose(state.image, state.depth, image, depths[0], state.code, refined, flow)

@@ -116,7 +116,8 @@ def summarize(cfg: Config) -> dict[str, Any]:
     pose = model.pose_net
     depth = torch.ones(1, 1, h, w)
     code = refined if pose.code_dim is not None else None
-    macs = count_macs(pose, lambda: pose(image, depth, image, depth, code, code, with_mask=True))
+    pair_flow = torch.zeros(1, 2, h, w) if pose.use_flow else None
+    macs = count_macs(pose, lambda: pose(image, depth, image, depth, code, code, with_mask=True, flow=pair_flow))
     mask_macs = sum(v for k, v in macs.items() if k.startswith("mask_decoder"))
     n_tc = sum(len(p) for p in tc_pairs(seq_len, cfg.loss.tc_spans, cfg.loss.tc_window).values()) if m.use_tc else 0
     rows.append(

@@ -123,6 +123,22 @@ class SequenceWriter:
         write_kitti_poses(self.root / "poses" / f"{self.name}.txt", poses)
 
 
+def first_missing_file(root: Path, index: int, frames: int) -> Path | None:
+    """The first file of sequence ``index`` that is absent (None when all are there)."""
+    root = Path(root)
+    name = sequence_name(index)
+    seq = root / "sequences" / name
+    for p in (root / "poses" / f"{name}.txt", seq / "calib.txt"):
+        if not p.is_file():
+            return p
+    for i in range(frames):
+        for sub in ("image_2", "depth"):
+            p = seq / sub / f"{i:06d}.png"
+            if not p.is_file():
+                return p
+    return None
+
+
 def sequence_complete(root: Path, index: int, frames: int) -> bool:
     """Whether every file of sequence ``index`` is present (cheap check, no decoding)."""
     root = Path(root)

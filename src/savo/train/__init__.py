@@ -2,7 +2,8 @@
 
 - :func:`savo.train.trainer.train` / :class:`~savo.train.trainer.TrainOptions`: a run.
 - :func:`savo.train.checkpoint.load_model`: ``(SequenceModel, Config)`` of a checkpoint,
-  for inference; :func:`~savo.train.checkpoint.load_checkpoint` for the raw dict.
+  for inference; :func:`~savo.train.checkpoint.load_checkpoint` for the raw dict (both
+  live in :mod:`savo.checkpoint_io`, below ``train`` and ``infer``, and are re-exported).
 
 One module per concern: ``checkpoint`` (format, rotation, loading), ``optim`` (optimisers,
 LR schedule), ``sampler`` (deterministic resumable data order), ``loader`` (DataLoaders),

@@ -25,38 +25,42 @@ lists, numbers, strings and None. Format ``savo-checkpoint/1``::
 
 A run folder holds ``checkpoints/step_0001000.pt`` (the last ``train.keep_last`` are kept),
 ``checkpoints/last.pt`` (the newest) and ``checkpoints/best.pt`` (best validation), and
-the resolved ``config.yaml`` beside them. For inference use :func:`load_model`.
+the resolved ``config.yaml`` beside them. For inference use :func:`load_model`. Reading
+(:func:`load_checkpoint`, :func:`load_model`, :func:`checkpoint_config`) is in
+:mod:`savo.checkpoint_io` and re-exported here.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import shutil
 import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
-from savo.errors import SavoError
-from savo.utils.atomic import atomic_torch_save
+# Reading checkpoints lives below train/ (inference needs it without training); re-exported here.
+from savo.checkpoint_io import (  # noqa: F401
+    FORMAT,
+    checkpoint_config,
+    load_checkpoint,
+    load_model,
+    state_mismatch,
+    unwrap,
+)
+from savo.config import Config
+from savo.errors import DataError, SavoError
+from savo.utils.atomic import atomic_torch_save, remove_stale_temporaries
+from savo.version import __version__
 
-if TYPE_CHECKING:
-    from savo.config import Config
-
-FORMAT = "savo-checkpoint/1"
 STEP_FILE = re.compile(r"^step_(\d{7,})\.pt$")
 
 
 def step_filename(step: int) -> str:
     return f"step_{step:07d}.pt"
-
-
-def unwrap(module: torch.nn.Module) -> torch.nn.Module:
-    """The module inside a DistributedDataParallel (or torch.compile) wrapper."""
-    while hasattr(module, "module") and isinstance(module.module, torch.nn.Module):
-        module = module.module
-    return getattr(module, "_orig_mod", module)
 
 
 def generator_state_dict(model: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -71,7 +75,7 @@ def _sd(obj: Any) -> Any:
 def make_checkpoint(
     *,
     step: int,
-    config: "Config",
+    config: Config,
     model: torch.nn.Module,
     discriminator: torch.nn.Module | None = None,
     optimizers: dict[str, Any] | None = None,
@@ -90,8 +94,6 @@ def make_checkpoint(
     ``optimizers``/``schedulers``/``scalers`` map ``"generator"``/``"discriminator"`` to
     objects with ``state_dict()`` (or None).
     """
-    from savo import __version__
-
     return {
         "format": FORMAT,
         "savo_version": __version__,
@@ -119,61 +121,6 @@ def save_checkpoint(path: str | Path, checkpoint: dict[str, Any]) -> Path:
     path = Path(path)
     atomic_torch_save(checkpoint, path)
     return path
-
-
-def load_checkpoint(path: str | Path, map_location: Any = "cpu") -> dict[str, Any]:
-    """Read a checkpoint with ``weights_only=True``.
-
-    Raises :class:`SavoError` naming the file when it is missing, unreadable, corrupt
-    (e.g. truncated) or not a ``savo-checkpoint/1`` file.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise SavoError(f"{path}: no such checkpoint file")
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except OSError as e:
-        raise SavoError(f"{path}: cannot read checkpoint ({e.strerror or e})") from None
-    except Exception as e:  # a truncated/garbled file fails inside the unpickler or zip reader
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise SavoError(f"{path}: corrupt or not a torch checkpoint ({first[:200]})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
-        raise SavoError(f"{path}: not a savo checkpoint (expected format {FORMAT!r}, found {found!r})")
-    for key in ("step", "config", "model"):
-        if key not in ckpt:
-            raise SavoError(f"{path}: savo checkpoint lacks its {key!r} entry")
-    return ckpt
-
-
-def checkpoint_config(ckpt: dict[str, Any], path: str | Path = "checkpoint") -> "Config":
-    """The resolved Config stored in a checkpoint."""
-    from savo.config import config_from_dict
-
-    return config_from_dict(ckpt["config"], where=f"{path} (stored config)")
-
-
-def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[torch.nn.Module, "Config"]:
-    """The trained generator of a checkpoint, ready for inference.
-
-    Returns ``(model, cfg)``: ``model`` is the :class:`savo.models.sequence_model.SequenceModel`
-    built from the checkpoint's own config, with the checkpoint's weights (strict), in
-    ``eval()`` mode, on ``device``; no discriminator is built (inference never needs it).
-    ``cfg`` is the resolved training config (image size ``cfg.data.height/width``,
-    ``cfg.model`` switches). Raises :class:`SavoError` for a missing/corrupt file or a
-    checkpoint whose weights do not fit the model its config describes.
-    """
-    from savo.models.sequence_model import SequenceModel
-
-    ckpt = load_checkpoint(path, map_location="cpu")
-    cfg = checkpoint_config(ckpt, path)
-    model = SequenceModel.from_config(cfg)
-    model.discriminator = None  # training only; its weights stay in ckpt["discriminator"]
-    try:
-        model.load_state_dict(ckpt["model"], strict=True)
-    except RuntimeError as e:
-        raise SavoError(f"{path}: weights do not match the model its config describes ({str(e).splitlines()[0]})") from None
-    return model.to(device).eval(), cfg
 
 
 def load_weights(model: torch.nn.Module, state: dict[str, torch.Tensor]) -> dict[str, list[str]]:
@@ -233,6 +180,37 @@ class CheckpointDir:
         files = self.step_files()
         return files[-1][1] if files else None
 
+    def intact_latest(self) -> tuple[dict[str, Any], Path, list[tuple[Path, str]]] | None:
+        """The newest checkpoint that loads: ``(checkpoint, path, damaged)`` where ``damaged``
+        lists ``(path, problem)`` of the newer files that do not load (``last.pt`` first,
+        then ``step_*.pt`` newest first); None when there is no checkpoint at all. Raises
+        SavoError when there are checkpoints but none of them loads."""
+        candidates = ([self.last] if self.last.is_file() else []) + [p for _, p in reversed(self.step_files())]
+        if not candidates:
+            return None
+        damaged: list[tuple[Path, str]] = []
+        for p in candidates:
+            twin = next((q for q, _ in damaged if _same_file(p, q)), None)
+            if twin is not None:  # last.pt is a hard link to the newest step file: the same bytes
+                damaged.append((p, f"{p}: the same file as {twin.name}, which does not load"))
+                continue
+            try:
+                return load_checkpoint(p), p, damaged
+            except SavoError as e:
+                damaged.append((p, str(e)))
+        shown = "; ".join(problem for _, problem in damaged[:3])
+        raise SavoError(f"{self.root}: no checkpoint of this run loads ({shown}); start a fresh run with another --out")
+
+    def set_aside(self, path: Path) -> Path:
+        """Rename a damaged checkpoint to ``NAME.damaged`` (kept, but out of rotation and resume)."""
+        target = path.with_name(path.name + ".damaged")
+        os.replace(path, target)
+        return target
+
+    def remove_temporaries(self) -> list[Path]:
+        """Hidden temporaries of checkpoint writes a killed run left (rank 0 alone writes here)."""
+        return remove_stale_temporaries(self.root, ("step_*", "last.pt", "best.pt"))
+
     def save(self, checkpoint: dict[str, Any]) -> Path:
         """Save as ``step_XXXXXXX.pt``, point ``last.pt`` at it, drop the oldest beyond keep_last."""
         step_path = save_checkpoint(self.root / step_filename(checkpoint["step"]), checkpoint)
@@ -247,13 +225,26 @@ class CheckpointDir:
 
 def _replace_with_link(src: Path, dst: Path) -> None:
     """Make ``dst`` the same file as ``src`` atomically (a hard link; a copy where links fail)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
-    os.close(fd)
-    os.unlink(tmp)
     try:
-        os.link(src, tmp)
-    except OSError:
-        import shutil
+        fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise DataError(dst, f"cannot write ({e.strerror or e}); the previous file is unchanged") from None
+    try:
+        try:
+            os.link(src, tmp)
+        except OSError:
+            shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise DataError(dst, f"cannot write ({e.strerror or e}); the previous file is unchanged") from None
 
-        shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False

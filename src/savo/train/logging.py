@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import sys
 import time
@@ -24,7 +25,11 @@ from typing import Any, TextIO
 import numpy as np
 import torch
 
+from savo.errors import DataError
+from savo.eval.plots import colorize_depth
 from savo.utils.atomic import atomic_write_text
+
+log = logging.getLogger(__name__)
 
 
 def _jsonable(value: Any) -> Any:
@@ -41,29 +46,46 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def read_metrics(path: str | Path) -> list[dict[str, Any]]:
-    """All records of a ``metrics.jsonl`` (a torn last line of a killed run is ignored)."""
+def read_metrics(path: str | Path, damaged: list[int] | None = None) -> list[dict[str, Any]]:
+    """All records of a ``metrics.jsonl``. A line that is not a JSON object with an integer
+    ``step`` (the torn last line of a killed run, bytes a crash garbled) is skipped; its
+    line number is appended to ``damaged`` when given."""
     records = []
     path = Path(path)
     if not path.is_file():
         return records
-    for line in path.read_text().splitlines():
+    text = path.read_bytes().decode("utf-8", errors="replace")
+    for n, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line:
             continue
         try:
-            records.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
+            record = None
+        if not isinstance(record, dict) or not isinstance(record.get("step"), int) or isinstance(record["step"], bool):
+            if damaged is not None:
+                damaged.append(n)
             continue
+        records.append(record)
     return records
 
 
 def truncate_metrics(path: str | Path, last_step: int) -> int:
-    """Keep only the records with ``step <= last_step`` (atomic rewrite); returns how many stay."""
+    """Keep only the records with ``step <= last_step`` (atomic rewrite); returns how many stay.
+
+    Damaged lines are dropped with a warning naming the file and the lines."""
     path = Path(path)
     if not path.is_file():
         return 0
-    kept = [r for r in read_metrics(path) if int(r.get("step", 0)) <= last_step]
+    damaged: list[int] = []
+    kept = [r for r in read_metrics(path, damaged) if r["step"] <= last_step]
+    if damaged:
+        shown = ", ".join(map(str, damaged[:5])) + (" ..." if len(damaged) > 5 else "")
+        log.warning(
+            "%s: dropped %d damaged line(s) (line %s; a crash mid-write); the run carries on from step %d",
+            path, len(damaged), shown, last_step,
+        )
     atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
     return len(kept)
 
@@ -82,20 +104,26 @@ class MetricsLog:
     def write(self, record: dict[str, Any]) -> None:
         if self._file is None:
             return
-        self._file.write(json.dumps(_jsonable(record)) + "\n")
-        self._file.flush()
+        try:
+            self._file.write(json.dumps(_jsonable(record)) + "\n")
+            self._file.flush()
+        except OSError as e:
+            raise DataError(
+                self.path, f"cannot append the step-{record.get('step')} record ({e.strerror or e}); the lines before it are kept"
+            ) from None
 
     def close(self) -> None:
         if self._file is not None:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:
+                pass  # a full disk: write() has already said so; a torn last line is dropped on resume
             self._file = None
 
 
 def disparity_colormap(depth: torch.Tensor) -> np.ndarray:
     """depth (1, H, W) or (H, W) -> (H, W, 3) uint8 RGB: magma of the disparity from 0 to its
     95th percentile (near = bright), the usual way depth is shown."""
-    from savo.eval.plots import colorize_depth
-
     return colorize_depth(depth.detach().float().cpu().reshape(depth.shape[-2:]).numpy(), vmin=0.0)
 
 

@@ -7,6 +7,11 @@
 - Both: L2 weight decay ``optim.weight_decay`` (3e-4; classic coupled decay, as Adam's
   ``weight_decay`` in the PyTorch of the paper's time) and a step schedule on iterations,
   lr x ``optim.lr_gamma`` every ``optim.lr_step`` iterations (halved every 15k).
+- ``optim.decoupled_weight_decay``: the generator's Adam becomes AdamW (decay ``lr * wd * w``
+  applied beside the normalised step). With coupled decay, a parameter whose gradient is
+  much smaller than ``wd * w`` - the pose head's, whose gradient is scaled by
+  ``model.pose_scale`` = 0.01 - is driven to 0 at the full Adam step size (about ``lr`` per
+  step), whatever the loss says: it shrank the predicted turns (docs/deviations.md).
 """
 
 from __future__ import annotations
@@ -24,6 +29,9 @@ def generator_parameters(model: torch.nn.Module) -> list[torch.nn.Parameter]:
 
 
 def build_generator_optimizer(params: Iterable[torch.nn.Parameter], cfg: OptimConfig) -> torch.optim.Adam:
+    """Adam (AdamW with ``cfg.decoupled_weight_decay``) over ``params``."""
+    if cfg.decoupled_weight_decay:
+        return torch.optim.AdamW(list(params), lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
     return torch.optim.Adam(list(params), lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
 
 

@@ -17,13 +17,18 @@ A run folder ``--out DIR`` holds:
 Resume (``--resume``) continues from ``checkpoints/last.pt``: weights, optimisers, LR
 schedules, GradScalers, step, RNG states and the data position are restored, so on the
 CPU with ``train.deterministic`` the resumed run repeats the uninterrupted one's losses.
+A ``last.pt`` that does not load (truncated, empty) is renamed ``last.pt.damaged`` with a
+warning and the run resumes from the newest ``step_*.pt`` that loads; torn lines of
+``metrics.jsonl`` are dropped with a warning; hidden temporaries of checkpoint writes a
+killed run left are removed. ``--init`` is read before any dataset work, and a checkpoint
+none of whose weights fits the configured model is an error.
 Iteration structure: :mod:`savo.train.step`; data order: :mod:`savo.train.sampler`;
 multi-process: :mod:`savo.train.distributed`.
 """
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +37,10 @@ from typing import Any
 import torch
 
 from savo.config import Config, apply_overrides, load_config, save_config
-from savo.errors import ConfigError, SavoError
+from savo.data.check import check_dataset
+from savo.data.factory import build_dataset
+from savo.errors import ArgumentError, ConfigError, SavoError
+from savo.models.sequence_model import SequenceModel
 from savo.train import checkpoint as ckpt_io
 from savo.train.distributed import (
     DistContext,
@@ -51,6 +59,8 @@ from savo.train.rng import capture_rng_state, derive_seed, restore_rng_state, se
 from savo.train.sampler import EpochBatchSampler, SamplerPosition
 from savo.train.step import TrainStep, autocast_context, check_amp, make_scaler
 from savo.train.validate import evenly_spread, selection_metric, validate
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -102,13 +112,17 @@ def resolve_run(opts: TrainOptions) -> tuple[Config, dict[str, Any] | None, Path
     overrides (and --max-steps/--seed/--device) apply on top.
     """
     out = Path(opts.out)
+    if out.exists() and not out.is_dir():
+        raise ArgumentError(f"--out {out}: exists and is not a folder; expected a run folder (new or to --resume)")
     ckdir = ckpt_io.CheckpointDir(out / "checkpoints")
     overrides = _cli_overrides(opts)
     if opts.resume:
-        latest = ckdir.latest()
-        if latest is None:
+        found = ckdir.intact_latest()
+        if found is None:
             raise SavoError(f"{out}: nothing to resume (no checkpoint in {ckdir.root}); run without --resume")
-        state = ckpt_io.load_checkpoint(latest)
+        state, latest, damaged = found
+        if damaged:
+            _set_aside_damaged(ckdir, damaged, latest, int(state["step"]))
         if opts.config is not None:
             cfg = load_config(opts.config, overrides)
         else:
@@ -123,6 +137,26 @@ def resolve_run(opts: TrainOptions) -> tuple[Config, dict[str, Any] | None, Path
     return load_config(opts.config, overrides), None, None
 
 
+def _set_aside_damaged(ckdir: ckpt_io.CheckpointDir, damaged: list[tuple[Path, str]], used: Path, step: int) -> None:
+    """Say which newer checkpoints do not load and rename them to ``*.damaged`` (rank 0), so
+    that neither rotation nor a later resume takes them for the newest."""
+    import os
+
+    if int(os.environ.get("RANK", "0")) != 0:
+        return
+    for path, problem in damaged:
+        try:
+            kept = f"; renamed to {ckdir.set_aside(path).name}"
+        except OSError:
+            kept = ""
+        log.warning("%s%s; resuming from the newest intact checkpoint %s (step %d) instead", problem, kept, used, step)
+
+
+def _load_init(path: str | Path) -> dict[str, Any]:
+    """The ``--init`` checkpoint, read before any dataset work so that a bad file fails fast."""
+    return ckpt_io.load_checkpoint(path)
+
+
 # ---------------------------------------------------------------------------- data
 
 
@@ -130,8 +164,6 @@ def _build_datasets(cfg: Config, ctx: DistContext, log, full_check: bool) -> tup
     """(train set, val set or None). Rank 0 first runs ``savo check-data``'s checks (every
     image decoded on a fresh start, existence only on resume) and renders the synthetic
     world if needed; the other ranks build their datasets after it."""
-    from savo.data.check import check_dataset
-    from savo.data.factory import build_dataset
 
     def build():
         train_set = build_dataset(cfg, split="train")
@@ -168,6 +200,7 @@ class Trainer:
         ctx: DistContext,
         resume_state: dict[str, Any] | None = None,
         resume_path: Path | None = None,
+        init_state: dict[str, Any] | None = None,
     ):
         self.cfg = cfg
         self.opts = opts
@@ -192,7 +225,7 @@ class Trainer:
         if resume_state is not None:
             self._restore(resume_state, resume_path)
         elif opts.init is not None:
-            self._init_from(Path(opts.init))
+            self._init_from(Path(opts.init), init_state)
         self.generator = wrap_generator(self.model, ctx)
         if self.discriminator is not None:
             broadcast_module(self.discriminator, ctx)
@@ -202,18 +235,12 @@ class Trainer:
         self._open_logs(resumed=resume_state is not None)
 
     # -- setup -------------------------------------------------------------------
-    def log(self, text: str) -> None:
-        if not self.ctx.is_main:
-            return
-        progress = getattr(self, "progress", None)
-        if progress is not None and progress.bar is not None:
-            progress.message(text)
-        else:
-            print(text, file=sys.stderr, flush=True)
+    def log(self, text: str, level: int = logging.INFO) -> None:
+        """A message of rank 0, through ``logging`` (``savo`` prints it as ``savo: ...`` on stderr)."""
+        if self.ctx.is_main:
+            log.log(level, "%s", text)
 
     def _build_models(self) -> None:
-        from savo.models.sequence_model import SequenceModel
-
         cfg = self.cfg
         # Same seed on every rank: identical initial weights (DDP also broadcasts rank 0's).
         seed_everything(cfg.train.seed)
@@ -244,8 +271,17 @@ class Trainer:
                 )
             if self.discriminator is not None:
                 self.discriminator.load_state_dict(state["discriminator"], strict=True)
-        except RuntimeError as e:
-            raise SavoError(f"{where}: weights do not fit the configured model ({str(e).splitlines()[0]})") from None
+        except RuntimeError:
+            which, state_dict = (
+                ("model", state["model"])
+                if ckpt_io.state_mismatch(self.model, state["model"]) != "all tensors fit"
+                else ("discriminator", state["discriminator"])
+            )
+            target = self.model if which == "model" else self.discriminator
+            raise SavoError(
+                f"{where}: the {which} weights do not fit the configured model (another architecture: resume "
+                f"with the run's own config): {ckpt_io.state_mismatch(target, state_dict)}"
+            ) from None
         for kind in ("optimizers", "schedulers"):
             saved = state.get(kind) or {}
             for name, obj in getattr(self, kind).items():
@@ -271,8 +307,15 @@ class Trainer:
             restore_rng_state(state["rng"])
         self.log(f"resumed from {where} at step {self.step}")
 
-    def _init_from(self, path: Path) -> None:
-        state = ckpt_io.load_checkpoint(path)
+    def _init_from(self, path: Path, state: dict[str, Any] | None = None) -> None:
+        state = ckpt_io.load_checkpoint(path) if state is None else state
+        own = ckpt_io.unwrap(self.model).state_dict()
+        fitting = [k for k, v in state["model"].items() if k in own and getattr(v, "shape", None) == own[k].shape]
+        if not fitting:
+            raise SavoError(
+                f"{path}: none of its {len(state['model'])} weights fits the configured model (another "
+                f"architecture): {ckpt_io.state_mismatch(self.model, state['model'])}"
+            )
         report = ckpt_io.load_weights(self.model, state["model"])
         self.log(f"initialised the model from {path} (step {state['step']}): {ckpt_io.summarize_keys(report)}")
 
@@ -281,6 +324,7 @@ class Trainer:
         metrics_path = self.out / "metrics.jsonl"
         if main:
             self.out.mkdir(parents=True, exist_ok=True)
+            self.ckdir.remove_temporaries()  # of checkpoint writes a killed run left half done
             save_config(self.cfg, self.out / "config.yaml")
             save_config(self.cfg, self.ckdir.root / "config.yaml")
             if resumed:
@@ -385,8 +429,9 @@ class Trainer:
                     record["skipped"] = True
                     record["reason"] = result.reason
                     self.log(
-                        f"savo: warning: step {step} skipped ({result.reason}); "
-                        f"{self.nonfinite_in_row} in a row (the run stops at {tc.max_nonfinite})"
+                        f"step {step} skipped ({result.reason}); "
+                        f"{self.nonfinite_in_row} in a row (the run stops at {tc.max_nonfinite})",
+                        logging.WARNING,
                     )
                 else:
                     self.nonfinite_in_row = 0
@@ -442,6 +487,7 @@ class Trainer:
 def train(opts: TrainOptions) -> TrainResult:
     """Run (or resume) training as ``opts`` says; see the module docstring."""
     cfg, state, path = resolve_run(opts)
+    init_state = _load_init(opts.init) if (opts.init is not None and state is None) else None
     ctx = init_distributed(cfg.train.device)
     # train.deterministic flips process-wide torch flags; put them back for the caller.
     flags = (
@@ -450,8 +496,8 @@ def train(opts: TrainOptions) -> TrainResult:
         torch.backends.cudnn.benchmark,
     )
     try:
-        trainer = Trainer(cfg, opts, ctx, state, path)
-        del state
+        trainer = Trainer(cfg, opts, ctx, state, path, init_state=init_state)
+        del state, init_state
         return trainer.run()
     finally:
         set_deterministic(flags[0])

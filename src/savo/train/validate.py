@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from savo.config import Config
+from savo.eval.depth_metrics import evaluate_depth
 from savo.geometry import invert_pose, least_squares_scale, rotation_angle
 from savo.losses.total import compute_generator_losses
 
@@ -83,8 +84,6 @@ def validate(
     ``model`` is the bare generator (not DDP-wrapped); it is put in eval mode and back
     into train mode afterwards.
     """
-    from savo.eval.depth_metrics import evaluate_depth
-
     # The GAN and TC terms are training signals, not validation measures.
     val_cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, use_gan=False, use_tc=False))
     was_training = model.training

@@ -3,6 +3,12 @@
 Each writer writes to a temporary file in the destination folder, flushes it to
 disk and renames it over the destination (``os.replace`` is atomic on POSIX and
 Windows when both paths are on one filesystem).
+
+A write that fails (a full disk, a read-only folder, a destination that is a folder)
+removes its temporary file and raises :class:`savo.errors.DataError` naming the
+destination; the previous file under that name, if any, is untouched. A process killed
+mid-write (SIGKILL, power loss) leaves the previous file too, plus at most one hidden
+``.NAME.XXXXXXXX.tmp`` beside it that nothing reads (:func:`remove_stale_temporaries`).
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ import os
 import tempfile
 from pathlib import Path
 from typing import IO, Any, Iterator
+
+from savo.errors import DataError, SavoError
 
 
 @contextlib.contextmanager
@@ -26,9 +34,17 @@ def atomic_open(
     where an fsync per file costs more than making it.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir():
+        raise DataError(path, "is a folder; expected the name of a file to write")
+    blocker = next((p for p in path.parents if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise DataError(path, f"cannot write: {blocker} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise DataError(path, f"cannot write here ({_reason(e)})") from None
     binary = "b" in mode
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         # mkstemp creates 0600 files; give outputs the permissions a plain open() would.
         os.fchmod(fd, 0o666 & ~_UMASK)
@@ -38,10 +54,49 @@ def atomic_open(
             if fsync:
                 os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as e:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
+        cause = None if isinstance(e, SavoError) else _os_error(e)
+        if cause is not None:
+            kept = "the previous file is unchanged" if path.exists() else "no file was written"
+            raise DataError(path, f"cannot write ({_reason(cause)}); {kept}") from None
         raise
+
+
+def _os_error(e: BaseException) -> OSError | None:
+    """The OSError behind a failed write: ``e`` itself, or the one a RuntimeError was raised
+    from (torch.save wraps a failed write of its zip writer so); None for anything else,
+    which stays what it is (a programming error keeps its traceback)."""
+    if isinstance(e, OSError):
+        return e
+    if isinstance(e, RuntimeError):
+        inner = e.__cause__ or e.__context__
+        if isinstance(inner, OSError):
+            return inner
+    return None
+
+
+def _reason(e: OSError) -> str:
+    return e.strerror or str(e) or type(e).__name__
+
+
+def remove_stale_temporaries(folder: str | Path, names: tuple[str, ...] | None = None) -> list[Path]:
+    """Delete the ``.NAME.XXXXXXXX.tmp`` files that writes killed mid-way left in ``folder``
+    (only for the destination ``names`` given, or all). Call it only where no other process
+    is writing into ``folder`` at the same time. Returns the files removed."""
+    folder = Path(folder)
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for p in folder.glob(".*.tmp"):
+        stem = p.name[1:-4].rsplit(".", 1)[0]  # ".last.pt.abc123.tmp" -> "last.pt"
+        if names is not None and not any(stem == n or (n.endswith("*") and stem.startswith(n[:-1])) for n in names):
+            continue
+        with contextlib.suppress(OSError):
+            p.unlink()
+            removed.append(p)
+    return removed
 
 
 def _read_umask() -> int:

@@ -1,0 +1,303 @@
+"""``savo adapt``: self-supervised adaptation to one video, then inference over all of it.
+
+:func:`adapt_to_folder` with :class:`AdaptOptions` (what ``savo adapt`` parses):
+
+1. the checkpoint (``--checkpoint``, default the shipped weights, :mod:`savo.weights`) is
+   read; its stored config gives the architecture, the image size, the losses and the
+   optimiser settings;
+2. the data section is pointed at the input: ``data.kind=folder`` (an image folder) or
+   ``video`` (a video file), ``data.root`` the input, the intrinsics from ``--calib`` or
+   ``--fx/--fy/--cx/--cy`` (needed: view synthesis warps with K). No ground truth is read:
+   those datasets have none. As for ``savo train`` on a folder or video, the last
+   ``max(10 %, one clip)`` frames are held out of training when the video is at least two
+   clips long (a shorter one trains and measures on all its frames);
+3. the photometric error of the checkpoint is measured on the held-out clips
+   (:func:`photometric_error`: each frame re-synthesised from its predecessor with the
+   predicted depth and pose, L1 + SSIM without the explainability mask, un-augmented, eval mode);
+4. ``savo train`` runs with ``--init CHECKPOINT`` semantics (the weights, fresh optimisers,
+   step 0) into ``OUT`` for at most ``--minutes`` (``train.max_minutes``; ``optim.max_steps``
+   is only a cap, ``--max-steps``), on the GPU when there is one (``--device auto``);
+5. the photometric error is measured again on the same clips with the adapted weights;
+6. :func:`savo.infer.predict.infer_to_folder` runs the adapted checkpoint over every frame
+   of the input (optionally with ``--camera-height`` for metric outputs).
+
+``OUT`` then holds what ``savo infer`` writes (``depth/``, ``depth_color/``,
+``trajectory_kitti.txt``, ``trajectory_tum.txt``, ``trajectory_top.png``, ``calib.txt``,
+``summary.json``) and the training run (``config.yaml``, ``metrics.jsonl``,
+``checkpoints/last.pt`` = the adapted checkpoint, ``tb/``); ``summary.json`` has an
+``adapt`` entry with the photometric error before and after, the steps and the time taken.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from savo import weights
+from savo.config import apply_overrides, save_config
+from savo.errors import ArgumentError, DataError, SavoError
+from savo.infer import writers
+from savo.infer.predict import (
+    InferOptions,
+    check_camera_height,
+    check_device,
+    infer_to_folder,
+    resolve_intrinsics,
+)
+
+# The modules that load torch (datasets, training) are imported where they are used:
+# importing this module stays cheap.
+
+__all__ = ["AdaptOptions", "adapt_to_folder", "ADAPT_MAX_STEPS", "FIXED_KEYS"]
+
+log = logging.getLogger(__name__)
+
+#: The default cap on training steps (the time budget normally ends the run first).
+ADAPT_MAX_STEPS = 100_000
+
+#: Config keys savo adapt sets itself (the rest of the checkpoint's config may be overridden).
+FIXED_KEYS = ("model.", "data.kind", "data.root", "data.height", "data.width", "data.calib", "data.fx", "data.fy", "data.cx", "data.cy")
+
+
+@dataclass
+class AdaptOptions:
+    """Arguments of :func:`adapt_to_folder` (the ``savo adapt`` flags)."""
+
+    input: str | Path
+    out: str | Path
+    checkpoint: str | Path | None = None  # None: the shipped default weights
+    calib: str | Path | None = None
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    minutes: float = 10.0
+    max_steps: int | None = None
+    camera_height: float | None = None
+    device: str = "auto"
+    seed: int | None = None
+    overrides: list[str] = field(default_factory=list)
+    save_npy: bool = False
+    colormap: bool = True
+    plot: bool = True
+    fps: float | None = None
+    lstm_window: int | None = None
+    progress: bool = True
+
+
+def check_adapt_arguments(opts: AdaptOptions) -> None:
+    """ArgumentError naming the flag for out-of-range or inconsistent arguments (before any work)."""
+    m = opts.minutes
+    if not (isinstance(m, (int, float)) and not isinstance(m, bool) and math.isfinite(m) and m > 0):
+        raise ArgumentError(f"--minutes must be a positive number of minutes, got {m}")
+    if opts.max_steps is not None and opts.max_steps < 1:
+        raise ArgumentError(f"--max-steps must be at least 1, got {opts.max_steps}")
+    manual = [v is not None for v in (opts.fx, opts.fy, opts.cx, opts.cy)]
+    if opts.calib is not None and any(manual):
+        raise ArgumentError("give either --calib FILE or --fx/--fy/--cx/--cy, not both")
+    if opts.calib is None and opts.fx is None:
+        extra = " (--fy/--cx/--cy need --fx too)" if any(manual) else ""
+        raise ArgumentError(
+            "savo adapt needs the camera intrinsics: --calib FILE (KITTI calib, 9 or 12 numbers) or --fx F "
+            f"[--fy F] [--cx X --cy Y] in pixels at the frames' own size (training warps views with them){extra}"
+        )
+    for name in ("fx", "fy"):
+        v = getattr(opts, name)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ArgumentError(f"--{name} must be a positive number of pixels, got {v}")
+    for name in ("cx", "cy"):
+        v = getattr(opts, name)
+        if v is not None and not math.isfinite(v):
+            raise ArgumentError(f"--{name} must be a finite number of pixels, got {v}")
+    check_camera_height(opts.camera_height, opts.calib, opts.fx)
+    if opts.lstm_window is not None and opts.lstm_window < 1:
+        raise ArgumentError(f"--lstm-window must be at least 1 frame, got {opts.lstm_window}")
+    if opts.fps is not None and not (math.isfinite(opts.fps) and opts.fps > 0):
+        raise ArgumentError(f"--fps must be a positive number, got {opts.fps}")
+    for text in opts.overrides:
+        key = text.split("=", 1)[0].strip()
+        if any(key == k or (k.endswith(".") and key.startswith(k)) for k in FIXED_KEYS):
+            raise ArgumentError(
+                f"override {text!r}: savo adapt takes the architecture and image size from the checkpoint and "
+                "the data from --input/--calib/--fx; model.*, data.kind/root/height/width and the intrinsics "
+                "cannot be overridden"
+            )
+    check_device(opts.device)
+
+
+def adapt_config(stored: dict[str, Any], opts: AdaptOptions, kind: str, where: str):
+    """The training config of the adaptation: the checkpoint's ``stored`` config with its
+    data section pointed at the input, the time budget and the user's overrides."""
+    values = copy.deepcopy(stored)
+    data = values.setdefault("data", {})
+    for key in ("calib", "fx", "fy", "cx", "cy", "train_sequences", "val_sequences", "flow_cache"):
+        data[key] = None
+    data["kind"] = kind
+    data["root"] = str(Path(opts.input).expanduser().resolve())
+    if opts.calib is not None:
+        data["calib"] = str(Path(opts.calib).expanduser().resolve())
+    else:
+        data.update(fx=opts.fx, fy=opts.fy, cx=opts.cx, cy=opts.cy)
+    values.setdefault("optim", {})["max_steps"] = int(opts.max_steps or ADAPT_MAX_STEPS)
+    train = values.setdefault("train", {})
+    train["max_minutes"] = float(opts.minutes)
+    train["device"] = opts.device
+    train["keep_last"] = 1  # one step file (last.pt links to it): adapting needs no history
+    if opts.seed is not None:
+        train["seed"] = int(opts.seed)
+    return apply_overrides(values, list(opts.overrides), f"{where} (stored config) with savo adapt's settings")
+
+
+def _say(opts: AdaptOptions, text: str) -> None:
+    if opts.progress:
+        log.info("adapt: %s", text)
+
+
+def photometric_error(model, cfg, dataset, device) -> dict[str, Any]:
+    """How well ``model`` re-synthesises each frame of ``dataset``'s clips from its
+    predecessor (its depth and pose warp the predecessor), on an evenly spread, fixed subset
+    of the clips (``train.val_batches`` batches; at least one), un-augmented, in eval mode,
+    with training's validation (:func:`savo.train.validate.validate`).
+
+    Returns ``error``: ``(1 - alpha) L1 + alpha (1 - SSIM) / 2`` over the valid pixels with
+    the explainability mask left out (a model cannot lower it by masking pixels away), its
+    two parts ``l1`` and ``ssim`` (the dissimilarity), ``ap_masked`` (the appearance term of
+    the training loss: masked, with the mask regulariser) and ``clips``. ``model`` is on ``device``.
+    """
+    import dataclasses
+
+    import torch
+
+    from savo.train.loader import val_batches
+    from savo.train.validate import evenly_spread, validate
+
+    device = torch.device(device)
+    count = max(1, int(cfg.train.val_batches)) * int(cfg.optim.batch_size)
+    indices = evenly_spread(len(dataset), count)
+
+    def measure(c) -> dict[str, float]:
+        batches = val_batches(dataset, indices, c.optim.batch_size, c.data.num_workers, device, c.train.seed)
+        return validate(model, batches, c)
+
+    unmasked = measure(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, use_mask=False)))
+    result = {"error": float(unmasked["ap"]), "l1": float(unmasked["pho"]), "ssim": float(unmasked["ssim"])}
+    if cfg.model.use_mask:
+        result["ap_masked"] = float(measure(cfg)["ap"])
+    return result | {"clips": len(indices)}
+
+
+def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
+    """Adapt a checkpoint to one video and write every output (see the module docstring).
+
+    Returns the summary (also in ``OUT/summary.json``). Raises SavoError (ArgumentError,
+    DataError, ConfigError) for bad arguments, a missing or unreadable input, calib or
+    checkpoint, a video too short for one training clip, an output folder that already
+    holds an adaptation.
+    """
+    import torch
+
+    from savo.data.factory import build_dataset
+    from savo.infer.video_source import open_source
+    from savo.train import checkpoint as ckpt_io
+    from savo.train.distributed import resolve_device
+    from savo.train.trainer import TrainOptions, train
+
+    check_adapt_arguments(opts)
+    out = Path(opts.out)
+    source = open_source(opts.input, fps=opts.fps)  # a missing or empty input fails first
+    if opts.calib is not None:
+        resolve_intrinsics(opts.calib, None, None, None, None, (1, 1))  # a bad calib file fails before any work
+    if out.exists() and not out.is_dir():
+        raise DataError(out, "output path exists and is not a folder")
+    if ckpt_io.CheckpointDir(out / "checkpoints").has_any():
+        raise SavoError(f"{out} already holds an adaptation (checkpoints/); choose another --out")
+    init_path = Path(opts.checkpoint) if opts.checkpoint is not None else weights.default_checkpoint()
+    state = ckpt_io.load_checkpoint(init_path)
+    cfg = adapt_config(state["config"], opts, source.kind, str(init_path))
+    device = resolve_device(cfg.train.device)
+
+    train_set = build_dataset(cfg, split="train")  # a video too short for one clip fails here
+    val_set = build_dataset(cfg, split="val", allow_empty=True)
+    held_out = bool(getattr(val_set, "held_out", False))
+    if len(val_set) == 0:
+        val_set, held_out = build_dataset(cfg, split="train", augment=False), False
+    where = "the held-out last frames" if held_out else "all frames (the video is too short to hold frames out)"
+    n_frames = source.expected_frames
+
+    _say(opts, f"[1/4] photometric error of {init_path.name} (step {state['step']}) on {where} of {opts.input}")
+    model, _ = ckpt_io.load_model(init_path, device)
+    before = photometric_error(model, cfg, val_set, device)
+    del model, state
+
+    ends = time.strftime("%H:%M:%S", time.localtime(time.time() + 60.0 * opts.minutes))
+    _say(
+        opts,
+        f"[2/4] adapting on {device} for at most {opts.minutes:g} min (until about {ends}): "
+        f"{len(train_set)} training clips of {cfg.data.seq_len} frames at {cfg.data.height}x{cfg.data.width}"
+        + (f" from {n_frames} frames" if n_frames else ""),
+    )
+    save_config(cfg, out / "config.yaml")  # creates OUT; the trainer reads it as its --config
+    t0 = time.perf_counter()
+    result = train(TrainOptions(out=out, config=out / "config.yaml", init=init_path, progress=opts.progress))
+    train_seconds = time.perf_counter() - t0
+    adapted = result.checkpoint_dir / "last.pt"
+
+    _say(opts, f"[3/4] photometric error after {result.step} steps on the same clips")
+    model, _ = ckpt_io.load_model(adapted, device)
+    after = photometric_error(model, cfg, val_set, device)
+    del model
+    if device.type == "cuda":
+        torch.cuda.empty_cache()
+
+    _say(opts, f"[4/4] inference over {'all ' + str(n_frames) if n_frames else 'all the'} frames with the adapted weights")
+    summary = infer_to_folder(
+        InferOptions(
+            checkpoint=adapted,
+            input=opts.input,
+            out=out,
+            calib=opts.calib,
+            fx=opts.fx,
+            fy=opts.fy,
+            cx=opts.cx,
+            cy=opts.cy,
+            save_npy=opts.save_npy,
+            colormap=opts.colormap,
+            plot=opts.plot,
+            device=str(device),
+            fps=opts.fps,
+            lstm_window=opts.lstm_window,
+            progress=opts.progress,
+            camera_height=opts.camera_height,
+        )
+    )
+    summary["adapt"] = {
+        "initial_checkpoint": str(init_path),
+        "adapted_checkpoint": str(adapted.relative_to(out)) if adapted.is_relative_to(out) else str(adapted),
+        "config": "config.yaml",
+        "metrics": "metrics.jsonl",
+        "device": str(device),
+        "steps": result.step,
+        "max_steps": cfg.optim.max_steps,
+        "minutes_budget": float(opts.minutes),
+        "train_seconds": round(train_seconds, 1),
+        "stopped_by": "max_steps" if result.step >= cfg.optim.max_steps else "time budget",
+        "training_clips": len(train_set),
+        "image_size": [cfg.data.height, cfg.data.width],
+        "data_kind": cfg.data.kind,
+        "photometric": {
+            "measured_on": where,
+            "note": "error: (1 - alpha) L1 + alpha (1 - SSIM) / 2 of each frame re-synthesised from its predecessor "
+            "with the predicted depth and pose, without the explainability mask; ap_masked: the appearance term "
+            "of the training loss; un-augmented clips, eval mode, the same clips before and after",
+            "before": before,
+            "after": after,
+        },
+        "ground_truth": "none read",
+    }
+    writers.write_summary(out / "summary.json", summary)
+    return summary

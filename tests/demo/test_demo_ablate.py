@@ -1,0 +1,84 @@
+"""``savo ablate`` on a tiny world: each preset trains with its own switches on the same
+world, the tables hold every row, and a rerun reuses finished runs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from savo.demo.ablate import ABLATION_PRESETS, AblateOptions, preset_switches, render_ablation, run_ablation
+from savo.demo.pipeline import DemoWorld
+from savo.errors import ArgumentError
+from test_demo_pipeline import TINY  # the same tiny networks as the demo test
+
+
+def test_every_preset_has_the_papers_switches():
+    assert preset_switches("baseline") == {"use_code": False, "use_lstm": False, "use_gan": False, "use_tc": False}
+    assert preset_switches("code_gan") == {"use_code": True, "use_lstm": False, "use_gan": True, "use_tc": False}
+    assert preset_switches("full") == {"use_code": True, "use_lstm": True, "use_gan": True, "use_tc": True}
+    assert len({tuple(preset_switches(n).values()) for n in ABLATION_PRESETS}) == 6
+
+
+@pytest.fixture(scope="module")
+def ablation(tmp_path_factory):
+    import torch
+
+    out = tmp_path_factory.mktemp("ablate") / "out"
+    opts = AblateOptions(
+        out=out, minutes=5, presets=["baseline", "full"], seeds=1, config="cpu", overrides=TINY,
+        device="cpu", progress=False, world=DemoWorld(sequences=4, frames=40), max_steps=2,
+    )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        results = run_ablation(opts)
+    finally:
+        torch.set_num_threads(threads)
+    return out, opts, results
+
+
+def test_runs_use_their_switches_and_one_world(ablation):
+    out, _, results = ablation
+    for name in ("baseline", "full"):
+        cfg = yaml.safe_load((out / "runs" / name / "seed_0" / "train" / "config.yaml").read_text())
+        assert {k: cfg["model"][k] for k in preset_switches(name)} == preset_switches(name)
+        assert cfg["data"]["cache_dir"] == str((out / "data").resolve())
+    assert len(list((out / "data").glob("synth-*"))) == 1  # rendered once, shared
+
+
+def test_json_and_markdown_hold_every_row(ablation):
+    out, _, _ = ablation
+    data = json.loads((out / "ablation.json").read_text())
+    assert list(data["presets"]) == ["baseline", "full"]
+    seqs = data["info"]["test_sequences"]
+    assert len(seqs) == 2
+    for row in data["presets"].values():
+        (run,) = row["runs"]
+        assert run["steps"] == 2
+        assert run["abs_rel_80"] > 0
+        assert set(run["ate"]) == set(seqs) and set(run["re"]) == set(seqs)
+        assert row["mean"]["abs_rel_80"] == pytest.approx(run["abs_rel_80"])
+    md = (out / "ablation.md").read_text()
+    assert "Baseline+code+GAN+LSTM+TC" in md and "| Baseline |" in md
+    assert "Table 3 format" in md and "Table 4 format" in md
+    assert md == render_ablation(data)
+
+
+def test_rerun_reuses_finished_runs(ablation):
+    out, opts, _ = ablation
+    report = out / "runs" / "full" / "seed_0" / "report.json"
+    before = report.stat().st_mtime_ns
+    run_ablation(opts)
+    assert report.stat().st_mtime_ns == before
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [({"presets": ["nope"]}, "unknown preset"), ({"seeds": 0}, "--seeds"), ({"minutes": -1.0}, "--minutes")],
+)
+def test_bad_arguments_are_named(tmp_path, change, message):
+    opts = AblateOptions(out=tmp_path / "o", **change)
+    with pytest.raises(ArgumentError, match=message):
+        run_ablation(opts)

@@ -24,7 +24,7 @@ PACKAGE = SRC / "savo"
 #: modules (``savo.config`` is ``config``); ``savo`` is the package's own ``__init__``.
 LAYERS: list[tuple[str, ...]] = [
     ("errors", "version"),  # user-facing exceptions; the version string
-    ("utils",),  # atomic file writes
+    ("utils",),  # atomic file writes, the shape check
     ("io", "geometry", "weights"),  # file formats; batched 3-D geometry; the shipped weights
     ("config",),  # the Config dataclasses, presets, overrides
     ("models", "losses", "synth"),  # networks; loss terms; the synthetic world

@@ -18,13 +18,31 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
 from savo.errors import ConfigError
 
 PRESET_DIR = Path(__file__).resolve().parent / "configs"
+
+# The choices of the string fields, each a Literal type and the tuple of its values (for the
+# checks and messages at run time; the tuple is read off the Literal, so the two cannot drift).
+
+#: ``train.amp``: mixed precision of training (``none``: float32).
+AmpMode = Literal["none", "bf16", "fp16"]
+AMP_MODES: tuple[AmpMode, ...] = typing.get_args(AmpMode)
+
+#: ``model.pose_norm`` / ``flow_norm`` / ``depth_norm``: the normalisation layers of an encoder:
+#: ``batch`` (the paper's default reading), ``group`` (GroupNorm: per sample, so a clip's pose
+#: does not depend on which clips share its batch) and ``none`` (conv with bias, as SfMLearner's
+#: pose net). :mod:`savo.models.layers` re-exports both names.
+Norm = Literal["batch", "group", "none"]
+NORMS: tuple[Norm, ...] = typing.get_args(Norm)
+
+#: ``data.kind``: the dataset classes of :func:`savo.data.factory.dataset_class`.
+DataKind = Literal["synthetic", "kitti_raw", "kitti_odometry", "cityscapes", "folder", "video"]
+DATASET_KINDS: tuple[DataKind, ...] = typing.get_args(DataKind)
 
 
 @dataclass
@@ -39,9 +57,9 @@ class ModelConfig:
     pose_uses_code: bool = True  # PoseMaskNet also sees (c'_a, c'_b) at its bottleneck
     pose_uses_flow: bool = False  # PoseMaskNet also sees the pair's Farneback flow (2 more input channels)
     # Normalisation layers (batch | group | none) of PoseMaskNet, FlowEncoder and DepthNet.
-    pose_norm: str = "batch"
-    flow_norm: str = "batch"
-    depth_norm: str = "batch"
+    pose_norm: Norm = "batch"
+    flow_norm: Norm = "batch"
+    depth_norm: Norm = "batch"
     code_dim: int = 128
     lstm_hidden: int = 128
     lstm_layers: int = 1
@@ -88,7 +106,7 @@ class SynthConfig:
 
 @dataclass
 class DataConfig:
-    kind: str = "synthetic"  # synthetic | kitti_raw | kitti_odometry | cityscapes | folder | video
+    kind: DataKind = "synthetic"  # synthetic | kitti_raw | kitti_odometry | cityscapes | folder | video
     root: str | None = None
     height: int = 128
     width: int = 416
@@ -134,7 +152,7 @@ class OptimConfig:
 class TrainConfig:
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:N
-    amp: str = "none"  # none | bf16 | fp16
+    amp: AmpMode = "none"  # none | bf16 | fp16
     channels_last: bool = False
     deterministic: bool = False
     log_every: int = 10
@@ -177,11 +195,11 @@ class Config:
                 f"got {d.seq_len} (or set model.use_tc=false)"
             )
         for key in ("pose_norm", "flow_norm", "depth_norm"):
-            if getattr(m, key) not in ("batch", "group", "none"):
+            if getattr(m, key) not in NORMS:
                 raise ConfigError(f"model.{key} must be batch, group or none, got {getattr(m, key)!r}")
         if self.loss.tc_warmup_steps < 0:
             raise ConfigError(f"loss.tc_warmup_steps must be >= 0, got {self.loss.tc_warmup_steps}")
-        if self.train.amp not in ("none", "bf16", "fp16"):
+        if self.train.amp not in AMP_MODES:
             raise ConfigError(f"train.amp must be none, bf16 or fp16, got {self.train.amp!r}")
         return self
 

@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
             config=args.config,
             overrides=list(args.overrides),
             device=args.device,
+            progress=not getattr(args, "quiet", False),
         )
     )
     print(f"ablation: {os.path.join(args.out, 'ablation.md')}")

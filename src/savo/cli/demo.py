@@ -18,6 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default="cpu", help="training preset or YAML file (default: cpu)")
     parser.add_argument("--max-steps", type=int, help="cap on the training steps (default: the config's optim.max_steps)")
     parser.add_argument(
+        "--export-weights", metavar="FILE",
+        help="also write the trained model's weights-only checkpoint here (how savo's shipped default weights, "
+        "src/savo/weights/savo_synthetic_cpu.pt, are made)",
+    )
+    parser.add_argument(
         "overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=1e-4 data.synth.frames=150"
     )
 
@@ -40,8 +45,14 @@ def run(args: argparse.Namespace) -> int:
             config=args.config,
             overrides=list(args.overrides),
             max_steps=args.max_steps,
+            progress=not args.quiet,  # --quiet: no progress bars, no phase lines
         )
     )
+    if args.export_weights:
+        from savo.train.checkpoint import export_weights
+
+        trained = result.out / result.report["info"]["checkpoint"]
+        print(f"weights: {export_weights(trained, args.export_weights)}")
     print(result.report["verdict"]["summary"])
     print(f"report: {result.out / 'report.md'}")
     return 0

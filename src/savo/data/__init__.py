@@ -12,8 +12,11 @@ from savo.data.factory import DATASET_KINDS, build_dataset
 from savo.data.flow import FARNEBACK, FarnebackParams, farneback_flow, normalise_flow
 from savo.data.flow_cache import FlowCache
 from savo.data.prepare import prepare_flow_cache
+from savo.models.batch import ClipBatch, ClipItem
 
 __all__ = [
+    "ClipBatch",
+    "ClipItem",
     "SPLITS",
     "SequenceDataset",
     "DataReport",

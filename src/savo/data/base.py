@@ -12,7 +12,8 @@ missing file) simply leaves no clip across it; ``savo check-data`` reports the g
 A dataset built with ``require_predecessor=False`` also starts clips at the first frame;
 for those ``flows[0]`` is zeros (the convention of a stream without a predecessor).
 
-An item (``dataset[i]``) is the dict of the batch contract, without the batch axis:
+An item (``dataset[i]``) is the dict of the batch contract, without the batch axis
+(:class:`savo.models.batch.ClipItem`; collated: :class:`savo.models.batch.ClipBatch`):
 
 - ``images`` (L, 3, H, W) float32 in [0, 1] at ``data.height x data.width``;
 - ``flows`` (L, 2, H, W) float32 Farneback flow F(I_{t-1}, I_t) on the grey versions of the
@@ -38,7 +39,6 @@ Subclasses implement :meth:`discover_sequences`, :meth:`list_frames`, :meth:`loa
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -58,6 +58,7 @@ from savo.data.augment import (
 from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
 from savo.data.flow_cache import FlowCache, source_signature
 from savo.errors import DataError
+from savo.models.batch import ClipItem
 
 __all__ = ["SequenceDataset", "SPLITS"]
 
@@ -258,7 +259,8 @@ class SequenceDataset(Dataset):
             self.item_rng(index, epoch), (self.height, self.width), c.rotation_deg, c.zoom_max, c.color_jitter
         )
 
-    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+    def __getitem__(self, key: int | tuple[int, int]) -> ClipItem:
+        """The clip ``key`` (an index, or an ``(index, epoch)`` pair) as a :class:`ClipItem`."""
         if isinstance(key, (tuple, list)):
             index, epoch = int(key[0]), int(key[1])
         else:
@@ -280,7 +282,7 @@ class SequenceDataset(Dataset):
         plan = plan_geometry(self.intrinsics_cached(seq), native_hw, (self.height, self.width), params)
         out_frames = apply_colour([warp_image(f, plan) for f in frames], params)
 
-        item: dict[str, Any] = {}
+        item: ClipItem = {}  # type: ignore[typeddict-item]  # images, K, sequence, frame_ids are set below
         own = out_frames[1:] if prev is not None else out_frames
         item["images"] = torch.from_numpy(np.stack(own)).permute(0, 3, 1, 2).float().div_(255.0)
         if self.with_flow:

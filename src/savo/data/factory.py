@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from savo.config import Config
+from savo.config import DATASET_KINDS, Config, DataKind
 from savo.data.base import SPLITS, SequenceDataset
 from savo.data.cityscapes import CityscapesDataset
 from savo.data.folder import ImageFolderDataset, VideoDataset
@@ -11,10 +11,10 @@ from savo.data.kitti_raw import KittiRawDataset
 from savo.data.synthetic import SyntheticDataset
 from savo.errors import ConfigError, DataError
 
-__all__ = ["build_dataset", "DATASET_KINDS", "dataset_class"]
+__all__ = ["build_dataset", "DATASET_KINDS", "DataKind", "dataset_class"]
 
 
-def _classes() -> dict[str, type[SequenceDataset]]:
+def _classes() -> dict[DataKind, type[SequenceDataset]]:
     return {
         "synthetic": SyntheticDataset,
         "kitti_raw": KittiRawDataset,
@@ -25,10 +25,8 @@ def _classes() -> dict[str, type[SequenceDataset]]:
     }
 
 
-DATASET_KINDS = ("synthetic", "kitti_raw", "kitti_odometry", "cityscapes", "folder", "video")
-
-
-def dataset_class(kind: str) -> type[SequenceDataset]:
+def dataset_class(kind: DataKind) -> type[SequenceDataset]:
+    """The dataset class of ``data.kind`` (one of :data:`savo.config.DATASET_KINDS`, re-exported here)."""
     classes = _classes()
     if kind not in classes:
         raise ConfigError(f"data.kind {kind!r} is not a dataset kind (kinds: {', '.join(DATASET_KINDS)})")

@@ -65,7 +65,9 @@ class AblateOptions:
     overrides: list[str] = field(default_factory=list)
     device: str = "auto"
     progress: bool = True
-    world: Any = None  # a savo.demo.pipeline.DemoWorld (None: what the budget affords)
+    # a savo.demo.pipeline.DemoWorld; None: the full demo world (7 sequences of 200 frames)
+    # whatever the budget: below 5 minutes the demo's quick-look world has one training sequence.
+    world: Any = None
     max_steps: int | None = None  # cap of each run's training steps (None: the config's)
 
 
@@ -129,7 +131,7 @@ def _mean_std(runs: list[dict]) -> tuple[dict[str, float], dict[str, float]]:
 
 def run_ablation(opts: AblateOptions) -> dict:
     """Train and evaluate every (preset, seed); write ``ablation.json`` / ``ablation.md``."""
-    from savo.demo.pipeline import DemoOptions, run_demo
+    from savo.demo.pipeline import DemoOptions, DemoWorld, run_demo
     from savo.utils.atomic import atomic_write_json, atomic_write_text
 
     _check(opts)
@@ -158,7 +160,7 @@ def run_ablation(opts: AblateOptions) -> dict:
                         config=opts.config,
                         overrides=[f"model.{k}={str(v).lower()}" for k, v in switches[name].items()] + list(opts.overrides),
                         progress=opts.progress,
-                        world=opts.world,
+                        world=opts.world or DemoWorld(),
                         max_steps=opts.max_steps,
                     )
                 )

@@ -38,18 +38,23 @@ Evaluation protocol (the same for every method):
 from __future__ import annotations
 
 import json
+import logging
 import math
 import shutil
-import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
 
-from savo.errors import ConfigError, DataError, SavoError
+from savo.errors import ArgumentError, ConfigError, DataError, SavoError
+
+if TYPE_CHECKING:  # annotations only (the engine loads torch)
+    from savo.infer.odometry import Precision
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "DemoWorld",
@@ -123,7 +128,7 @@ class DemoOptions:
     depth_examples: int = 3
     world_seed: int | None = None  # seed of the rendered world (None: ``seed``)
     checkpoint: str = "last"  # which checkpoint is evaluated: last | best (validation abs_rel)
-    precision: str = "auto"  # inference precision of the evaluation (savo.infer.odometry.choose_precision)
+    precision: Precision = "auto"  # inference precision of the evaluation (savo.infer.odometry.choose_precision)
     data_dir: str | Path | None = None  # where the world is rendered (None: OUT/data; may be shared)
 
 
@@ -155,7 +160,7 @@ class TestSequence:
 
 # ---------------------------------------------------------------------------- helpers
 class PhaseClock:
-    """Wall time of each named phase, in order."""
+    """Wall time of each named phase, in order; logs the start and end of each (``show``)."""
 
     def __init__(self) -> None:
         self.start = time.perf_counter()
@@ -164,14 +169,14 @@ class PhaseClock:
     @contextmanager
     def __call__(self, name: str, show: bool = True) -> Iterator[None]:
         if show:
-            print(f"savo demo: {name} ...", file=sys.stderr, flush=True)
+            log.info(f"demo: {name} ...")
         t = time.perf_counter()
         try:
             yield
         finally:
             self.phases[name] = time.perf_counter() - t
             if show:
-                print(f"savo demo: {name} done in {self.phases[name]:.1f} s", file=sys.stderr, flush=True)
+                log.info(f"demo: {name} done in {self.phases[name]:.1f} s")
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
@@ -210,7 +215,7 @@ def split_sequences(names: list[str]) -> tuple[list[str], str, list[str]]:
     """(train, val, test) of the world's sequence names: the last two test, the one before val."""
     names = sorted(names)
     if len(names) < 4:
-        raise DataError(None, f"the demo world needs at least 4 sequences, found {len(names)}: {names}")
+        raise ArgumentError(f"the demo world needs at least 4 sequences, found {len(names)}: {names}")
     return names[:-3], names[-3], names[-2:]
 
 
@@ -304,7 +309,7 @@ def pose_metrics(gt_poses: np.ndarray, pred_poses: np.ndarray) -> tuple[dict[str
 
 # ---------------------------------------------------------------------------- phases
 def _predict(
-    checkpoint: Path, tests: list[TestSequence], device: str, progress: bool, precision: str = "auto"
+    checkpoint: Path, tests: list[TestSequence], device: str, progress: bool, precision: Precision = "auto"
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per test sequence: (disparities (N, h, w), trajectory (N, 4, 4)), online from frame 0,
     through the same engine and default precision as ``savo infer``."""
@@ -333,24 +338,56 @@ def _train_budget_s(budget_s: float, elapsed_s: float, eval_s: float, startup_s:
     return budget_s - elapsed_s - 1.1 * eval_s - startup_s - reserve
 
 
-def run_demo(opts: DemoOptions) -> DemoResult:
-    """Run every phase of the module docstring; returns the report (also in OUT/report.json)."""
-    from savo.config import load_config, save_config
-    from savo.data.synthetic import ensure_synthetic_world
-    from savo.demo import report as rep
+@dataclass
+class _DemoRun:
+    """What the phases of one demo share; each phase fills in its part."""
 
+    opts: DemoOptions
+    out: Path
+    budget_s: float
+    clock: PhaseClock
+    device: str
+    world: DemoWorld
+    show: bool
+    cfg: Any = None  # the resolved Config (set by _start, completed by _render)
+    root: Path | None = None  # the rendered world
+    train_names: list[str] = field(default_factory=list)
+    val_name: str = ""
+    test_names: list[str] = field(default_factory=list)
+    config_path: Path | None = None
+    tests: list[TestSequence] = field(default_factory=list)
+    untrained_ckpt: Path | None = None
+    untrained_pred: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    train_s: float = 0.0  # the training loop's wall-clock limit
+    train_result: Any = None  # savo.train.trainer.TrainResult
+    trained_ckpt: Path | None = None
+    selection: dict[str, Any] = field(default_factory=dict)  # which checkpoint, chosen how
+    trained_pred: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    @property
+    def train_dir(self) -> Path:
+        return self.out / "train"
+
+
+def _check_options(opts: DemoOptions) -> None:
+    """SavoError for options no demo can run with."""
     if not (math.isfinite(opts.minutes) and opts.minutes > 0):
         raise SavoError(f"--minutes must be a positive number, got {opts.minutes}")
     if opts.checkpoint not in ("last", "best"):
         raise SavoError(f"checkpoint must be last or best, got {opts.checkpoint!r}")
+
+
+def _start(opts: DemoOptions) -> _DemoRun:
+    """Start the clock, pick the device and the world, prepare OUT and load the config."""
+    from savo.config import load_config
+
     out = Path(opts.out)
     budget_s = 60.0 * float(opts.minutes)
     clock = PhaseClock()
     device = _resolve_device(opts.device)
     world = opts.world or world_for_budget(opts.minutes)
     _prepare_out(out)
-    show = opts.progress
-
+    run = _DemoRun(opts=opts, out=out, budget_s=budget_s, clock=clock, device=device, world=world, show=opts.progress)
     base = [
         f"data.synth.sequences={world.sequences}",
         f"data.synth.frames={world.frames}",
@@ -360,134 +397,186 @@ def run_demo(opts: DemoOptions) -> DemoResult:
         f"train.seed={opts.seed}",
         f"train.device={device}",
     ]
-    cfg = load_config(opts.config, base + list(opts.overrides))
+    run.cfg = load_config(opts.config, base + list(opts.overrides))
+    return run
 
-    # 1. render
-    with clock("render", show):
-        root = ensure_synthetic_world(cfg, progress=show)  # renders on all cores
+
+def _render(run: _DemoRun) -> None:
+    """Phase 1: render (or reuse) the world, split its sequences, save the run's config and
+    load the test sequences."""
+    from savo.config import save_config
+    from savo.data.synthetic import ensure_synthetic_world
+
+    opts, cfg = run.opts, run.cfg
+    with run.clock("render", run.show):
+        root = ensure_synthetic_world(cfg, progress=run.show)  # renders on all cores
         if opts.data_dir is None:  # the demo's own data folder: drop worlds of earlier settings
             for old in root.parent.glob("synth-*"):
                 if old != root and old.is_dir():
                     shutil.rmtree(old, ignore_errors=True)
+    run.root = root
     names = sorted(p.name for p in (root / "sequences").iterdir() if p.is_dir())
-    train_names, val_name, test_names = split_sequences(names)
+    run.train_names, run.val_name, run.test_names = split_sequences(names)
     cfg.data.root = str(root)
-    cfg.data.train_sequences = train_names
-    cfg.data.val_sequences = [val_name]
+    cfg.data.train_sequences = run.train_names
+    cfg.data.val_sequences = [run.val_name]
     if opts.max_steps is not None:
         cfg.optim.max_steps = int(opts.max_steps)
     cfg.validate()
-    config_path = out / "config.yaml"
-    save_config(cfg, config_path)
-    tests = [load_test_sequence(cfg, n) for n in test_names]
+    run.config_path = run.out / "config.yaml"
+    save_config(cfg, run.config_path)
+    run.tests = [load_test_sequence(cfg, n) for n in run.test_names]
 
-    # 2. initial weights: a zero-step run of the trainer
-    train_dir = out / "train"
-    with clock("init", show):
-        _train(dict(out=train_dir, config=config_path, max_steps=0, progress=show))
-        untrained_ckpt = out / "untrained.pt"
-        _copy_file(train_dir / "checkpoints" / "last.pt", untrained_ckpt)
 
-    # 3. the untrained network
-    with clock("evaluate untrained", show):
-        untrained_pred = _predict(untrained_ckpt, tests, device, show, opts.precision)
+def _initial_weights(run: _DemoRun) -> None:
+    """Phase 2: a zero-step run of the trainer; its checkpoint is ``OUT/untrained.pt``."""
+    with run.clock("init", run.show):
+        _train(dict(out=run.train_dir, config=run.config_path, max_steps=0, progress=run.show))
+        run.untrained_ckpt = run.out / "untrained.pt"
+        _copy_file(run.train_dir / "checkpoints" / "last.pt", run.untrained_ckpt)
 
-    # 4. training within the budget
-    train_s = _train_budget_s(budget_s, clock.elapsed(), clock.phases["evaluate untrained"], clock.phases["init"])
-    train_s = max(train_s, 1.0)  # at least one step, even when the budget is spent
-    with clock("train", show):
-        if show:
-            print(
-                f"savo demo: training for up to {train_s / 60:.1f} min (or {cfg.optim.max_steps} steps)",
-                file=sys.stderr,
-                flush=True,
-            )
-        result = _train(
+
+def _evaluate_untrained(run: _DemoRun) -> None:
+    """Phase 3: the untrained network over the test sequences (also times phase 5)."""
+    with run.clock("evaluate untrained", run.show):
+        run.untrained_pred = _predict(run.untrained_ckpt, run.tests, run.device, run.show, run.opts.precision)
+
+
+def _train_within_budget(run: _DemoRun) -> None:
+    """Phase 4: resume the zero-step run with the wall-clock limit the budget leaves."""
+    clock = run.clock
+    train_s = _train_budget_s(run.budget_s, clock.elapsed(), clock.phases["evaluate untrained"], clock.phases["init"])
+    run.train_s = max(train_s, 1.0)  # at least one step, even when the budget is spent
+    with clock("train", run.show):
+        if run.show:
+            log.info(f"demo: training for up to {run.train_s / 60:.1f} min (or {run.cfg.optim.max_steps} steps)")
+        run.train_result = _train(
             dict(
-                out=train_dir,
+                out=run.train_dir,
                 resume=True,
-                max_steps=cfg.optim.max_steps,  # the init run stored max_steps=0 in its config
-                overrides=[f"train.max_minutes={train_s / 60.0:.6f}"],
-                progress=show,
+                max_steps=run.cfg.optim.max_steps,  # the init run stored max_steps=0 in its config
+                overrides=[f"train.max_minutes={run.train_s / 60.0:.6f}"],
+                progress=run.show,
             )
         )
-    # The last checkpoint, or that of the best validation abs_rel (validation sequence
-    # only; the test sequences play no part in the choice).
+
+
+def _select_checkpoint(run: _DemoRun) -> None:
+    """The checkpoint phase 5 evaluates: the last one, or that of the best validation abs_rel
+    (validation sequence only; the test sequences play no part in the choice)."""
     from savo.train.checkpoint import load_checkpoint
 
-    trained_ckpt = train_dir / "checkpoints" / ("best.pt" if opts.checkpoint == "best" else "last.pt")
+    checkpoints = run.train_dir / "checkpoints"
+    trained_ckpt = checkpoints / ("best.pt" if run.opts.checkpoint == "best" else "last.pt")
     if not trained_ckpt.is_file():
-        trained_ckpt = train_dir / "checkpoints" / "last.pt"
+        trained_ckpt = checkpoints / "last.pt"
     trained_state = load_checkpoint(trained_ckpt)
-    selection = {
+    run.trained_ckpt = trained_ckpt
+    run.selection = {
         "checkpoint_step": int(trained_state["step"]),
-        "checkpoint_selected_by": f"best validation {trained_state.get('best_metric')} on sequence {val_name}"
+        "checkpoint_selected_by": f"best validation {trained_state.get('best_metric')} on sequence {run.val_name}"
         if trained_ckpt.name == "best.pt"
         else "last step",
     }
-    del trained_state
 
-    # 5. the trained network
-    with clock("evaluate trained", show):
-        trained_pred = _predict(trained_ckpt, tests, device, show, opts.precision)
 
-    # 6. baselines, metrics, figures, report
-    with clock("baselines and report", show):
-        from savo.demo.baselines import constant_depth_predictions, constant_velocity_trajectory, zero_motion_trajectory
+def _evaluate_trained(run: _DemoRun) -> None:
+    """Phase 5: the selected checkpoint over the test sequences, as phase 3."""
+    with run.clock("evaluate trained", run.show):
+        run.trained_pred = _predict(run.trained_ckpt, run.tests, run.device, run.show, run.opts.precision)
 
-        mean_depth, mean_step, n_train_frames = training_statistics(cfg, train_names)
-        gts = [d for t in tests for d in t.depths]
-        results: dict[str, dict[str, Any]] = {m: {} for m in METHODS}
-        for name, pred in (("trained", trained_pred), ("untrained", untrained_pred)):
-            results[name]["depth"] = depth_metrics(gts, [d for t in tests for d in pred[t.name][0]])
-        results["train_mean_depth"]["depth"] = depth_metrics(
-            gts, constant_depth_predictions(mean_depth, [g.shape for g in gts]), pred_is_depth=True
-        )
-        trajectories: dict[str, dict[str, np.ndarray]] = {}
-        positions: dict[str, dict[str, np.ndarray]] = {}
-        for t in tests:
-            trajectories[t.name] = {
-                "trained": trained_pred[t.name][1],
-                "untrained": untrained_pred[t.name][1],
-                "constant_velocity": constant_velocity_trajectory(mean_step, len(t)),
-                "zero_motion": zero_motion_trajectory(len(t)),
-            }
-            positions[t.name] = {}
-            for method, traj in trajectories[t.name].items():
-                metrics, gt_pos, pred_pos = pose_metrics(t.poses, traj)
-                results[method].setdefault("pose", {})[t.name] = metrics
-                positions[t.name][method] = pred_pos
-            positions[t.name]["ground_truth"] = gt_pos
 
-        info = {
-            "minutes": float(opts.minutes),
-            "seed": int(opts.seed),
-            "device": device,
-            "config": str(opts.config),
-            "overrides": list(opts.overrides),
-            "world": {"root": str(root), "sequences": world.sequences, "frames": world.frames},
-            "train_sequences": train_names,
-            "val_sequence": val_name,
-            "test_sequences": test_names,
-            "test_frames": {t.name: len(t) for t in tests},
-            "test_path_length_m": {t.name: t.path_length for t in tests},
-            "train_frames": n_train_frames,
-            "train_steps": int(result.step),
-            "train_budget_s": float(train_s),
-            "train_mean_depth_m": float(mean_depth),
-            "constant_velocity_step": mean_step.tolist(),
-            "image_size": [int(cfg.data.height), int(cfg.data.width)],
-            "checkpoint": str(trained_ckpt.relative_to(out)),
-            **selection,
-            "untrained_checkpoint": str(untrained_ckpt.relative_to(out)),
+def _score_methods(
+    run: _DemoRun, mean_depth: float, mean_step: np.ndarray
+) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, np.ndarray]], dict[str, dict[str, np.ndarray]]]:
+    """(metrics of every method, trajectories and aligned positions per test sequence and method)
+    of the networks and the baselines on the same test frames."""
+    from savo.demo.baselines import constant_depth_predictions, constant_velocity_trajectory, zero_motion_trajectory
+
+    tests = run.tests
+    gts = [d for t in tests for d in t.depths]
+    results: dict[str, dict[str, Any]] = {m: {} for m in METHODS}
+    for name, pred in (("trained", run.trained_pred), ("untrained", run.untrained_pred)):
+        results[name]["depth"] = depth_metrics(gts, [d for t in tests for d in pred[t.name][0]])
+    results["train_mean_depth"]["depth"] = depth_metrics(
+        gts, constant_depth_predictions(mean_depth, [g.shape for g in gts]), pred_is_depth=True
+    )
+    trajectories: dict[str, dict[str, np.ndarray]] = {}
+    positions: dict[str, dict[str, np.ndarray]] = {}
+    for t in tests:
+        trajectories[t.name] = {
+            "trained": run.trained_pred[t.name][1],
+            "untrained": run.untrained_pred[t.name][1],
+            "constant_velocity": constant_velocity_trajectory(mean_step, len(t)),
+            "zero_motion": zero_motion_trajectory(len(t)),
         }
-        figures = rep.write_figures(out, tests, trained_pred, untrained_pred, positions, mean_depth, opts.depth_examples)
-        rep.write_trajectories(out, trajectories)
+        positions[t.name] = {}
+        for method, traj in trajectories[t.name].items():
+            metrics, gt_pos, pred_pos = pose_metrics(t.poses, traj)
+            results[method].setdefault("pose", {})[t.name] = metrics
+            positions[t.name][method] = pred_pos
+        positions[t.name]["ground_truth"] = gt_pos
+    return results, trajectories, positions
+
+
+def _run_info(run: _DemoRun, mean_depth: float, mean_step: np.ndarray, n_train_frames: int) -> dict[str, Any]:
+    """The ``info`` section of the report: settings, world, splits, training and checkpoints."""
+    opts, cfg, tests, world = run.opts, run.cfg, run.tests, run.world
+    return {
+        "minutes": float(opts.minutes),
+        "seed": int(opts.seed),
+        "device": run.device,
+        "config": str(opts.config),
+        "overrides": list(opts.overrides),
+        "world": {"root": str(run.root), "sequences": world.sequences, "frames": world.frames},
+        "train_sequences": run.train_names,
+        "val_sequence": run.val_name,
+        "test_sequences": run.test_names,
+        "test_frames": {t.name: len(t) for t in tests},
+        "test_path_length_m": {t.name: t.path_length for t in tests},
+        "train_frames": n_train_frames,
+        "train_steps": int(run.train_result.step),
+        "train_budget_s": float(run.train_s),
+        "train_mean_depth_m": float(mean_depth),
+        "constant_velocity_step": mean_step.tolist(),
+        "image_size": [int(cfg.data.height), int(cfg.data.width)],
+        "checkpoint": str(run.trained_ckpt.relative_to(run.out)),
+        **run.selection,
+        "untrained_checkpoint": str(run.untrained_ckpt.relative_to(run.out)),
+    }
+
+
+def _baselines_and_report(run: _DemoRun) -> dict[str, Any]:
+    """Phase 6: baselines and metrics, figures and trajectories, then report.md / report.json."""
+    from savo.demo import report as rep
+
+    with run.clock("baselines and report", run.show):
+        mean_depth, mean_step, n_train_frames = training_statistics(run.cfg, run.train_names)
+        results, trajectories, positions = _score_methods(run, mean_depth, mean_step)
+        info = _run_info(run, mean_depth, mean_step, n_train_frames)
+        figures = rep.write_figures(
+            run.out, run.tests, run.trained_pred, run.untrained_pred, positions, mean_depth, run.opts.depth_examples
+        )
+        rep.write_trajectories(run.out, trajectories)
         info["figures"] = figures
-    info["phases_s"] = dict(clock.phases)
-    info["total_s"] = clock.elapsed()
+    info["phases_s"] = dict(run.clock.phases)
+    info["total_s"] = run.clock.elapsed()
     report = rep.assemble(results, info)
-    rep.write_report(out, report)
-    if show:
-        print(f"savo demo: report in {out / 'report.md'} ({info['total_s']:.0f} s in all)", file=sys.stderr, flush=True)
-    return DemoResult(out=out, report=report, learned=bool(report["verdict"]["learned"]))
+    rep.write_report(run.out, report)
+    if run.show:
+        log.info(f"demo: report in {run.out / 'report.md'} ({info['total_s']:.0f} s in all)")
+    return report
+
+
+def run_demo(opts: DemoOptions) -> DemoResult:
+    """Run every phase of the module docstring; returns the report (also in OUT/report.json)."""
+    _check_options(opts)
+    run = _start(opts)
+    _render(run)  # 1. render the world, split it, load the test sequences
+    _initial_weights(run)  # 2. OUT/untrained.pt
+    _evaluate_untrained(run)  # 3.
+    _train_within_budget(run)  # 4.
+    _select_checkpoint(run)  # last.pt or best.pt
+    _evaluate_trained(run)  # 5.
+    report = _baselines_and_report(run)  # 6.
+    return DemoResult(out=run.out, report=report, learned=bool(report["verdict"]["learned"]))

@@ -30,10 +30,15 @@ into a spurious ~0.015 deg/100 m rotation error on a perfect prediction.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from savo.errors import SavoError
 from savo.eval.trajectory_match import devkit_rotation_angle, match_trajectories
+
+if TYPE_CHECKING:  # savo.geometry loads torch; the type is only needed by annotations
+    from savo.geometry.alignment import AlignmentMode
 
 __all__ = ["SEGMENT_LENGTHS", "STEP_SIZE", "trajectory_distances", "segment_errors", "kitti_odometry_errors"]
 
@@ -100,7 +105,7 @@ def kitti_odometry_errors(
     gt_indices: np.ndarray,
     pred_poses: np.ndarray,
     pred_indices: np.ndarray,
-    align: str = "scale",
+    align: AlignmentMode = "scale",
     pred_name: str | None = None,
     details: bool = False,
 ) -> dict:

@@ -20,6 +20,8 @@ agrees with evo's APE (translation part) with SE(3) / Sim(3) Umeyama alignment.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from savo.errors import SavoError
@@ -31,6 +33,9 @@ from savo.eval.trajectory_match import (  # re-exported: the shared helpers used
     match_trajectories,
     rotation_angle_np,
 )
+
+if TYPE_CHECKING:  # savo.geometry loads torch; the type is only needed by annotations
+    from savo.geometry.alignment import AlignmentMode
 
 __all__ = [
     "POSE_PROTOCOLS",
@@ -45,7 +50,7 @@ __all__ = [
 POSE_PROTOCOLS = ("kitti", "snippet")
 
 
-def absolute_trajectory_error(gt_positions: np.ndarray, pred_positions: np.ndarray, align: str = "7dof") -> float:
+def absolute_trajectory_error(gt_positions: np.ndarray, pred_positions: np.ndarray, align: AlignmentMode = "7dof") -> float:
     """RMSE (same unit as gt) of the camera positions after aligning the prediction.
 
     gt_positions, pred_positions: (N, 3) matched positions. ``align``: ``none``, ``scale``,
@@ -63,7 +68,7 @@ def evaluate_pose(
     gt,
     pred,
     protocol: str = "kitti",
-    align: str | None = None,
+    align: AlignmentMode | None = None,
     snippet_length: int = 5,
     pred_name: str | None = None,
     details: bool = False,

@@ -25,6 +25,7 @@ from savo.geometry.alignment import (
     ALIGNMENT_MODES,
     Alignment,
     AlignmentError,
+    AlignmentMode,
     align_trajectory,
     apply_alignment_to_poses,
     least_squares_scale,
@@ -82,4 +83,5 @@ __all__ = [
     "Alignment",
     "AlignmentError",
     "ALIGNMENT_MODES",
+    "AlignmentMode",
 ]

@@ -11,7 +11,7 @@ choice of world frame), so evaluation aligns prediction and ground truth first:
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 
@@ -21,14 +21,16 @@ __all__ = [
     "AlignmentError",
     "Alignment",
     "ALIGNMENT_MODES",
+    "AlignmentMode",
     "umeyama_alignment",
     "least_squares_scale",
     "align_trajectory",
     "apply_alignment_to_poses",
 ]
 
-#: Alignment modes of :func:`align_trajectory`.
-ALIGNMENT_MODES = ("none", "scale", "scale_7dof", "6dof", "7dof")
+#: Alignment modes of :func:`align_trajectory` (the Literal type, and the tuple of its values).
+AlignmentMode = Literal["none", "scale", "scale_7dof", "6dof", "7dof"]
+ALIGNMENT_MODES: tuple[AlignmentMode, ...] = get_args(AlignmentMode)
 
 
 class AlignmentError(SavoError, ValueError):
@@ -103,6 +105,9 @@ def least_squares_scale(pred: np.ndarray, gt: np.ndarray) -> float:
     """``sum(gt . pred) / sum(pred . pred)``: the scale minimising ``||gt - s pred||^2``.
 
     pred, gt: (N, 3). Raises AlignmentError when ``pred`` is all zeros.
+
+    >>> least_squares_scale(np.eye(3), 2.0 * np.eye(3))
+    2.0
     """
     pred, gt = _as_pair(pred, gt, ("pred", "gt"))
     denom = float((pred * pred).sum())
@@ -111,7 +116,7 @@ def least_squares_scale(pred: np.ndarray, gt: np.ndarray) -> float:
     return float((gt * pred).sum() / denom)
 
 
-def align_trajectory(pred_positions: np.ndarray, gt_positions: np.ndarray, mode: str) -> Alignment:
+def align_trajectory(pred_positions: np.ndarray, gt_positions: np.ndarray, mode: AlignmentMode) -> Alignment:
     """Align predicted positions to the ground truth.
 
     Args:

@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from savo.utils.shapes import check_shape
+
 __all__ = [
     "pixel_grid",
     "backproject",
@@ -25,7 +27,11 @@ __all__ = [
 def pixel_grid(
     h: int, w: int, device: torch.device | str | None = None, dtype: torch.dtype = torch.float32
 ) -> torch.Tensor:
-    """(3, h, w) homogeneous pixel coordinates: ``[0] = u`` (column), ``[1] = v`` (row), ``[2] = 1``."""
+    """(3, h, w) homogeneous pixel coordinates: ``[0] = u`` (column), ``[1] = v`` (row), ``[2] = 1``.
+
+    >>> pixel_grid(2, 3)[:, 1, 2].tolist()  # row 1, column 2
+    [2.0, 1.0, 1.0]
+    """
     if h < 1 or w < 1:
         raise ValueError(f"pixel_grid: h and w must be positive, got h={h}, w={w}")
     v, u = torch.meshgrid(
@@ -37,9 +43,8 @@ def pixel_grid(
 
 
 def _check_K_batch(K: torch.Tensor, batch: int, func: str) -> None:
-    if not isinstance(K, torch.Tensor) or K.dim() != 3 or tuple(K.shape[1:]) != (3, 3):
-        got = tuple(K.shape) if isinstance(K, torch.Tensor) else type(K).__name__
-        raise ValueError(f"{func}: K must have shape (B, 3, 3), got {got}")
+    """K is (B, 3, 3) with the image batch's B (its own message names both batch sizes)."""
+    check_shape("K", K, ("B", 3, 3), func)
     if K.shape[0] != batch:
         raise ValueError(f"{func}: K has batch size {K.shape[0]} but the image batch has {batch}")
 
@@ -53,9 +58,7 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, 3, H, W) points ``depth * K^-1 [u, v, 1]^T``.
     """
-    if not isinstance(depth, torch.Tensor) or depth.dim() != 4 or depth.shape[1] != 1:
-        got = tuple(depth.shape) if isinstance(depth, torch.Tensor) else type(depth).__name__
-        raise ValueError(f"backproject: depth must have shape (B, 1, H, W), got {got}")
+    check_shape("depth", depth, ("B", 1, "H", "W"), "backproject")
     b, _, h, w = depth.shape
     _check_K_batch(K, b, "backproject")
     grid = pixel_grid(h, w, device=depth.device, dtype=depth.dtype).reshape(3, h * w)
@@ -77,9 +80,7 @@ def project(
         ``pix`` (B, H, W, 2) pixel coordinates ``(u, v)`` and ``z`` (B, 1, H, W) the
         points' depth in this camera (unclamped; callers test ``z > eps`` for validity).
     """
-    if not isinstance(points, torch.Tensor) or points.dim() != 4 or points.shape[1] != 3:
-        got = tuple(points.shape) if isinstance(points, torch.Tensor) else type(points).__name__
-        raise ValueError(f"project: points must have shape (B, 3, H, W), got {got}")
+    check_shape("points", points, ("B", 3, "H", "W"), "project")
     b, _, h, w = points.shape
     _check_K_batch(K, b, "project")
     cam = (K.to(points.dtype) @ points.reshape(b, 3, h * w)).reshape(b, 3, h, w)
@@ -121,6 +122,10 @@ def resize_intrinsics(K: Any, src_hw: tuple[int, int], dst_hw: tuple[int, int]) 
     ``F.interpolate(align_corners=False)`` do), so ``fx' = fx * w1/w0`` and
     ``cx' = (cx + 0.5) * w1/w0 - 0.5``; the same with h for y.
     K: (3, 3) or (B, 3, 3), torch or numpy; returns the same type, a new array.
+
+    >>> K = np.array([[100.0, 0.0, 50.0], [0.0, 100.0, 20.0], [0.0, 0.0, 1.0]])
+    >>> resize_intrinsics(K, (40, 100), (20, 50))[:2].tolist()
+    [[50.0, 0.0, 24.75], [0.0, 50.0, 9.75]]
     """
     (h0, w0), (h1, w1) = src_hw, dst_hw
     if min(h0, w0, h1, w1) <= 0:

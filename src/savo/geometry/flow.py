@@ -11,13 +11,9 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from savo.utils.shapes import check_shape
+
 __all__ = ["chain_flows"]
-
-
-def _check(name: str, flow: torch.Tensor) -> None:
-    if not isinstance(flow, torch.Tensor) or flow.dim() != 4 or flow.shape[1] != 2:
-        got = tuple(flow.shape) if isinstance(flow, torch.Tensor) else type(flow).__name__
-        raise ValueError(f"chain_flows: {name} must have shape (B, 2, H, W), got {got}")
 
 
 def chain_flows(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
@@ -34,8 +30,8 @@ def chain_flows(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
     >>> torch.allclose(chain_flows(f, f), torch.full((1, 2, 4, 6), 0.2))
     True
     """
-    _check("first", first)
-    _check("second", second)
+    check_shape("first", first, ("B", 2, "H", "W"), "chain_flows")
+    check_shape("second", second, ("B", 2, "H", "W"), "chain_flows")
     if first.shape != second.shape:
         raise ValueError(f"chain_flows: flows differ in shape: {tuple(first.shape)} vs {tuple(second.shape)}")
     b, _, h, w = first.shape

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import torch
 
 from savo.geometry.camera import backproject
+from savo.utils.shapes import check_shape
 
 __all__ = ["GroundPlaneFit", "fit_ground_plane"]
 
@@ -124,16 +125,11 @@ def fit_ground_plane(
     Returns:
         :class:`GroundPlaneFit` (float64, on the device of ``depth``).
     """
-    if not isinstance(depth, torch.Tensor) or depth.dim() != 4 or depth.shape[1] != 1:
-        got = tuple(depth.shape) if isinstance(depth, torch.Tensor) else type(depth).__name__
-        raise ValueError(f"fit_ground_plane: depth must have shape (B, 1, H, W), got {got}")
+    dims = check_shape("depth", depth, ("B", 1, "H", "W"), "fit_ground_plane")
     b, _, h_img, w_img = depth.shape
-    if not isinstance(K, torch.Tensor) or tuple(K.shape) != (b, 3, 3):
-        got = tuple(K.shape) if isinstance(K, torch.Tensor) else type(K).__name__
-        raise ValueError(f"fit_ground_plane: K must have shape ({b}, 3, 3) like the depth batch, got {got}")
-    if mask is not None and (not isinstance(mask, torch.Tensor) or tuple(mask.shape) != tuple(depth.shape)):
-        got = tuple(mask.shape) if isinstance(mask, torch.Tensor) else type(mask).__name__
-        raise ValueError(f"fit_ground_plane: mask must have the shape of depth {tuple(depth.shape)}, got {got}")
+    check_shape("K", K, ("B", 3, 3), "fit_ground_plane", dims, context=" like the depth batch")
+    if mask is not None:
+        check_shape("mask", mask, ("B", 1, "H", "W"), "fit_ground_plane", dims, context=" like depth")
     if not (0.0 < max_tilt_deg <= 90.0):
         raise ValueError(f"fit_ground_plane: max_tilt_deg must be in (0, 90], got {max_tilt_deg}")
     if not (inlier_threshold > 0.0):

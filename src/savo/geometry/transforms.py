@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import torch
 
+from savo.utils.shapes import check_shape
+
 __all__ = [
     "euler_to_matrix",
     "matrix_to_euler",
@@ -29,12 +31,10 @@ __all__ = [
 
 
 def _check_trailing(x: torch.Tensor, trailing: tuple[int, ...], name: str, func: str) -> None:
+    """``x`` is a tensor (TypeError otherwise) of shape ``(..., *trailing)`` (:func:`check_shape`)."""
     if not isinstance(x, torch.Tensor):
         raise TypeError(f"{func}: {name} must be a torch.Tensor, got {type(x).__name__}")
-    n = len(trailing)
-    if x.dim() < n or tuple(x.shape[-n:]) != trailing:
-        want = "(..., " + ", ".join(str(d) for d in trailing) + ")"
-        raise ValueError(f"{func}: {name} must have shape {want}, got {tuple(x.shape)}")
+    check_shape(name, x, (..., *trailing), func)
 
 
 def _small_angle_threshold(dtype: torch.dtype) -> float:
@@ -58,7 +58,14 @@ def skew(v: torch.Tensor) -> torch.Tensor:
 
 
 def euler_to_matrix(angles: torch.Tensor) -> torch.Tensor:
-    """(..., 3) Euler angles ``(rx, ry, rz)`` in radians -> (..., 3, 3) ``Rz @ Ry @ Rx``."""
+    """(..., 3) Euler angles ``(rx, ry, rz)`` in radians -> (..., 3, 3) ``Rz @ Ry @ Rx``.
+
+    >>> import math
+    >>> euler_to_matrix(torch.tensor([0.0, 0.0, math.pi / 2])).round().abs()  # 90 degrees about z
+    tensor([[0., 1., 0.],
+            [1., 0., 0.],
+            [0., 0., 1.]])
+    """
     _check_trailing(angles, (3,), "angles", "euler_to_matrix")
     rx, ry, rz = angles.unbind(-1)
     cx, sx = torch.cos(rx), torch.sin(rx)
@@ -106,7 +113,19 @@ def _homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
 
 
 def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:
-    """(..., 6) pose vectors ``[rx, ry, rz, tx, ty, tz]`` -> (..., 4, 4) transforms."""
+    """(..., 6) pose vectors ``[rx, ry, rz, tx, ty, tz]`` -> (..., 4, 4) transforms.
+
+    >>> T = pose_vec_to_mat(torch.tensor([[0.0, 0.0, 0.0, 1.0, 2.0, 3.0]]))
+    >>> T.shape, T[0, :3, 3].tolist()
+    (torch.Size([1, 4, 4]), [1.0, 2.0, 3.0])
+    >>> torch.allclose(mat_to_pose_vec(pose_vec_to_mat(torch.tensor([0.1, -0.2, 0.3, 1.0, 0.0, 2.0]))),
+    ...                torch.tensor([0.1, -0.2, 0.3, 1.0, 0.0, 2.0]), atol=1e-6)
+    True
+    >>> pose_vec_to_mat(torch.zeros(2, 7))
+    Traceback (most recent call last):
+    ...
+    ValueError: pose_vec_to_mat: vec must have shape (..., 6), got (2, 7)
+    """
     _check_trailing(vec, (6,), "vec", "pose_vec_to_mat")
     return _homogeneous(euler_to_matrix(vec[..., :3]), vec[..., 3:])
 

@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from savo.geometry.camera import backproject, project
+from savo.utils.shapes import check_shape
 
 __all__ = ["inverse_warp", "MIN_WARP_DEPTH"]
 
@@ -23,27 +24,13 @@ _INSIDE_TOLERANCE = 1e-3
 _PADDING_MODES = ("zeros", "border", "reflection")
 
 
-def _shape(x: object) -> object:
-    return tuple(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__
-
-
 def _check_warp_inputs(
     src: torch.Tensor, depth_tgt: torch.Tensor, T_src_tgt: torch.Tensor, K: torch.Tensor
 ) -> None:
-    if not isinstance(src, torch.Tensor) or src.dim() != 4:
-        raise ValueError(f"inverse_warp: src must have shape (B, C, H, W), got {_shape(src)}")
-    b, _, h, w = src.shape
-    if not isinstance(depth_tgt, torch.Tensor) or depth_tgt.dim() != 4 or depth_tgt.shape[1] != 1:
-        raise ValueError(f"inverse_warp: depth_tgt must have shape (B, 1, H, W), got {_shape(depth_tgt)}")
-    if depth_tgt.shape[0] != b or tuple(depth_tgt.shape[2:]) != (h, w):
-        raise ValueError(
-            f"inverse_warp: depth_tgt must have shape {(b, 1, h, w)} to match src {tuple(src.shape)}, "
-            f"got {tuple(depth_tgt.shape)}"
-        )
-    if not isinstance(T_src_tgt, torch.Tensor) or tuple(T_src_tgt.shape) != (b, 4, 4):
-        raise ValueError(f"inverse_warp: T_src_tgt must have shape {(b, 4, 4)}, got {_shape(T_src_tgt)}")
-    if not isinstance(K, torch.Tensor) or tuple(K.shape) != (b, 3, 3):
-        raise ValueError(f"inverse_warp: K must have shape {(b, 3, 3)}, got {_shape(K)}")
+    dims = check_shape("src", src, ("B", "C", "H", "W"), "inverse_warp")
+    check_shape("depth_tgt", depth_tgt, ("B", 1, "H", "W"), "inverse_warp", dims, context=f" to match src {tuple(src.shape)}")
+    check_shape("T_src_tgt", T_src_tgt, ("B", 4, 4), "inverse_warp", dims)
+    check_shape("K", K, ("B", 3, 3), "inverse_warp", dims)
     if not src.is_floating_point():
         raise ValueError(f"inverse_warp: src must be a floating-point tensor, got {src.dtype}")
 
@@ -74,6 +61,14 @@ def inverse_warp(
         ``[0, W-1] x [0, H-1]`` (up to 1e-3 pixel of rounding slack).
     Raises:
         ValueError: on inconsistent shapes or an unknown padding mode.
+
+    The identity transform gives the source back, valid everywhere:
+
+    >>> K = torch.tensor([[[50.0, 0.0, 15.5], [0.0, 50.0, 11.5], [0.0, 0.0, 1.0]]])
+    >>> src = torch.rand(1, 3, 24, 32)
+    >>> warped, valid = inverse_warp(src, torch.full((1, 1, 24, 32), 5.0), torch.eye(4)[None], K)
+    >>> torch.allclose(warped, src, atol=1e-4), bool(valid.all())
+    (True, True)
     """
     _check_warp_inputs(src, depth_tgt, T_src_tgt, K)
     if padding_mode not in _PADDING_MODES:

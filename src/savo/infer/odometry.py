@@ -60,7 +60,7 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 import torch
@@ -71,13 +71,14 @@ from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
 
-__all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "choose_precision"]
+__all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision"]
 
-#: Accepted ``precision`` values.
-PRECISIONS = ("auto", "fp32", "bf16")
+#: Accepted ``precision`` values (the Literal type, and the tuple of its values).
+Precision = Literal["auto", "fp32", "bf16"]
+PRECISIONS: tuple[Precision, ...] = get_args(Precision)
 
 
-def choose_precision(requested: str, device: torch.device) -> tuple[str, str]:
+def choose_precision(requested: Precision, device: torch.device) -> tuple[Literal["fp32", "bf16"], str]:
     """(``fp32`` or ``bf16``, the reason) for ``requested`` in :data:`PRECISIONS` on ``device``."""
     if requested not in PRECISIONS:
         raise ArgumentError(f"precision must be one of {', '.join(PRECISIONS)}, got {requested!r}")
@@ -231,7 +232,7 @@ class Odometry:
         depth_scale: float = 1.0,
         lstm_window: int | None = None,
         checkpoint: str | Path | None = None,
-        precision: str = "auto",
+        precision: Precision = "auto",
         overlap_flow: bool = True,
     ):
         if lstm_window is not None and lstm_window < 1:
@@ -276,7 +277,7 @@ class Odometry:
         K_image_hw: tuple[int, int] | None = None,
         depth_scale: float = 1.0,
         lstm_window: int | None = None,
-        precision: str = "auto",
+        precision: Precision = "auto",
         overlap_flow: bool = True,
     ) -> "Odometry":
         """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).

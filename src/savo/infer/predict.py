@@ -25,7 +25,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -38,6 +38,8 @@ from savo.io.kitti import read_image
 
 # The modules that load torch or OpenCV (the engine, video sources, datasets, flow) are
 # imported where they are used: importing this module stays cheap.
+if TYPE_CHECKING:  # annotations only
+    from savo.infer.odometry import Precision
 
 __all__ = [
     "InferOptions",
@@ -131,7 +133,7 @@ class InferOptions:
     lstm_window: int | None = None
     progress: bool = True
     camera_height: float | None = None
-    precision: str = "auto"  # auto | fp32 | bf16 (savo.infer.odometry.choose_precision)
+    precision: Precision = "auto"  # auto | fp32 | bf16 (savo.infer.odometry.choose_precision)
 
 
 def check_device(spec: str, flag: str = "--device") -> None:
@@ -185,25 +187,60 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
     Returns the summary (also written to ``OUT/summary.json``). Raises SavoError for a
     missing or unreadable input or checkpoint, naming the file.
     """
+    out = Path(opts.out)
+    source = _open_input(opts, out)  # arguments, input, output folder and calib file first
+    checkpoint, engine = _load_engine(opts)
+    stream = _run_stream(opts, out, source, engine)  # depth maps written, trajectory kept
+    outputs = _write_outputs(opts, out, engine, stream.poses, source.fps)
+    summary = _summary(opts, source, engine, checkpoint, stream, outputs)
+    writers.write_summary(out / "summary.json", summary)
+    return summary
+
+
+@dataclass
+class _Stream:
+    """What :func:`_run_stream` kept of a stream: frame names, timings, trajectory, ground fit."""
+
+    names: list[str]
+    read_ms: list[float]
+    write_ms: list[float]
+    native_hw: tuple[int, int] | None
+    poses: np.ndarray  # (N, 4, 4) camera-to-world, in metres when a ground fit scaled it
+    ground_fit: dict[str, Any] | None
+    wall_s: float  # seconds of the stream loop (and of the rescaled depth writes)
+
+
+def _open_input(opts: InferOptions, out: Path):
+    """Check the arguments, open the input (a video or image source), check the output path
+    and read the calib file, so that a user error fails before the model loads."""
     from savo.infer.video_source import open_source
 
-    out = Path(opts.out)
     check_infer_arguments(opts)
     source = open_source(opts.input, max_frames=opts.max_frames, fps=opts.fps)  # checks the input first
     if out.exists() and not out.is_dir():
         raise DataError(out, "output path exists and is not a folder")
     if opts.calib is not None:  # a bad calib file fails before the model loads
         resolve_intrinsics(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, (1, 1))
+    return source
+
+
+def _load_engine(opts: InferOptions):
+    """(the checkpoint used: ``opts.checkpoint`` or the shipped default weights, the engine)."""
     checkpoint = opts.checkpoint
     if checkpoint is None:
-
         checkpoint = weights.default_checkpoint()
     engine = _engine(
         checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision
     )
+    return checkpoint, engine
+
+
+def _run_stream(opts: InferOptions, out: Path, source, engine) -> _Stream:
+    """Every frame through the engine; its depth map written at once, or (``camera_height``)
+    kept in a temporary file until the ground plane of the whole stream gives the metric
+    scale, then written scaled, with the trajectory scaled too."""
     ground = spill = None
     if opts.camera_height is not None:
-
         # Depth maps wait in a temporary file until the scale of the whole stream is known.
         ground, spill = GroundScale(opts.camera_height), DepthSpill(out)
 
@@ -211,7 +248,6 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
     read_ms: list[float] = []
     write_ms: list[float] = []
     native_hw = None
-    K = None
     start = time.perf_counter()
     frames = iter(source)
     bar = _progress(None, source.expected_frames, "infer", opts.progress)
@@ -242,21 +278,30 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
         ground_fit = None
         if ground is not None:
             ground_fit = ground.result()
-            metric = ground_fit["scale"] or 1.0
-            poses = poses.copy()
-            poses[:, :3, 3] *= metric
-            write_ms = []
-            for i, depth in enumerate(spill.frames()):
-                t2 = time.perf_counter()
-                writers.write_depth_frame(out, i, depth * np.float32(metric), save_npy=opts.save_npy, colormap=opts.colormap)
-                write_ms.append(1000.0 * (time.perf_counter() - t2))
+            poses, write_ms = _apply_ground_scale(opts, out, poses, spill, ground_fit["scale"] or 1.0)
     finally:
         bar.close()
         if spill is not None:
             spill.close()
-    wall = time.perf_counter() - start
+    return _Stream(names, read_ms, write_ms, native_hw, poses, ground_fit, time.perf_counter() - start)
 
-    paths = writers.write_trajectory_files(out, poses, source.fps)
+
+def _apply_ground_scale(opts: InferOptions, out: Path, poses: np.ndarray, spill, metric: float) -> tuple[np.ndarray, list[float]]:
+    """(the trajectory scaled by ``metric``, the write times of the depth maps of ``spill``,
+    now written scaled by it)."""
+    poses = poses.copy()
+    poses[:, :3, 3] *= metric
+    write_ms = []
+    for i, depth in enumerate(spill.frames()):
+        t2 = time.perf_counter()
+        writers.write_depth_frame(out, i, depth * np.float32(metric), save_npy=opts.save_npy, colormap=opts.colormap)
+        write_ms.append(1000.0 * (time.perf_counter() - t2))
+    return poses, write_ms
+
+
+def _write_outputs(opts: InferOptions, out: Path, engine, poses: np.ndarray, fps: float) -> dict[str, str]:
+    """Trajectory files (KITTI and TUM), calib.txt, the top-view plot; their names in OUT by kind."""
+    paths = writers.write_trajectory_files(out, poses, fps)
     outputs = {"depth": "depth/", "trajectory_kitti": paths["kitti"].name, "trajectory_tum": paths["tum"].name}
     if opts.save_npy:
         outputs["depth_npy"] = "depth_npy/"
@@ -268,11 +313,16 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
     if opts.plot:
         writers.plot_top_view(out / "trajectory_top.png", poses, title=f"{Path(opts.input).name}: {len(poses)} frames")
         outputs["trajectory_plot"] = "trajectory_top.png"
+    return outputs
 
+
+def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, outputs: dict[str, str]) -> dict[str, Any]:
+    """The summary of the run (``OUT/summary.json``): input, sizes, timings, scale, model, outputs."""
+    poses, ground_fit, wall = stream.poses, stream.ground_fit, stream.wall_s
     stages = engine.median_timings(skip_first=1)
-    skip = 1 if len(read_ms) > 1 else 0
-    stages["read"] = float(np.median(read_ms[skip:]))
-    stages["write"] = float(np.median(write_ms[skip:]))
+    skip = 1 if len(stream.read_ms) > 1 else 0
+    stages["read"] = float(np.median(stream.read_ms[skip:]))
+    stages["write"] = float(np.median(stream.write_ms[skip:]))
     cfg = engine.cfg
     # A run folder keeps its resolved config beside checkpoints/.
     run_config = Path(checkpoint).resolve().parent.parent / "config.yaml"
@@ -282,7 +332,7 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
         "input": str(opts.input),
         "input_kind": source.kind,
         "fps": source.fps,
-        "native_size": list(native_hw),
+        "native_size": list(stream.native_hw),
         "network_size": [engine.height, engine.width],
         "device": str(engine.device),
         "ms_per_frame": {k: round(v, 3) for k, v in stages.items()},
@@ -306,11 +356,10 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
         },
         "train_seq_len": cfg.data.seq_len,
         "outputs": outputs,
-        "sources": names,
+        "sources": stream.names,
     }
     if ground_fit is not None:
         summary["ground_plane"] = ground_fit
-    writers.write_summary(out / "summary.json", summary)
     return summary
 
 
@@ -479,7 +528,7 @@ def predict_sequence(
     depth_scale: float = 1.0,
     lstm_window: int | None = None,
     progress: bool = False,
-    precision: str = "auto",
+    precision: Precision = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run the online engine over one whole sequence from its first frame.
 

@@ -13,16 +13,16 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from savo.utils.shapes import check_shape
+
 __all__ = ["composite_fake", "discriminator_bce", "generator_bce"]
 
 
 def composite_fake(warped: torch.Tensor, valid: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """(N, 3, H, W) warped, (N, 1, H, W) valid, (N, 3, H, W) target -> the fake image for D."""
-    if warped.shape != target.shape or valid.shape != (warped.shape[0], 1) + tuple(warped.shape[-2:]):
-        raise ValueError(
-            f"composite_fake: need warped/target (N, 3, H, W) and valid (N, 1, H, W), got "
-            f"{tuple(warped.shape)}, {tuple(target.shape)}, {tuple(valid.shape)}"
-        )
+    dims = check_shape("warped", warped, ("N", "C", "H", "W"), "composite_fake")
+    check_shape("target", target, ("N", "C", "H", "W"), "composite_fake", dims, context=" like warped")
+    check_shape("valid", valid, ("N", 1, "H", "W"), "composite_fake", dims)
     valid = valid.to(warped.dtype)
     return warped * valid + target.to(warped.dtype) * (1.0 - valid)
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import torch
 
 from savo.losses.ssim import ssim
+from savo.utils.shapes import check_shape
 
 __all__ = [
     "photometric_l1",
@@ -37,12 +38,12 @@ __all__ = [
 
 
 def _check_pair(name: str, warped: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor | None) -> None:
-    if warped.dim() != 4 or warped.shape != target.shape:
-        raise ValueError(f"{name}: warped and target must both be (N, C, H, W), got {tuple(warped.shape)} and {tuple(target.shape)}")
-    n, _, h, w = warped.shape
+    """warped and target (N, C, H, W) alike; valid and mask (N, 1, H, W) where given."""
+    dims = check_shape("warped", warped, ("N", "C", "H", "W"), name)
+    check_shape("target", target, ("N", "C", "H", "W"), name, dims, context=" like warped")
     for label, t in (("valid", valid), ("mask", mask)):
-        if t is not None and tuple(t.shape) != (n, 1, h, w):
-            raise ValueError(f"{name}: {label} must have shape {(n, 1, h, w)}, got {tuple(t.shape)}")
+        if t is not None:
+            check_shape(label, t, ("N", 1, "H", "W"), name, dims)
 
 
 def _weighted_mean(error: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -121,8 +122,7 @@ def appearance_loss(
         )
     identity = None
     if sources is not None:
-        if sources.shape != target.shape:
-            raise ValueError(f"appearance_loss: sources must have the target's shape {tuple(target.shape)}, got {tuple(sources.shape)}")
+        check_shape("sources", sources, tuple(target.shape), "appearance_loss", context=" (the target's shape)")
         with torch.no_grad():
             id_l1, id_dssim = _pixel_errors(sources, target, ssim_window)
             identity = (id_l1, id_dssim, (1.0 - alpha) * id_l1 + alpha * id_dssim)

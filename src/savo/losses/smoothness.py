@@ -14,15 +14,15 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from savo.utils.shapes import check_shape
+
 __all__ = ["edge_aware_smoothness", "multiscale_smoothness"]
 
 
 def edge_aware_smoothness(disp: torch.Tensor, image: torch.Tensor, normalise: bool = True) -> torch.Tensor:
     """disp (N, 1, h, w), image (N, 3, h, w) -> scalar mean edge-aware gradient penalty."""
-    if disp.dim() != 4 or disp.shape[1] != 1 or image.dim() != 4 or image.shape[0] != disp.shape[0] or image.shape[-2:] != disp.shape[-2:]:
-        raise ValueError(
-            f"edge_aware_smoothness: need disp (N, 1, h, w) and image (N, C, h, w), got {tuple(disp.shape)} and {tuple(image.shape)}"
-        )
+    dims = check_shape("disp", disp, ("N", 1, "h", "w"), "edge_aware_smoothness")
+    check_shape("image", image, ("N", "C", "h", "w"), "edge_aware_smoothness", dims, context=" like disp")
     d = disp.float()
     if normalise:
         d = d / d.mean(dim=(2, 3), keepdim=True).clamp_min(1e-7)

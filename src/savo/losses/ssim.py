@@ -12,6 +12,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from savo.utils.shapes import check_shape
+
 __all__ = ["ssim", "SSIM_C1", "SSIM_C2"]
 
 #: Stabilising constants (K1 L)^2 and (K2 L)^2 for images in [0, 1].
@@ -28,8 +30,8 @@ def ssim(x: torch.Tensor, y: torch.Tensor, window: int = 10, c1: float = SSIM_C1
     Returns:
         (B, C, H, W) SSIM in [-1, 1]; 1 where x and y agree locally.
     """
-    if x.dim() != 4 or x.shape != y.shape:
-        raise ValueError(f"ssim: x and y must have the same shape (B, C, H, W), got {tuple(x.shape)} and {tuple(y.shape)}")
+    dims = check_shape("x", x, ("B", "C", "H", "W"), "ssim")
+    check_shape("y", y, ("B", "C", "H", "W"), "ssim", dims, context=" (the same shape as x)")
     if window < 1:
         raise ValueError(f"ssim: window must be at least 1, got {window}")
     if min(x.shape[-2:]) <= window // 2:

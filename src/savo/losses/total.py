@@ -5,8 +5,9 @@ L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 i
 (``ap, pho, ssim, mask_reg, automask, smooth, tc, gan_g, total``; ``automask`` is the
 fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
 term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
-is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward` and
-the data batch (only ``batch["images"]`` (B, L, 3, H, W) is used).
+is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
+(:class:`savo.models.outputs.SequenceOutputs`) and the data batch
+(:class:`savo.models.batch.ClipBatch`; only ``batch["images"]`` (B, L, 3, H, W) is used).
 
 Targets are frames 1..L-1 (each warped from its predecessor); the smoothness term
 covers the disparities of all L frames; the GAN term uses the full-resolution warp
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
-from typing import Any
 
 import torch
 from torch import nn
@@ -27,6 +27,8 @@ from savo.losses.adversarial import composite_fake, discriminator_bce, generator
 from savo.losses.appearance import appearance_loss
 from savo.losses.smoothness import multiscale_smoothness
 from savo.losses.trajectory_consistency import trajectory_consistency_loss
+from savo.models.batch import ClipBatch
+from savo.models.outputs import SequenceOutputs
 
 __all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight"]
 
@@ -55,7 +57,7 @@ def frozen(module: nn.Module) -> Iterator[nn.Module]:
             p.requires_grad_(flag)
 
 
-def gan_pair(outputs: dict[str, Any], batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
+def gan_pair(outputs: SequenceOutputs, batch: ClipBatch) -> tuple[torch.Tensor, torch.Tensor]:
     """(real targets, fake synthesised targets), both (B*(L-1), 3, H, W), from scale 0."""
     targets = _fold(batch["images"][:, 1:])
     fake = composite_fake(_fold(outputs["warped"][0]), _fold(outputs["valid"][0]), targets)
@@ -86,8 +88,8 @@ def tc_weight(lambda_tc: float, warmup_steps: int, step: int) -> float:
 
 
 def compute_generator_losses(
-    outputs: dict[str, Any],
-    batch: dict[str, Any],
+    outputs: SequenceOutputs,
+    batch: ClipBatch,
     cfg: Config,
     discriminator: nn.Module | None = None,
     step: int | None = None,
@@ -145,7 +147,7 @@ def compute_generator_losses(
     return {k: terms[k] for k in GENERATOR_TERMS}
 
 
-def compute_discriminator_loss(discriminator: nn.Module, outputs: dict[str, Any], batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+def compute_discriminator_loss(discriminator: nn.Module, outputs: SequenceOutputs, batch: ClipBatch) -> dict[str, torch.Tensor]:
     """The discriminator's step on detached fakes.
 
     Returns ``gan_d`` (loss to backpropagate into the discriminator only) and the mean

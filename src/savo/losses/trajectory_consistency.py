@@ -11,11 +11,18 @@ from __future__ import annotations
 
 import torch
 
+from savo.utils.shapes import check_shape
+
 __all__ = ["trajectory_consistency_loss"]
 
 
 def trajectory_consistency_loss(direct: dict[int, torch.Tensor], composed: dict[int, torch.Tensor]) -> torch.Tensor:
-    """direct, composed: {span: (B, n_span, 6)} -> scalar. Zero iff every pair agrees."""
+    """direct, composed: {span: (B, n_span, 6)} -> scalar. Zero iff every pair agrees.
+
+    >>> z = torch.zeros(1, 2, 6)
+    >>> float(trajectory_consistency_loss({2: z}, {2: z + 0.5}))  # |0.5| x 6 components per pair
+    3.0
+    """
     if not direct or set(direct) != set(composed):
         raise ValueError(
             f"trajectory_consistency_loss: need the same non-empty spans, got {sorted(direct)} and {sorted(composed)}"
@@ -23,9 +30,7 @@ def trajectory_consistency_loss(direct: dict[int, torch.Tensor], composed: dict[
     terms = []
     for span in sorted(direct):
         d, c = direct[span], composed[span]
-        if d.shape != c.shape or d.dim() != 3 or d.shape[-1] != 6:
-            raise ValueError(
-                f"trajectory_consistency_loss: span {span}: need two (B, n, 6) tensors, got {tuple(d.shape)} and {tuple(c.shape)}"
-            )
+        dims = check_shape(f"direct[{span}]", d, ("B", "n", 6), "trajectory_consistency_loss")
+        check_shape(f"composed[{span}]", c, ("B", "n", 6), "trajectory_consistency_loss", dims, context=" like direct")
         terms.append((d.float() - c.float()).abs().sum(-1).mean())
     return torch.stack(terms).sum()

@@ -14,6 +14,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from savo.utils.shapes import check_shape
+
 __all__ = ["CodeLSTM", "LSTMState"]
 
 LSTMState = tuple[torch.Tensor, torch.Tensor]
@@ -36,14 +38,12 @@ class CodeLSTM(nn.Module):
 
     def forward(self, codes: torch.Tensor, state: LSTMState | None = None) -> tuple[torch.Tensor, LSTMState]:
         """codes (B, L, D), state or None -> refined codes (B, L, D), state after the last frame."""
-        if codes.dim() != 3 or codes.shape[-1] != self.code_dim:
-            raise ValueError(f"CodeLSTM: codes must have shape (B, L, {self.code_dim}), got {tuple(codes.shape)}")
+        check_shape("codes", codes, ("B", "L", self.code_dim), "CodeLSTM")
         hidden, state = self.lstm(codes, state)
         return codes + self.project(hidden), state
 
     def step(self, code: torch.Tensor, state: LSTMState | None = None) -> tuple[torch.Tensor, LSTMState]:
         """code (B, D), state or None -> refined code (B, D), new state."""
-        if code.dim() != 2 or code.shape[-1] != self.code_dim:
-            raise ValueError(f"CodeLSTM.step: code must have shape (B, {self.code_dim}), got {tuple(code.shape)}")
+        check_shape("code", code, ("B", self.code_dim), "CodeLSTM.step")
         refined, state = self.forward(code.unsqueeze(1), state)
         return refined.squeeze(1), state

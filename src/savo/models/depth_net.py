@@ -16,7 +16,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from savo.models.layers import ConvEncoder, SkipDecoder, tile_code
+from savo.models.layers import ConvEncoder, Norm, SkipDecoder, tile_code
+from savo.utils.shapes import check_shape
 
 __all__ = ["DepthNet", "disp_to_depth", "IMAGE_MEAN", "IMAGE_STD"]
 
@@ -43,7 +44,7 @@ class DepthNet(nn.Module):
         num_scales: int = 4,
         min_depth: float = 0.1,
         max_depth: float = 100.0,
-        norm: str = "batch",
+        norm: Norm = "batch",
     ):
         super().__init__()
         if not 0 < min_depth < max_depth:
@@ -59,16 +60,14 @@ class DepthNet(nn.Module):
     def encode(self, image: torch.Tensor) -> list[torch.Tensor]:
         """The encoder half: image (B, 3, H, W) -> the 6 feature maps (no code needed, so an
         online engine can run it while the flow of the frame is still being computed)."""
-        if image.dim() != 4 or image.shape[1] != 3:
-            raise ValueError(f"DepthNet: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
+        check_shape("image", image, ("B", 3, "H", "W"), "DepthNet")
         return self.encoder((image - IMAGE_MEAN) / IMAGE_STD)
 
     def forward(
         self, image: torch.Tensor, code: torch.Tensor | None = None, features: list[torch.Tensor] | None = None
     ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         """``features``: :meth:`encode` of this ``image``, if already computed."""
-        if image.dim() != 4 or image.shape[1] != 3:
-            raise ValueError(f"DepthNet: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
+        dims = check_shape("image", image, ("B", 3, "H", "W"), "DepthNet")
         if (code is None) != (self.code_dim is None):
             raise ValueError(
                 "DepthNet: " + ("this net takes a code (B, D)" if code is None else "this net was built without a code")
@@ -77,10 +76,7 @@ class DepthNet(nn.Module):
             features = self.encode(image)
         bottleneck = features[-1]
         if code is not None:
-            if tuple(code.shape) != (image.shape[0], self.code_dim):
-                raise ValueError(
-                    f"DepthNet: code must have shape {(image.shape[0], self.code_dim)}, got {tuple(code.shape)}"
-                )
+            check_shape("code", code, ("B", self.code_dim), "DepthNet", dims)
             h, w = bottleneck.shape[-2:]
             bottleneck = torch.cat([bottleneck, tile_code(code.to(bottleneck.dtype), h, w)], 1)
         logits = self.decoder(bottleneck, features[:-1], tuple(image.shape[-2:]))

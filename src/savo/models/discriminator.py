@@ -17,6 +17,7 @@ from torch import nn
 
 from savo.models.depth_net import IMAGE_MEAN, IMAGE_STD
 from savo.models.layers import ConvEncoder
+from savo.utils.shapes import check_shape
 
 __all__ = ["Discriminator"]
 
@@ -30,11 +31,8 @@ class Discriminator(nn.Module):
         self.classify = nn.Linear(self.encoder.channels[-1], 1)
 
     def forward(self, candidate: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
-        if candidate.dim() != 4 or candidate.shape[1] != 3 or candidate.shape != condition.shape:
-            raise ValueError(
-                "Discriminator: candidate and condition must both have shape (B, 3, H, W), got "
-                f"{tuple(candidate.shape)} and {tuple(condition.shape)}"
-            )
+        dims = check_shape("candidate", candidate, ("B", 3, "H", "W"), "Discriminator")
+        check_shape("condition", condition, ("B", 3, "H", "W"), "Discriminator", dims, context=" like candidate")
         x = torch.cat([candidate, condition], 1)
         features = self.encoder((x - IMAGE_MEAN) / IMAGE_STD)[-1]
         return self.classify(features.mean(dim=(2, 3)))

@@ -16,7 +16,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from savo.models.layers import ConvEncoder
+from savo.models.layers import ConvEncoder, Norm
+from savo.utils.shapes import check_shape
 
 __all__ = ["FlowEncoder", "FLOW_INPUT_GAIN"]
 
@@ -27,14 +28,13 @@ FLOW_INPUT_GAIN = 100.0
 class FlowEncoder(nn.Module):
     """flows (B, 2, H, W) -> codes (B, code_dim)."""
 
-    def __init__(self, channels: Sequence[int], code_dim: int = 128, norm: str = "batch"):
+    def __init__(self, channels: Sequence[int], code_dim: int = 128, norm: Norm = "batch"):
         super().__init__()
         self.code_dim = code_dim
         self.encoder = ConvEncoder(2, channels, norm=norm)
         self.to_code = nn.Linear(self.encoder.channels[-1], code_dim)
 
     def forward(self, flow: torch.Tensor) -> torch.Tensor:
-        if flow.dim() != 4 or flow.shape[1] != 2:
-            raise ValueError(f"FlowEncoder: flow must have shape (B, 2, H, W), got {tuple(flow.shape)}")
+        check_shape("flow", flow, ("B", 2, "H", "W"), "FlowEncoder")
         features = self.encoder(FLOW_INPUT_GAIN * flow)[-1]
         return self.to_code(features.mean(dim=(2, 3)))

@@ -23,11 +23,17 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+# The normalisation layers an encoder may use (``model.pose_norm``; ``batch``, ``group``, ``none``)
+# and their Literal type are defined with the config (savo.config.NORMS, Norm) and re-exported here.
+from savo.config import NORMS, Norm
+from savo.utils.shapes import check_shape
+
 __all__ = [
     "ENCODER_LEVELS",
     "ConvEncoder",
     "SkipDecoder",
     "NORMS",
+    "Norm",
     "conv_bn_relu",
     "conv_norm_relu",
     "tile_code",
@@ -54,12 +60,6 @@ def check_encoder_channels(channels: Sequence[int]) -> list[int]:
     return channels
 
 
-#: Normalisation layers an encoder may use (``model.pose_norm``): ``batch`` (the paper's
-#: default reading), ``group`` (GroupNorm: per sample, so a clip's pose does not depend on
-#: which clips share its batch) and ``none`` (conv with bias, as SfMLearner's pose net).
-NORMS = ("batch", "group", "none")
-
-
 def _group_count(channels: int) -> int:
     # 8 channels a group where possible (GroupNorm's paper found 8-32 per group alike).
     for groups in (channels // 8, 4, 2, 1):
@@ -69,7 +69,7 @@ def _group_count(channels: int) -> int:
 
 
 def conv_norm_relu(
-    in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1, norm: str = "batch"
+    in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1, norm: Norm = "batch"
 ) -> nn.Sequential:
     """Conv + normalisation (``batch``, ``group`` or ``none``) + ReLU, 'same' padding."""
     if norm not in NORMS:
@@ -92,8 +92,7 @@ def conv_bn_relu(in_channels: int, out_channels: int, kernel_size: int = 3, stri
 
 def tile_code(code: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """(B, D) code -> (B, D, height, width), the code repeated at every position."""
-    if code.dim() != 2:
-        raise ValueError(f"tile_code: code must have shape (B, D), got {tuple(code.shape)}")
+    check_shape("code", code, ("B", "D"), "tile_code")
     return code[:, :, None, None].expand(-1, -1, height, width)
 
 
@@ -109,7 +108,7 @@ class ConvEncoder(nn.Module):
         ceil(H/2^k), ceil(W/2^k)) for k = 1..6.
     """
 
-    def __init__(self, in_channels: int, channels: Sequence[int], norm: str = "batch"):
+    def __init__(self, in_channels: int, channels: Sequence[int], norm: Norm = "batch"):
         super().__init__()
         channels = check_encoder_channels(channels)
         self.in_channels = in_channels
@@ -121,8 +120,7 @@ class ConvEncoder(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
-        if x.dim() != 4 or x.shape[1] != self.in_channels:
-            raise ValueError(f"ConvEncoder: expected (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
+        check_shape("x", x, ("B", self.in_channels, "H", "W"), "ConvEncoder")
         features = []
         for layer in self.layers:
             x = layer(x)
@@ -135,7 +133,7 @@ class _UpBlock(nn.Module):
     [skip, coarser prediction], 3x3 conv (monodepth2's order: the channel-reducing conv
     runs before the upsampling, at a quarter of the cost)."""
 
-    def __init__(self, in_channels: int, out_channels: int, skip_channels: int, extra_channels: int, norm: str = "batch"):
+    def __init__(self, in_channels: int, out_channels: int, skip_channels: int, extra_channels: int, norm: Norm = "batch"):
         super().__init__()
         self.upconv = conv_norm_relu(in_channels, out_channels, 3, norm=norm)
         self.iconv = conv_norm_relu(out_channels + skip_channels + extra_channels, out_channels, 3, norm=norm)
@@ -176,7 +174,7 @@ class SkipDecoder(nn.Module):
         encoder_channels: Sequence[int],
         num_scales: int = 4,
         width_divisor: int = 1,
-        norm: str = "batch",
+        norm: Norm = "batch",
     ):
         super().__init__()
         encoder_channels = check_encoder_channels(encoder_channels)

@@ -32,7 +32,8 @@ from torch import nn
 
 from savo.models.depth_net import IMAGE_MEAN, IMAGE_STD
 from savo.models.flow_encoder import FLOW_INPUT_GAIN
-from savo.models.layers import ConvEncoder, SkipDecoder, conv_norm_relu, tile_code
+from savo.models.layers import ConvEncoder, Norm, SkipDecoder, conv_norm_relu, tile_code
+from savo.utils.shapes import check_shape
 
 __all__ = ["PoseMaskNet", "normalised_disparity_pair"]
 
@@ -65,7 +66,7 @@ class PoseMaskNet(nn.Module):
         use_mask: bool = True,
         num_scales: int = 4,
         pose_scale: float = 0.01,
-        norm: str = "batch",
+        norm: Norm = "batch",
         use_flow: bool = False,
     ):
         super().__init__()
@@ -83,13 +84,9 @@ class PoseMaskNet(nn.Module):
             SkipDecoder(top, self.encoder.channels, num_scales, width_divisor=2, norm=norm) if use_mask else None
         )
 
-    def _check(self, name: str, x: torch.Tensor, channels: int, like: torch.Tensor | None = None) -> None:
-        if x.dim() != 4 or x.shape[1] != channels:
-            raise ValueError(f"PoseMaskNet: {name} must have shape (B, {channels}, H, W), got {tuple(x.shape)}")
-        if like is not None and (x.shape[0] != like.shape[0] or x.shape[-2:] != like.shape[-2:]):
-            raise ValueError(
-                f"PoseMaskNet: {name} {tuple(x.shape)} does not match the batch/size of img_a {tuple(like.shape)}"
-            )
+    def _check(self, name: str, x: torch.Tensor, channels: int, dims: dict[str, int] | None = None) -> dict[str, int]:
+        """x is (B, channels, H, W), with the B, H and W bound in ``dims`` (those of img_a)."""
+        return check_shape(name, x, ("B", channels, "H", "W"), "PoseMaskNet", dims, context=" like img_a" if dims else "")
 
     def forward(
         self,
@@ -118,10 +115,10 @@ class PoseMaskNet(nn.Module):
             pose_vec (B, 6) of ``T_a_b``; masks: list of num_scales (n, 1, H/2^s, W/2^s)
             sigmoid maps for frame b (n = mask_items or B), or None.
         """
-        self._check("img_a", img_a, 3)
-        self._check("depth_a", depth_a, 1, img_a)
-        self._check("img_b", img_b, 3, img_a)
-        self._check("depth_b", depth_b, 1, img_a)
+        dims = self._check("img_a", img_a, 3)
+        self._check("depth_a", depth_a, 1, dims)
+        self._check("img_b", img_b, 3, dims)
+        self._check("depth_b", depth_b, 1, dims)
         if (code_a is None or code_b is None) != (self.code_dim is None):
             raise ValueError(
                 "PoseMaskNet: "
@@ -132,7 +129,7 @@ class PoseMaskNet(nn.Module):
         disp_a, disp_b = normalised_disparity_pair(depth_a, depth_b)
         parts = [(img_a - IMAGE_MEAN) / IMAGE_STD, disp_a.to(img_a.dtype), (img_b - IMAGE_MEAN) / IMAGE_STD, disp_b.to(img_a.dtype)]
         if flow is not None:
-            self._check("flow", flow, 2, img_a)
+            self._check("flow", flow, 2, dims)
             parts.append(FLOW_INPUT_GAIN * flow.to(img_a.dtype))
         x = torch.cat(parts, 1)
         features = self.encoder(x)
@@ -140,10 +137,7 @@ class PoseMaskNet(nn.Module):
         pose_in = bottleneck
         if self.code_dim is not None:
             for name, code in (("code_a", code_a), ("code_b", code_b)):
-                if tuple(code.shape) != (img_a.shape[0], self.code_dim):
-                    raise ValueError(
-                        f"PoseMaskNet: {name} must have shape {(img_a.shape[0], self.code_dim)}, got {tuple(code.shape)}"
-                    )
+                check_shape(name, code, ("B", self.code_dim), "PoseMaskNet", dims)
             h, w = bottleneck.shape[-2:]
             pose_in = torch.cat(
                 [bottleneck, tile_code(code_a.to(bottleneck.dtype), h, w), tile_code(code_b.to(bottleneck.dtype), h, w)], 1

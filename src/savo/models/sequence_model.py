@@ -36,7 +36,6 @@ directly and it is compared with the product ``T_i_{i+1} @ ... @ T_{i+span-1}_{i
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -50,7 +49,9 @@ from savo.models.depth_net import DepthNet
 from savo.models.discriminator import Discriminator
 from savo.models.flow_encoder import FlowEncoder
 from savo.models.layers import check_encoder_channels
+from savo.models.outputs import SequenceOutputs, StreamOutputs
 from savo.models.pose_mask_net import PoseMaskNet
+from savo.utils.shapes import check_shape
 
 __all__ = ["SequenceModel", "StreamState", "tc_pairs"]
 
@@ -172,18 +173,15 @@ class SequenceModel(nn.Module):
 
     # ------------------------------------------------------------------ clip forward
     def _check_inputs(self, images: torch.Tensor, flows: torch.Tensor | None, K: torch.Tensor | None, with_warp: bool) -> None:
-        if images.dim() != 5 or images.shape[2] != 3:
-            raise ValueError(f"SequenceModel: images must have shape (B, L, 3, H, W), got {tuple(images.shape)}")
-        b, n_frames, _, h, w = images.shape
-        if n_frames < 2:
-            raise ValueError(f"SequenceModel: a clip needs at least 2 frames, got L={n_frames}")
+        dims = check_shape("images", images, ("B", "L", 3, "H", "W"), "SequenceModel")
+        if dims["L"] < 2:
+            raise ValueError(f"SequenceModel: a clip needs at least 2 frames, got L={dims['L']}")
         if self.needs_flow:
             if flows is None:
                 raise ValueError("SequenceModel: this model uses optical flow; pass flows (B, L, 2, H, W)")
-            if tuple(flows.shape) != (b, n_frames, 2, h, w):
-                raise ValueError(f"SequenceModel: flows must have shape {(b, n_frames, 2, h, w)}, got {tuple(flows.shape)}")
-        if with_warp and (K is None or tuple(K.shape) != (b, 3, 3)):
-            raise ValueError(f"SequenceModel: K must have shape {(b, 3, 3)}, got {None if K is None else tuple(K.shape)}")
+            check_shape("flows", flows, ("B", "L", 2, "H", "W"), "SequenceModel", dims)
+        if with_warp:
+            check_shape("K", K, ("B", 3, 3), "SequenceModel", dims)
 
     def forward(
         self,
@@ -193,7 +191,7 @@ class SequenceModel(nn.Module):
         *,
         with_tc: bool = True,
         with_warp: bool = True,
-    ) -> dict[str, Any]:
+    ) -> SequenceOutputs:
         """Run the generator over clips.
 
         Args:
@@ -203,7 +201,8 @@ class SequenceModel(nn.Module):
             K: (B, 3, 3) intrinsics at the input resolution (may be None with with_warp=False).
             with_tc: compute the long-span poses (only if the model uses TC).
             with_warp: compute the warped images (off for depth-only validation).
-        Returns a dict (missing keys belong to switched-off components), s = 0..num_scales-1:
+        Returns a :class:`savo.models.outputs.SequenceOutputs` dict (missing keys belong to
+        switched-off components), s = 0..num_scales-1:
             ``codes``, ``refined_codes``: (B, L, D) (with codes);
             ``disp``, ``depth``: lists over s of (B, L, 1, H/2^s, W/2^s);
             ``pose_vec``: (B, L-1, 6) and ``T``: (B, L-1, 4, 4), T[:, i] = T_{i}_{i+1};
@@ -215,7 +214,7 @@ class SequenceModel(nn.Module):
         """
         self._check_inputs(images, flows, K, with_warp)
         b, n_frames, _, h, w = images.shape
-        out: dict[str, Any] = {}
+        out: SequenceOutputs = {}  # type: ignore[typeddict-item]  # disp, depth, pose_vec, T are set below
 
         refined = None
         if self.use_code:
@@ -340,17 +339,13 @@ class SequenceModel(nn.Module):
         ``depth_net.encode(image)`` if already computed (the online engine runs it while
         the flow is computed).
         """
-        if image.dim() != 4 or image.shape[1] != 3:
-            raise ValueError(f"SequenceModel.encode_frame: image must have shape (B, 3, H, W), got {tuple(image.shape)}")
+        dims = check_shape("image", image, ("B", 3, "H", "W"), "SequenceModel.encode_frame")
         refined = None
         if self.use_code:
             if flow is None:
                 flow = image.new_zeros((image.shape[0], 2) + tuple(image.shape[-2:]))
-            elif tuple(flow.shape) != (image.shape[0], 2) + tuple(image.shape[-2:]):
-                raise ValueError(
-                    f"SequenceModel.encode_frame: flow must have shape {(image.shape[0], 2) + tuple(image.shape[-2:])}, "
-                    f"got {tuple(flow.shape)}"
-                )
+            else:
+                check_shape("flow", flow, ("B", 2, "H", "W"), "SequenceModel.encode_frame", dims)
             refined = self.flow_encoder(flow)
             if self.code_lstm is not None:
                 refined, lstm_state = self.code_lstm.step(refined, lstm_state)
@@ -393,7 +388,7 @@ class SequenceModel(nn.Module):
         flow: torch.Tensor | None = None,
         state: StreamState | None = None,
         image_features: list[torch.Tensor] | None = None,
-    ) -> tuple[dict[str, torch.Tensor | None], StreamState]:
+    ) -> tuple[StreamOutputs, StreamState]:
         """Process ONE new frame online (no discriminator, no mask decoder).
 
         Args:

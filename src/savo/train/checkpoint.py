@@ -123,6 +123,17 @@ def save_checkpoint(path: str | Path, checkpoint: dict[str, Any]) -> Path:
     return path
 
 
+def export_weights(src: str | Path, dst: str | Path) -> Path:
+    """Write the weights-only version of checkpoint ``src`` to ``dst`` (atomically): format,
+    version, step, config, generator and discriminator weights; no optimiser, schedule, RNG
+    or data state (so it can start ``--init`` or ``savo adapt`` but not ``--resume``).
+    This is how the shipped default weights (:mod:`savo.weights`) are made."""
+    ckpt = load_checkpoint(src)
+    slim = {k: ckpt.get(k) for k in ("format", "savo_version", "step", "config", "model", "discriminator")}
+    slim.update(optimizers={}, schedulers={}, scalers={}, best_val=None, best_metric=None)
+    return save_checkpoint(dst, slim)
+
+
 def load_weights(model: torch.nn.Module, state: dict[str, torch.Tensor]) -> dict[str, list[str]]:
     """Load ``state`` into ``model`` non-strictly (``--init``); tensors of another shape are
     skipped too. Returns ``{"missing": [...], "unexpected": [...], "mismatched": [...]}``."""

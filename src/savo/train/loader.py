@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from savo.models.batch import ClipBatch
 from savo.train.rng import derive_seed
 from savo.train.sampler import EpochBatchSampler, SamplerPosition
 
@@ -56,10 +57,11 @@ def _loader_kwargs(num_workers: int, device: torch.device, seed: int) -> dict[st
     return kwargs
 
 
-def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+def to_device(batch: ClipBatch, device: torch.device) -> ClipBatch:
     """Tensors of a batch on ``device`` (non-blocking from pinned memory); the rest as is."""
     nb = device.type == "cuda"
-    return {k: (v.to(device, non_blocking=nb) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+    moved = {k: (v.to(device, non_blocking=nb) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+    return moved  # type: ignore[return-value]  # the same keys
 
 
 def train_batches(
@@ -69,7 +71,7 @@ def train_batches(
     num_workers: int,
     device: torch.device,
     seed: int,
-) -> Iterator[tuple[SamplerPosition, dict[str, Any]]]:
+) -> Iterator[tuple[SamplerPosition, ClipBatch]]:
     """Endless ``(position after the batch, batch on device)`` from ``start``."""
     loader = DataLoader(dataset, batch_sampler=_KeyBatches(sampler, start), **_loader_kwargs(num_workers, device, seed))
     positions = (pos for pos, _ in sampler.batches_from(start))
@@ -91,7 +93,7 @@ def val_batches(
     num_workers: int,
     device: torch.device,
     seed: int,
-) -> Iterator[dict[str, Any]]:
+) -> Iterator[ClipBatch]:
     """The validation clips ``indices`` (epoch 0, un-augmented) in batches, on device."""
     batches = [[(i, 0) for i in indices[k : k + batch_size]] for k in range(0, len(indices), batch_size)]
     workers = min(max(0, int(num_workers)), len(batches))

@@ -25,9 +25,11 @@ from typing import Any
 
 import torch
 
-from savo.config import Config
+from savo.config import AmpMode, Config
 from savo.errors import ConfigError
 from savo.losses.total import compute_discriminator_loss, compute_generator_losses
+from savo.models.batch import ClipBatch
+from savo.models.outputs import SequenceOutputs
 from savo.train.distributed import DistContext, all_reduce_gradients, any_true, broadcast_module
 from savo.train.optim import clip_and_check, current_lr
 
@@ -37,10 +39,10 @@ class StepResult:
     metrics: dict[str, float]
     skipped: bool
     reason: str | None
-    outputs: dict[str, Any] = field(repr=False, default_factory=dict)
+    outputs: SequenceOutputs = field(repr=False, default_factory=dict)  # type: ignore[assignment]
 
 
-def autocast_context(amp: str, device: torch.device):
+def autocast_context(amp: AmpMode, device: torch.device):
     """The autocast context of ``train.amp`` (none | bf16 | fp16) on ``device``."""
     if amp == "none":
         return contextlib.nullcontext()
@@ -48,12 +50,12 @@ def autocast_context(amp: str, device: torch.device):
     return torch.autocast(device_type=device.type, dtype=dtype)
 
 
-def check_amp(amp: str, device: torch.device) -> None:
+def check_amp(amp: AmpMode, device: torch.device) -> None:
     if amp == "fp16" and device.type != "cuda":
         raise ConfigError(f"train.amp=fp16 needs a CUDA device (training on {device}); use train.amp=bf16 or none")
 
 
-def make_scaler(amp: str, device: torch.device) -> torch.amp.GradScaler | None:
+def make_scaler(amp: AmpMode, device: torch.device) -> torch.amp.GradScaler | None:
     return torch.amp.GradScaler(device.type) if amp == "fp16" else None
 
 
@@ -119,7 +121,7 @@ class TrainStep:
             opt.step()
         return norm, finite
 
-    def __call__(self, batch: dict[str, Any], step: int = 0) -> StepResult:
+    def __call__(self, batch: ClipBatch, step: int = 0) -> StepResult:
         """One iteration on ``batch``; ``step`` is the number of iterations done before it
         (it sets the trajectory-consistency warm-up, ``loss.tc_warmup_steps``)."""
         amp = self.cfg.train.amp

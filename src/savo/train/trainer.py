@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,7 @@ from savo.config import Config, apply_overrides, load_config, save_config
 from savo.data.check import check_dataset
 from savo.data.factory import build_dataset
 from savo.errors import ArgumentError, ConfigError, SavoError
+from savo.models.batch import ClipBatch
 from savo.models.sequence_model import SequenceModel
 from savo.train import checkpoint as ckpt_io
 from savo.train.distributed import (
@@ -57,7 +59,7 @@ from savo.train.logging import MetricsLog, Progress, TensorBoardLog, truncate_me
 from savo.train.optim import build_discriminator_optimizer, build_generator_optimizer, build_scheduler
 from savo.train.rng import capture_rng_state, derive_seed, restore_rng_state, seed_everything, set_deterministic
 from savo.train.sampler import EpochBatchSampler, SamplerPosition
-from savo.train.step import TrainStep, autocast_context, check_amp, make_scaler
+from savo.train.step import StepResult, TrainStep, autocast_context, check_amp, make_scaler
 from savo.train.validate import evenly_spread, selection_metric, validate
 
 log = logging.getLogger(__name__)
@@ -396,80 +398,41 @@ class Trainer:
 
     # -- loop ---------------------------------------------------------------------------
     def run(self) -> TrainResult:
-        cfg = self.cfg
-        max_steps = cfg.optim.max_steps
-        tc = cfg.train
-        # train.max_minutes: a wall-clock limit from here (savo demo's time budget).
-        deadline = time.perf_counter() + 60.0 * tc.max_minutes if tc.max_minutes > 0 else None
-        self.progress = Progress(max_steps, self.step, tc.log_every, enabled=self.show, deadline=deadline)
+        """Train from ``self.step`` up to ``optim.max_steps``; returns where the run ended.
+
+        The steps: start the progress display (and the ``train.max_minutes`` deadline);
+        validate the untrained model (a fresh run); then for every batch: one iteration
+        (:meth:`_iterate`), validation when due (:meth:`_validate_when_due`), the logs
+        (:meth:`_log_step`), the stop after too many non-finite steps in a row
+        (:meth:`_stop_if_nonfinite`), a checkpoint when due (:meth:`_checkpoint_when_due`) and
+        the deadline (:meth:`_deadline_reached`); finally a checkpoint of the last step if it
+        has none. The loader, the progress display and the logs are closed whatever happens.
+        """
+        max_steps = self.cfg.optim.max_steps
+        deadline = self._start_progress()
         last_saved = self.step if self.ckdir.latest() is not None else None
+        batches = None
         try:
-            if self.step == 0 and max_steps > 0 and tc.val_every > 0:
-                val = self.run_validation()
-                if val is not None:
-                    self.metrics.write({"step": 0, "val": val, "time": time.time()})
-                    self.tb.scalars(0, val, "val")
-            batches = train_batches(
-                self.train_set, self.sampler, self.position, cfg.data.num_workers, self.device, tc.seed
-            )
+            self._validate_untrained()
+            batches = self._train_batches()
             t_wait = time.perf_counter()
             while self.step < max_steps:
                 self.position, batch = next(batches)
-                t_start = time.perf_counter()
-                result = self.train_step(batch, step=self.step)
-                self.step += 1
-                step = self.step
-                metrics = mean_scalars(result.metrics, self.ctx)
-                record: dict[str, Any] = {"step": step, **metrics}
-                record["time"] = time.time()
-                record["step_time"] = time.perf_counter() - t_start
-                record["data_time"] = t_start - t_wait
-                if result.skipped:
-                    self.nonfinite_in_row += 1
-                    record["skipped"] = True
-                    record["reason"] = result.reason
-                    self.log(
-                        f"step {step} skipped ({result.reason}); "
-                        f"{self.nonfinite_in_row} in a row (the run stops at {tc.max_nonfinite})",
-                        logging.WARNING,
-                    )
-                else:
-                    self.nonfinite_in_row = 0
-                if tc.val_every > 0 and step % tc.val_every == 0 and not result.skipped:
-                    val = self.run_validation()
-                    if val is not None:
-                        record["val"] = val
-                        self._maybe_save_best(val)
-                        self.tb.scalars(step, val, "val")
-                self.metrics.write(record)
-                self.tb.scalars(step, {k: v for k, v in metrics.items()}, "train")
-                if self.ctx.is_main and tc.image_every > 0 and step % tc.image_every == 0:
-                    self.tb.images(step, result.outputs, batch)
-                summary = {"loss": metrics.get("total", float("nan")), "lr": metrics["lr"]}
-                if "val" in record and selection_metric(record["val"]):
-                    summary["val_" + selection_metric(record["val"])[0]] = selection_metric(record["val"])[1]
-                self.progress.update(step, summary)
-                if self.nonfinite_in_row >= tc.max_nonfinite:
-                    latest = self.ckdir.latest() if self.ctx.is_main else None
-                    kept = f"the last good checkpoint is {latest}" if latest else "no checkpoint was written"
-                    raise SavoError(
-                        f"training stopped at step {step}: {self.nonfinite_in_row} non-finite steps in a row "
-                        f"(train.max_nonfinite={tc.max_nonfinite}; last: {result.reason}); {kept}"
-                    )
+                result, metrics, record = self._iterate(batch, t_wait)
+                self._validate_when_due(result, record)
+                self._log_step(result, metrics, record, batch)
+                self._stop_if_nonfinite(result)
                 del result, batch
-                # Checkpoints only after a good step: a skipped step leaves nothing new to save.
-                if self.nonfinite_in_row == 0 and (step % max(1, tc.ckpt_every) == 0 or step == max_steps):
-                    self.save_checkpoint()
-                    last_saved = step
-                # Every rank stops at the same step (the ranks' clocks may differ).
-                if deadline is not None and mean_scalars({"late": float(time.perf_counter() >= deadline)}, self.ctx)["late"] > 0:
-                    self.log(f"train.max_minutes={tc.max_minutes:g} reached: stopping at step {step}")
+                if self._checkpoint_when_due():
+                    last_saved = self.step
+                if self._deadline_reached(deadline):
+                    self.log(f"train.max_minutes={self.cfg.train.max_minutes:g} reached: stopping at step {self.step}")
                     break
                 t_wait = time.perf_counter()
             if last_saved != self.step and self.nonfinite_in_row == 0:
                 self.save_checkpoint()
         finally:
-            if "batches" in locals():
+            if batches is not None:
                 batches.close()
             self.progress.close()
             self.metrics.close()
@@ -482,6 +445,102 @@ class Trainer:
             best_metric=self.best_metric,
             is_main=self.ctx.is_main,
         )
+
+    def _start_progress(self) -> float | None:
+        """Create the progress display; the ``perf_counter`` deadline of ``train.max_minutes``
+        (counted from now; None: no limit)."""
+        tc = self.cfg.train
+        deadline = time.perf_counter() + 60.0 * tc.max_minutes if tc.max_minutes > 0 else None
+        self.progress = Progress(self.cfg.optim.max_steps, self.step, tc.log_every, enabled=self.show, deadline=deadline)
+        return deadline
+
+    def _validate_untrained(self) -> None:
+        """Step 0 of a fresh run that will train: validate the initial weights (logged as step 0)."""
+        if self.step == 0 and self.cfg.optim.max_steps > 0 and self.cfg.train.val_every > 0:
+            val = self.run_validation()
+            if val is not None:
+                self.metrics.write({"step": 0, "val": val, "time": time.time()})
+                self.tb.scalars(0, val, "val")
+
+    def _train_batches(self) -> Iterator[tuple[SamplerPosition, ClipBatch]]:
+        """The endless training batches from the sampler's current position, on the device."""
+        cfg = self.cfg
+        return train_batches(self.train_set, self.sampler, self.position, cfg.data.num_workers, self.device, cfg.train.seed)
+
+    def _iterate(self, batch: ClipBatch, t_wait: float) -> tuple[StepResult, dict[str, float], dict[str, Any]]:
+        """One training iteration on ``batch`` (``t_wait``: when waiting for it began):
+        (its StepResult, the metrics averaged over the ranks, its metrics.jsonl record).
+        Counts the non-finite steps in a row and warns about a skipped one."""
+        tc = self.cfg.train
+        t_start = time.perf_counter()
+        result = self.train_step(batch, step=self.step)
+        self.step += 1
+        step = self.step
+        metrics = mean_scalars(result.metrics, self.ctx)
+        record: dict[str, Any] = {"step": step, **metrics}
+        record["time"] = time.time()
+        record["step_time"] = time.perf_counter() - t_start
+        record["data_time"] = t_start - t_wait
+        if result.skipped:
+            self.nonfinite_in_row += 1
+            record["skipped"] = True
+            record["reason"] = result.reason
+            self.log(
+                f"step {step} skipped ({result.reason}); "
+                f"{self.nonfinite_in_row} in a row (the run stops at {tc.max_nonfinite})",
+                logging.WARNING,
+            )
+        else:
+            self.nonfinite_in_row = 0
+        return result, metrics, record
+
+    def _validate_when_due(self, result: StepResult, record: dict[str, Any]) -> None:
+        """Every ``train.val_every`` good steps: validate, keep ``best.pt``, add ``val`` to the record."""
+        tc = self.cfg.train
+        if tc.val_every > 0 and self.step % tc.val_every == 0 and not result.skipped:
+            val = self.run_validation()
+            if val is not None:
+                record["val"] = val
+                self._maybe_save_best(val)
+                self.tb.scalars(self.step, val, "val")
+
+    def _log_step(self, result: StepResult, metrics: dict[str, float], record: dict[str, Any], batch: ClipBatch) -> None:
+        """The step's record in metrics.jsonl, its scalars (and images when due) in TensorBoard,
+        the progress display."""
+        step, tc = self.step, self.cfg.train
+        self.metrics.write(record)
+        self.tb.scalars(step, {k: v for k, v in metrics.items()}, "train")
+        if self.ctx.is_main and tc.image_every > 0 and step % tc.image_every == 0:
+            self.tb.images(step, result.outputs, batch)
+        summary = {"loss": metrics.get("total", float("nan")), "lr": metrics["lr"]}
+        if "val" in record and selection_metric(record["val"]):
+            summary["val_" + selection_metric(record["val"])[0]] = selection_metric(record["val"])[1]
+        self.progress.update(step, summary)
+
+    def _stop_if_nonfinite(self, result: StepResult) -> None:
+        """SavoError after ``train.max_nonfinite`` non-finite steps in a row (naming the last good checkpoint)."""
+        tc = self.cfg.train
+        if self.nonfinite_in_row >= tc.max_nonfinite:
+            latest = self.ckdir.latest() if self.ctx.is_main else None
+            kept = f"the last good checkpoint is {latest}" if latest else "no checkpoint was written"
+            raise SavoError(
+                f"training stopped at step {self.step}: {self.nonfinite_in_row} non-finite steps in a row "
+                f"(train.max_nonfinite={tc.max_nonfinite}; last: {result.reason}); {kept}"
+            )
+
+    def _checkpoint_when_due(self) -> bool:
+        """Save a checkpoint every ``train.ckpt_every`` steps and at the last step, only after a
+        good step (a skipped one leaves nothing new to save); whether one was saved."""
+        step = self.step
+        if self.nonfinite_in_row == 0 and (step % max(1, self.cfg.train.ckpt_every) == 0 or step == self.cfg.optim.max_steps):
+            self.save_checkpoint()
+            return True
+        return False
+
+    def _deadline_reached(self, deadline: float | None) -> bool:
+        """Whether ``train.max_minutes`` is over; every rank stops at the same step (the ranks'
+        clocks may differ)."""
+        return deadline is not None and mean_scalars({"late": float(time.perf_counter() >= deadline)}, self.ctx)["late"] > 0
 
 
 def train(opts: TrainOptions) -> TrainResult:

@@ -20,7 +20,7 @@ exists, else ``ap``; lower is better.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Iterable
+from typing import Iterable
 
 import numpy as np
 import torch
@@ -29,6 +29,7 @@ from savo.config import Config
 from savo.eval.depth_metrics import evaluate_depth
 from savo.geometry import invert_pose, least_squares_scale, rotation_angle
 from savo.losses.total import compute_generator_losses
+from savo.models.batch import ClipBatch
 
 #: Cap of the depth metrics during training (the usual KITTI cap).
 VAL_DEPTH_CAP = 80.0
@@ -75,7 +76,7 @@ def relative_pose_errors(T_pred: torch.Tensor, poses_gt: torch.Tensor) -> tuple[
 @torch.no_grad()
 def validate(
     model: torch.nn.Module,
-    batches: Iterable[dict[str, Any]],
+    batches: Iterable[ClipBatch],
     cfg: Config,
     autocast=None,
 ) -> dict[str, float]:

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from savo.demo.report import jsonable
 from savo.errors import ArgumentError, SavoError
 
 __all__ = ["ABLATION_PRESETS", "ABLATION_LABELS", "SWITCHES", "AblateOptions", "preset_switches", "run_ablation", "render_ablation"]
@@ -186,19 +187,9 @@ def run_ablation(opts: AblateOptions) -> dict:
             "overrides": list(opts.overrides),
             "test_sequences": test_sequences,
         }
-        atomic_write_json(out / "ablation.json", _jsonable(results))
+        atomic_write_json(out / "ablation.json", jsonable(results))
         atomic_write_text(out / "ablation.md", render_ablation(results))
     return results
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _pm(mean: float | None, std: float | None, digits: int, seeds: int) -> str:

@@ -36,7 +36,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["LABELS", "MIN_RELATIVE_GAIN", "MAX_RE_RATIO", "YAW_GAIN_RANGE", "MIN_YAW_CORR", "compute_verdict", "assemble", "render_markdown", "write_report", "write_figures", "write_trajectories"]
+__all__ = ["LABELS", "MIN_RELATIVE_GAIN", "jsonable", "MAX_RE_RATIO", "YAW_GAIN_RANGE", "MIN_YAW_CORR", "compute_verdict", "assemble", "render_markdown", "write_report", "write_figures", "write_trajectories"]
 
 #: Row names of the tables.
 LABELS = {
@@ -352,13 +352,14 @@ def assemble(results: dict[str, dict], info: dict[str, Any]) -> dict:
     return report
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy arrays/scalars as lists/numbers, keys as strings and non-finite floats as None."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if isinstance(value, (np.floating, np.integer, np.bool_)):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -369,7 +370,7 @@ def _jsonable(value: Any) -> Any:
 def write_report(out: Path, report: dict) -> None:
     from savo.utils.atomic import atomic_write_json, atomic_write_text
 
-    atomic_write_json(out / "report.json", _jsonable(report))
+    atomic_write_json(out / "report.json", jsonable(report))
     atomic_write_text(out / "report.md", render_markdown(report))
 
 

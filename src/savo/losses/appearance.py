@@ -52,13 +52,22 @@ def _weighted_mean(error: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor 
     return (weight * error).sum() / valid.sum().clamp_min(1.0)
 
 
+def _l1_map(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Per-pixel L1 averaged over the colour channels: (N, C, H, W) twice -> (N, 1, H, W)."""
+    return (a.float() - b.float()).abs().mean(1, keepdim=True)
+
+
+def _dssim_map(a: torch.Tensor, b: torch.Tensor, window: int) -> torch.Tensor:
+    """Per-pixel (1 - SSIM)/2 averaged over the colour channels: (N, C, H, W) twice -> (N, 1, H, W)."""
+    return ((1.0 - ssim(a, b, window)) / 2.0).mean(1, keepdim=True)
+
+
 def photometric_l1(
     warped: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor | None = None
 ) -> torch.Tensor:
     """Masked L1 error averaged over valid pixels. warped, target (N, C, H, W); valid, mask (N, 1, H, W)."""
     _check_pair("photometric_l1", warped, target, valid, mask)
-    error = (warped.float() - target.float()).abs().mean(1, keepdim=True)
-    return _weighted_mean(error, valid.float(), mask)
+    return _weighted_mean(_l1_map(warped, target), valid.float(), mask)
 
 
 def ssim_dissimilarity(
@@ -66,8 +75,7 @@ def ssim_dissimilarity(
 ) -> torch.Tensor:
     """Masked (1 - SSIM)/2 averaged over valid pixels (same shapes as :func:`photometric_l1`)."""
     _check_pair("ssim_dissimilarity", warped, target, valid, mask)
-    error = ((1.0 - ssim(warped, target, window)) / 2.0).mean(1, keepdim=True)
-    return _weighted_mean(error, valid.float(), mask)
+    return _weighted_mean(_dssim_map(warped, target, window), valid.float(), mask)
 
 
 #: Margin by which the identity error must beat the warp's to mask a pixel.
@@ -76,9 +84,7 @@ AUTOMASK_TIE = 1e-5
 
 def _pixel_errors(a: torch.Tensor, b: torch.Tensor, window: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-pixel (L1, (1 - SSIM)/2), each averaged over the colour channels: (N, 1, H, W) twice."""
-    l1 = (a.float() - b.float()).abs().mean(1, keepdim=True)
-    dssim = ((1.0 - ssim(a, b, window)) / 2.0).mean(1, keepdim=True)
-    return l1, dssim
+    return _l1_map(a, b), _dssim_map(a, b, window)
 
 
 def mask_regularization(masks: list[torch.Tensor]) -> torch.Tensor:

@@ -287,17 +287,18 @@ class SequenceModel(nn.Module):
         from savo.geometry import chain_flows
 
         chained: dict[tuple[int, int], torch.Tensor] = {}
+
+        def flow_between(i: int, j: int) -> torch.Tensor:
+            # F(i, j) = F(i, j-1) chained with F(j-1, j); spans share their shorter prefixes.
+            if j == i + 1:
+                return flows[:, j]
+            if (i, j) not in chained:
+                chained[(i, j)] = chain_flows(flow_between(i, j - 1), flows[:, j])
+            return chained[(i, j)]
+
         with torch.no_grad():  # flows are inputs: no gradient flows into them
             flows = flows.float()
-            out = []
-            for i, j in zip(src_idx, tgt_idx):
-                if (i, j) not in chained:
-                    f = flows[:, i + 1]
-                    for k in range(i + 2, j + 1):
-                        f = chain_flows(f, flows[:, k])
-                    chained[(i, j)] = f
-                out.append(chained[(i, j)])
-        return torch.cat(out, 0)
+            return torch.cat([flow_between(i, j) for i, j in zip(src_idx, tgt_idx)], 0)
 
     def _warp(
         self, images: torch.Tensor, disps: list[torch.Tensor], T: torch.Tensor, K: torch.Tensor

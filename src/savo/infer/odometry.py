@@ -70,6 +70,7 @@ from savo.data.augment import IDENTITY, plan_geometry, warp_image
 from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
+from savo.train.step import autocast_context
 
 __all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision"]
 
@@ -379,11 +380,8 @@ class Odometry:
         return t.contiguous(memory_format=torch.channels_last) if self.precision == "bf16" else t
 
     def _autocast(self):
-        import contextlib
-
-        if self.precision != "bf16":
-            return contextlib.nullcontext()
-        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+        # The trainer's autocast contexts: bf16 here is train.amp=bf16, fp32 is amp none.
+        return autocast_context("bf16" if self.precision == "bf16" else "none", self.device)
 
     def step(self, image: Any) -> tuple[np.ndarray, np.ndarray]:
         """Process the next frame; returns (depth (h, w) float32, camera-to-world pose (4, 4) float64).

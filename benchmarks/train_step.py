@@ -12,6 +12,11 @@ Usage::
     python benchmarks/train_step.py                    # paper + cpu presets, on the CPU
     python benchmarks/train_step.py --presets cpu --iters 10
     python benchmarks/train_step.py --device cuda --amp bf16
+    python benchmarks/train_step.py --presets cpu --amp none   # the CPU preset in fp32
+
+``--amp preset`` (the default) times each preset as it trains: its ``train.amp`` (the CPU
+preset's ``auto`` is bf16 on a CPU with AMX / AVX512-BF16, fp32 elsewhere) and its
+``train.channels_last``; any other ``--amp`` replaces the preset's.
 
 The paper preset is slow on a laptop CPU (tens of seconds per iteration): by default it
 gets 1 warm-up and 2 timed iterations, the others 2 and 5.
@@ -34,7 +39,7 @@ from savo.config import load_config
 from savo.models.sequence_model import SequenceModel
 from savo.train.distributed import DistContext, resolve_device
 from savo.train.optim import build_discriminator_optimizer, build_generator_optimizer, build_scheduler
-from savo.train.step import TrainStep, make_scaler
+from savo.train.step import TrainStep, make_scaler, resolve_amp
 
 
 def fake_batch(batch: int, seq_len: int, height: int, width: int, device: torch.device) -> dict:
@@ -48,17 +53,20 @@ def fake_batch(batch: int, seq_len: int, height: int, width: int, device: torch.
 
 
 def time_preset(preset: str, device: torch.device, warmup: int, iters: int, amp: str) -> dict:
-    cfg = load_config(preset, [f"train.amp={amp}"])
+    cfg = load_config(preset, [] if amp == "preset" else [f"train.amp={amp}"])
+    amp, _ = resolve_amp(cfg.train.amp, device)
+    cfg.train.amp = amp
     torch.manual_seed(0)
     model = SequenceModel.from_config(cfg)
     disc = model.discriminator
     model.discriminator = None
-    model.to(device)
+    fmt = torch.channels_last if cfg.train.channels_last else torch.preserve_format
+    model.to(device, memory_format=fmt)
     optimizers = {"generator": build_generator_optimizer(model.parameters(), cfg.optim)}
     schedulers = {"generator": build_scheduler(optimizers["generator"], cfg.optim)}
     scalers = {"generator": make_scaler(amp, device)}
     if disc is not None:
-        disc.to(device)
+        disc.to(device, memory_format=fmt)
         optimizers["discriminator"] = build_discriminator_optimizer(disc.parameters(), cfg.optim)
         schedulers["discriminator"] = build_scheduler(optimizers["discriminator"], cfg.optim)
         scalers["discriminator"] = make_scaler(amp, device)
@@ -85,6 +93,8 @@ def time_preset(preset: str, device: torch.device, warmup: int, iters: int, amp:
         "L": d.seq_len,
         "size": f"{d.height}x{d.width}",
         "widths": "/".join(map(str, cfg.model.encoder_channels)),
+        "precision": ("bf16" if amp == "bf16" else "fp16" if amp == "fp16" else "fp32")
+        + ("+cl" if cfg.train.channels_last else ""),
         "s_iter": s_iter,
         "s_view": s_iter / (b * (d.seq_len - 1)),
         "iters": len(times),
@@ -95,7 +105,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--presets", nargs="+", default=["paper", "cpu"])
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"])
+    parser.add_argument("--amp", default="preset", choices=["preset", "none", "bf16", "fp16", "auto"])
     parser.add_argument("--iters", type=int, help="timed iterations per preset (default: paper 2, others 5)")
     parser.add_argument("--warmup", type=int, help="warm-up iterations (default: paper 1, others 2)")
     args = parser.parse_args()
@@ -107,12 +117,15 @@ def main() -> None:
         iters = args.iters or (2 if slow else 5)
         warmup = args.warmup if args.warmup is not None else (1 if slow else 2)
         rows.append(time_preset(preset, device, warmup, iters, args.amp))
-    header = f"{'preset':<10} {'batch':>5} {'L':>3} {'size':>8} {'encoder widths':>24} {'s/iter':>9} {'ms/view':>9} {'n':>3}"
+    header = (
+        f"{'preset':<10} {'batch':>5} {'L':>3} {'size':>8} {'encoder widths':>24} {'precision':>10} "
+        f"{'s/iter':>9} {'ms/view':>9} {'n':>3}"
+    )
     print(header)
     print("-" * len(header))
     for r in rows:
         print(
-            f"{r['preset']:<10} {r['batch']:>5} {r['L']:>3} {r['size']:>8} {r['widths']:>24} "
+            f"{r['preset']:<10} {r['batch']:>5} {r['L']:>3} {r['size']:>8} {r['widths']:>24} {r['precision']:>10} "
             f"{r['s_iter']:>9.3f} {1000 * r['s_view']:>9.1f} {r['iters']:>3}"
         )
 

@@ -24,3 +24,12 @@ def kitti_data() -> Path:
     if root is None:
         pytest.skip("real KITTI samples not found: set SAVO_DATA or place them at ../shared/data")
     return root
+
+
+def pytest_configure(config):
+    """``auto`` precision (the CPU preset's ``train.amp``, the engine's ``--precision``) would
+    pick bf16 on a CPU with AMX, and the exactness tests compare against fp32: the whole
+    session (session fixtures and subprocesses included) runs with SAVO_PRECISION=fp32. The
+    bf16 paths have their own tests (test_infer_precision.py, test_train_precision.py),
+    which set or clear SAVO_PRECISION themselves."""
+    os.environ["SAVO_PRECISION"] = "fp32"

@@ -21,7 +21,7 @@ from savo.errors import SavoError
 from savo.models.sequence_model import SequenceModel
 from savo.version import __version__
 
-__all__ = ["FORMAT", "load_checkpoint", "checkpoint_config", "load_model", "state_mismatch", "unwrap"]
+__all__ = ["FORMAT", "load_checkpoint", "checkpoint_config", "load_model", "inference_weights", "state_mismatch", "unwrap"]
 
 FORMAT = "savo-checkpoint/1"
 
@@ -72,7 +72,15 @@ def load_checkpoint(path: str | Path, map_location: Any = "cpu") -> dict[str, An
             raise SavoError(f"{path}: savo checkpoint lacks its {key!r} entry")
     if not isinstance(ckpt["model"], dict) or not isinstance(ckpt["config"], dict):
         raise SavoError(f"{path}: savo checkpoint whose 'model' or 'config' entry is not a mapping")
+    if ckpt.get("model_ema") is not None and not isinstance(ckpt["model_ema"], dict):
+        raise SavoError(f"{path}: savo checkpoint whose 'model_ema' entry is not a mapping")
     return ckpt
+
+
+def inference_weights(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """The generator weights to run: the weight average ``model_ema`` where the run kept one
+    (``optim.ema_decay``), else the training weights ``model``."""
+    return ckpt["model_ema"] if ckpt.get("model_ema") is not None else ckpt["model"]
 
 
 def _format_version(fmt: Any) -> int | None:
@@ -138,11 +146,12 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[to
     cfg = checkpoint_config(ckpt, path)
     model = SequenceModel.from_config(cfg)
     model.discriminator = None  # training only; its weights stay in ckpt["discriminator"]
+    weights = inference_weights(ckpt)
     try:
-        model.load_state_dict(ckpt["model"], strict=True)
+        model.load_state_dict(weights, strict=True)
     except RuntimeError:
         raise SavoError(
             f"{path}: weights do not match the model its config describes (another architecture, or a "
-            f"savo version with other networks): {state_mismatch(model, ckpt['model'])}"
+            f"savo version with other networks): {state_mismatch(model, weights)}"
         ) from None
     return model.to(device).eval(), cfg

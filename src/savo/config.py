@@ -30,7 +30,7 @@ PRESET_DIR = Path(__file__).resolve().parent / "configs"
 # checks and messages at run time; the tuple is read off the Literal, so the two cannot drift).
 
 #: ``train.amp``: mixed precision of training (``none``: float32).
-AmpMode = Literal["none", "bf16", "fp16"]
+AmpMode = Literal["none", "bf16", "fp16", "auto"]
 AMP_MODES: tuple[AmpMode, ...] = typing.get_args(AmpMode)
 
 #: ``model.pose_norm`` / ``flow_norm`` / ``depth_norm``: the normalisation layers of an encoder:
@@ -70,6 +70,9 @@ class ModelConfig:
     min_depth: float = 0.1
     max_depth: float = 100.0
     pose_scale: float = 0.01  # small initial pose outputs, as SfMLearner
+    # The rotation outputs are scaled by pose_scale x pose_rotation_gain (1: one scale, the
+    # paper's reading): a larger gain lets the rotation move faster than the translation.
+    pose_rotation_gain: float = 1.0
 
 
 @dataclass
@@ -146,13 +149,22 @@ class OptimConfig:
     batch_size: int = 4
     max_steps: int = 100000
     grad_clip: float | None = None
+    # Final annealing (0: off, the paper's plain step schedule): over the last anneal_fraction
+    # of the run - by steps (max_steps) or by time (train.max_minutes), whichever is further -
+    # both learning rates fall along a half cosine to anneal_min x the scheduled value.
+    anneal_fraction: float = 0.0
+    anneal_min: float = 0.05
+    # Moving average of the generator's weights, used by inference (0: off, the paper's
+    # reading); savo.train.weight_average.
+    ema_decay: float = 0.0
 
 
 @dataclass
 class TrainConfig:
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:N
-    amp: AmpMode = "none"  # none | bf16 | fp16
+    # none | bf16 | fp16 | auto (bf16 where it is faster: savo.utils.precision.bf16_is_fast)
+    amp: AmpMode = "none"
     channels_last: bool = False
     deterministic: bool = False
     log_every: int = 10
@@ -200,7 +212,7 @@ class Config:
         if self.loss.tc_warmup_steps < 0:
             raise ConfigError(f"loss.tc_warmup_steps must be >= 0, got {self.loss.tc_warmup_steps}")
         if self.train.amp not in AMP_MODES:
-            raise ConfigError(f"train.amp must be none, bf16 or fp16, got {self.train.amp!r}")
+            raise ConfigError(f"train.amp must be none, bf16, fp16 or auto, got {self.train.amp!r}")
         return self
 
     # (section.key, lowest allowed value, what it means) of the counts and sizes.
@@ -229,7 +241,7 @@ class Config:
         ("train.max_nonfinite", 1, ""),
     )
     # Real numbers that must be > 0, and those that must be >= 0.
-    _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
+    _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
     _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter")
 
     def _get(self, dotted: str) -> Any:
@@ -258,6 +270,12 @@ class Config:
             )
         if self.data.zoom_max < 1.0:
             raise ConfigError(f"data.zoom_max must be >= 1 (1: no zoom), got {self.data.zoom_max}")
+        if not (math.isfinite(self.optim.ema_decay) and 0.0 <= self.optim.ema_decay < 1.0):
+            raise ConfigError(f"optim.ema_decay must be a number in [0, 1) (0: off), got {self.optim.ema_decay}")
+        for key in ("optim.anneal_fraction", "optim.anneal_min"):
+            value = self._get(key)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise ConfigError(f"{key} must be a number in [0, 1], got {value}")
         if self.optim.grad_clip is not None and not (math.isfinite(self.optim.grad_clip) and self.optim.grad_clip > 0):
             raise ConfigError(
                 f"optim.grad_clip must be a positive number or null (no clipping), got {self.optim.grad_clip}"

@@ -125,3 +125,23 @@ def test_mixed_dtypes_cast_to_image_dtype():
 def test_shape_errors(src, depth, T, K, match):
     with pytest.raises(ValueError, match=match):
         inverse_warp(src, depth, T, K)
+
+
+def test_warp_and_compose_keep_float32_under_bf16_autocast():
+    # bf16 matmuls would put pixel coordinates of 128-256 on a 1-pixel grid: a 0.3-pixel
+    # shift at u ~ 190 would vanish (the cause of the depth collapse of bf16 training).
+    from savo.geometry import compose, pose_vec_to_mat
+
+    K = torch.tensor([[[112.0, 0.0, 95.5], [0.0, 112.0, 31.5], [0.0, 0.0, 1.0]]])
+    src = torch.rand(1, 3, 64, 192)
+    depth = torch.full((1, 1, 64, 192), 5.0)
+    T = torch.eye(4)[None].clone()
+    T[0, 0, 3] = 0.3 * 5.0 / 112.0  # 0.3 px everywhere
+    expected, _ = inverse_warp(src, depth, T, K)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        warped, _ = inverse_warp(src, depth, T, K)
+        small = pose_vec_to_mat(torch.tensor([[0.001, 0.002, 0.003, 0.0101, 0.0203, 1.0007]]))
+        product = compose(small, small)
+    assert warped.dtype == torch.float32 and product.dtype == torch.float32
+    torch.testing.assert_close(warped, expected)
+    torch.testing.assert_close(product, pose_vec_to_mat(torch.tensor([[0.001, 0.002, 0.003, 0.0101, 0.0203, 1.0007]])) @ small)

@@ -12,13 +12,6 @@ from infer_fixtures import make_checkpoint, scene_frames
 
 
 @pytest.fixture(autouse=True)
-def _fp32_engine(monkeypatch):
-    """The exactness tests compare the engine with fp32 training forwards; ``auto`` would pick
-    bf16 on a CPU with AMX (tests/infer/test_infer_precision.py covers that path)."""
-    monkeypatch.setenv("SAVO_PRECISION", "fp32")
-
-
-@pytest.fixture(autouse=True)
 def _one_torch_thread():
     """Tiny models on a shared 2-core machine: one thread avoids oversubscription (6x faster)."""
     before = torch.get_num_threads()

@@ -1,4 +1,4 @@
-"""The switches of the motion networks: normalisation, flow into PoseMaskNet."""
+"""The switches of the motion networks: normalisation, flow into PoseMaskNet, the rotation gain."""
 
 from __future__ import annotations
 
@@ -58,5 +58,29 @@ def test_paper_defaults_are_the_literal_form():
     assert (cfg.model.pose_norm, cfg.model.flow_norm, cfg.model.depth_norm) == ("batch", "batch", "batch")
     assert cfg.model.pose_uses_flow is False and cfg.loss.tc_warmup_steps == 0 and cfg.loss.automask is False
     assert cfg.optim.decoupled_weight_decay is False
+    assert cfg.model.pose_rotation_gain == 1.0 and cfg.optim.anneal_fraction == 0.0
     cpu = load_config("cpu")
     assert (cpu.model.pose_norm, cpu.model.flow_norm, cpu.model.pose_uses_flow) == ("none", "none", True)
+
+
+def test_rotation_gain_scales_only_the_rotation_outputs():
+    torch.manual_seed(0)
+    plain = _model("model.pose_rotation_gain=1").eval()
+    gained = _model("model.pose_rotation_gain=5").eval()
+    gained.load_state_dict(plain.state_dict())  # same weights: only the output scale differs
+    a, b = torch.rand(2, 3, 64, 96), torch.rand(2, 3, 64, 96)
+    d = torch.full((2, 1, 64, 96), 4.0)
+    codes = torch.randn(2, 16), torch.randn(2, 16)
+    flow = 0.01 * torch.randn(2, 2, 64, 96)
+    with torch.no_grad():
+        p1, _ = plain.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
+        p5, _ = gained.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
+    torch.testing.assert_close(p5[:, :3], 5 * p1[:, :3])
+    torch.testing.assert_close(p5[:, 3:], p1[:, 3:])
+
+
+def test_rotation_gain_must_be_positive():
+    from savo.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="model.pose_rotation_gain must be a positive number"):
+        load_config("cpu", ["model.pose_rotation_gain=0"])

@@ -57,3 +57,24 @@ def test_init_from_a_missing_file_is_a_user_error(tiny, tmp_path, capsys):
     argv = ["train", "--config", "cpu", *tiny, "--out", str(tmp_path / "x"), "--max-steps", "1"]
     assert main(argv + ["--init", str(tmp_path / "nope.pt")]) == 2
     assert "nope.pt: no such checkpoint file" in capsys.readouterr().err
+
+
+def test_init_from_another_rotation_gain_keeps_the_predicted_rotations(trained, tiny, tmp_path, capsys):
+    # The tiny source trains with the CPU preset's gain 5; a gain-1 run started from it
+    # rescales the rotation head, so the same input gives the same pose.
+    out = tmp_path / "gain1"
+    argv = ["train", "--config", "cpu", *tiny, "model.pose_rotation_gain=1", "--out", str(out), "--max-steps", "0"]
+    assert main(argv + ["--init", str(trained)]) == 0
+    assert "its rotation head is rescaled by 5/1" in capsys.readouterr().err
+    source, _ = load_model(trained)
+    started, _ = load_model(out / "checkpoints" / "last.pt")
+    h, w = 64, 96
+    frames = [torch.rand(1, 3, h, w) for _ in range(2)]
+    flow = 0.01 * torch.randn(1, 2, h, w)
+    with torch.no_grad():
+        poses = []
+        for model in (source, started):
+            _, s = model.step(frames[0])
+            out_b, _ = model.step(frames[1], flow, s)
+            poses.append(out_b["pose_vec"])
+    torch.testing.assert_close(poses[1], poses[0])

@@ -39,6 +39,9 @@ def tiny_overrides(cache_dir: Path) -> list[str]:
         "train.val_batches=1",
         "train.image_every=4",
         "train.log_every=1",
+        # The annealing follows the planned length (optim.max_steps), which the resume tests
+        # change on purpose to stop a run early; test_train_anneal.py covers it.
+        "optim.anneal_fraction=0",
     ]
 
 

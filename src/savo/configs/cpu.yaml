@@ -13,7 +13,11 @@
 # - no BatchNorm in the motion networks (PoseMaskNet, FlowEncoder);
 # - PoseMaskNet also reads the pair's optical flow;
 # - trajectory consistency ramps up over the first 300 steps;
-# - AdamW (decoupled weight decay) for the generator.
+# - AdamW (decoupled weight decay) for the generator;
+# - the rotation outputs at 5x the translation's scale (model.pose_rotation_gain);
+# - bf16 autocast with channels-last memory where the CPU (or GPU) runs bf16 faster
+#   (train.amp=auto; fp32 elsewhere), with every geometry step kept in float32;
+# - the last quarter of the budget anneals the learning rates (optim.anneal_fraction).
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
@@ -23,6 +27,7 @@ model:
   pose_norm: none
   flow_norm: none
   pose_uses_flow: true
+  pose_rotation_gain: 5.0
 loss:
   lambda_smo: 0.001
   tc_spans: [2, 4]
@@ -40,7 +45,10 @@ optim:
   lr: 1.0e-3
   lr_step: 1000
   decoupled_weight_decay: true
+  anneal_fraction: 0.25
 train:
+  amp: auto
+  channels_last: true
   log_every: 10
   ckpt_every: 100
   val_every: 100

@@ -6,6 +6,8 @@
 # docs/deviations.md, "Learning odometry"; on in configs/cpu.yaml) are one override away:
 #   model.pose_norm=none model.flow_norm=none model.pose_uses_flow=true
 #   loss.tc_warmup_steps=300 optim.decoupled_weight_decay=true
+#   model.pose_rotation_gain=5 optim.anneal_fraction=0.25
+#   train.amp=auto train.channels_last=true   (bf16 where the CPU / GPU runs it faster)
 model:
   use_code: true
   use_lstm: true

@@ -17,8 +17,9 @@ Frame conventions (the project's contract, used everywhere):
 - Euler angles ``(rx, ry, rz)`` in radians, ``R = Rz(rz) @ Ry(ry) @ Rx(rx)``.
 - 6-DoF pose vectors: ``[rx, ry, rz, tx, ty, tz]`` (Euler angles, then translation).
 
-Torch functions are batched over leading dimensions and differentiable; the trajectory
-alignment functions work on numpy float64.
+Torch functions are batched over leading dimensions and differentiable; they run in float32
+under any autocast (:func:`savo.geometry.precision.full_precision`: bf16 pixel coordinates
+would sit on a 1-pixel grid). The trajectory alignment functions work on numpy float64.
 """
 
 from savo.geometry.alignment import (

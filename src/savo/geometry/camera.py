@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from savo.geometry.precision import full_precision
 from savo.utils.shapes import check_shape
 
 __all__ = [
@@ -49,6 +50,7 @@ def _check_K_batch(K: torch.Tensor, batch: int, func: str) -> None:
         raise ValueError(f"{func}: K has batch size {K.shape[0]} but the image batch has {batch}")
 
 
+@full_precision
 def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     """Lift every pixel to a 3-D point in its camera frame.
 
@@ -66,6 +68,7 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     return rays.reshape(b, 3, h, w) * depth
 
 
+@full_precision
 def project(
     points: torch.Tensor, K: torch.Tensor, eps: float = 1e-3
 ) -> tuple[torch.Tensor, torch.Tensor]:

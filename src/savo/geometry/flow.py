@@ -11,11 +11,13 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from savo.geometry.precision import full_precision
 from savo.utils.shapes import check_shape
 
 __all__ = ["chain_flows"]
 
 
+@full_precision
 def chain_flows(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
     """``F(a, c)`` from ``F(a, b)`` and ``F(b, c)``: ``first(x) + second(x + first(x))``.
 

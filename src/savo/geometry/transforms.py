@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import torch
 
+from savo.geometry.precision import full_precision
 from savo.utils.shapes import check_shape
 
 __all__ = [
@@ -112,6 +113,7 @@ def _homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, bottom], -2)
 
 
+@full_precision
 def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:
     """(..., 6) pose vectors ``[rx, ry, rz, tx, ty, tz]`` -> (..., 4, 4) transforms.
 
@@ -130,6 +132,7 @@ def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:
     return _homogeneous(euler_to_matrix(vec[..., :3]), vec[..., 3:])
 
 
+@full_precision
 def mat_to_pose_vec(T: torch.Tensor) -> torch.Tensor:
     """(..., 4, 4) or (..., 3, 4) transforms -> (..., 6) pose vectors ``[rx, ry, rz, tx, ty, tz]``."""
     if isinstance(T, torch.Tensor) and T.dim() >= 2 and tuple(T.shape[-2:]) == (3, 4):
@@ -139,6 +142,7 @@ def mat_to_pose_vec(T: torch.Tensor) -> torch.Tensor:
     return torch.cat([matrix_to_euler(T[..., :3, :3]), T[..., :3, 3]], -1)
 
 
+@full_precision
 def invert_pose(T: torch.Tensor) -> torch.Tensor:
     """(..., 4, 4) rigid transforms -> their inverses ``[[R^T, -R^T t], [0, 1]]``."""
     _check_trailing(T, (4, 4), "T", "invert_pose")
@@ -147,6 +151,7 @@ def invert_pose(T: torch.Tensor) -> torch.Tensor:
     return _homogeneous(Rt, -(Rt @ t).squeeze(-1))
 
 
+@full_precision
 def compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``a @ b`` for (..., 4, 4) transforms: apply ``b`` first, then ``a`` (batch dims broadcast)."""
     _check_trailing(a, (4, 4), "a", "compose")
@@ -154,6 +159,7 @@ def compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return a @ b
 
 
+@full_precision
 def relative_pose(pose_s: torch.Tensor, pose_t: torch.Tensor) -> torch.Tensor:
     """``T_s_t = inv(pose_s) @ pose_t``: maps points of camera t into camera s.
 
@@ -164,6 +170,7 @@ def relative_pose(pose_s: torch.Tensor, pose_t: torch.Tensor) -> torch.Tensor:
     return invert_pose(pose_s) @ pose_t
 
 
+@full_precision
 def axis_angle_to_matrix(axis_angle: torch.Tensor) -> torch.Tensor:
     """(..., 3) rotation vectors (unit axis times angle, radians) -> (..., 3, 3) (Rodrigues).
 

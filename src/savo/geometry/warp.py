@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from savo.geometry.camera import backproject, project
+from savo.geometry.precision import full_precision
 from savo.utils.shapes import check_shape
 
 __all__ = ["inverse_warp", "MIN_WARP_DEPTH"]
@@ -35,6 +36,7 @@ def _check_warp_inputs(
         raise ValueError(f"inverse_warp: src must be a floating-point tensor, got {src.dtype}")
 
 
+@full_precision
 def inverse_warp(
     src: torch.Tensor,
     depth_tgt: torch.Tensor,

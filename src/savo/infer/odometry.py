@@ -55,7 +55,6 @@ are the GPU's, not the launch times.
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -71,6 +70,7 @@ from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
 from savo.train.step import autocast_context
+from savo.utils.precision import bf16_is_fast
 
 __all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision"]
 
@@ -85,21 +85,9 @@ def choose_precision(requested: Precision, device: torch.device) -> tuple[Litera
         raise ArgumentError(f"precision must be one of {', '.join(PRECISIONS)}, got {requested!r}")
     if requested != "auto":
         return requested, "requested"
-    forced = os.environ.get("SAVO_PRECISION", "").strip().lower()
-    if forced in ("fp32", "bf16"):
-        return forced, f"auto: SAVO_PRECISION={forced}"
-    if device.type == "cuda":
-        if torch.cuda.is_bf16_supported():
-            return "bf16", "auto: this CUDA GPU supports bf16"
-        return "fp32", "auto: this CUDA GPU has no bf16"
-    if device.type == "cpu":
-        cpu = torch.cpu
-        amx = getattr(cpu, "_is_amx_tile_supported", lambda: False)()
-        avx_bf16 = getattr(cpu, "_is_avx512_bf16_supported", lambda: False)()
-        if amx or avx_bf16:
-            return "bf16", f"auto: this CPU has {'AMX' if amx else 'AVX512-BF16'}"
-        return "fp32", "auto: this CPU has no bf16 matrix units (AMX / AVX512-BF16), fp32 is faster there"
-    return "fp32", f"auto: fp32 on {device.type}"
+    fast, why = bf16_is_fast(device)
+    return ("bf16" if fast else "fp32"), f"auto: {why}"
+
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.
 STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "total")

@@ -54,6 +54,8 @@ class PoseMaskNet(nn.Module):
         use_mask: build the mask decoder.
         num_scales: mask scales.
         pose_scale: multiplier of the raw pose outputs.
+        rotation_gain: extra multiplier of the rotation outputs (their scale is
+            ``pose_scale * rotation_gain``); 1 = one scale for both.
         norm: normalisation of the encoder, the pose conv and the mask decoder
             (``batch``, ``group`` or ``none``; :data:`savo.models.layers.NORMS`).
         use_flow: the pair's flow is 2 more input channels.
@@ -67,6 +69,7 @@ class PoseMaskNet(nn.Module):
         num_scales: int = 4,
         pose_scale: float = 0.01,
         norm: Norm = "batch",
+        rotation_gain: float = 1.0,
         use_flow: bool = False,
     ):
         super().__init__()
@@ -74,12 +77,20 @@ class PoseMaskNet(nn.Module):
         self.use_mask = use_mask
         self.num_scales = num_scales
         self.pose_scale = pose_scale
+        self.rotation_gain = rotation_gain
         self.use_flow = use_flow
         self.encoder = ConvEncoder(10 if use_flow else 8, channels, norm=norm)
         top = self.encoder.channels[-1]
         self.pose_conv = conv_norm_relu(top + 2 * (code_dim or 0), top, 3, norm=norm)
         self.rotation = nn.Linear(top, 3)
         self.translation = nn.Linear(top, 3)
+        if rotation_gain != 1.0:
+            # The gain speeds up how fast the rotation learns, not where it starts: the
+            # initial outputs are those of gain 1 (otherwise a gain of 5 starts every pair
+            # at up to ~1 degree of random rotation).
+            with torch.no_grad():
+                self.rotation.weight.div_(rotation_gain)
+                self.rotation.bias.div_(rotation_gain)
         self.mask_decoder = (
             SkipDecoder(top, self.encoder.channels, num_scales, width_divisor=2, norm=norm) if use_mask else None
         )
@@ -147,7 +158,8 @@ class PoseMaskNet(nn.Module):
         # differences (trajectory consistency) and products (trajectories) need the digits.
         with torch.autocast(device_type=pooled.device.type, enabled=False):
             pooled = pooled.float()
-            pose_vec = self.pose_scale * torch.cat([self.rotation(pooled), self.translation(pooled)], -1)
+            rotation = self.rotation_gain * self.rotation(pooled)
+            pose_vec = self.pose_scale * torch.cat([rotation, self.translation(pooled)], -1)
 
         masks = None
         if with_mask and self.mask_decoder is not None:

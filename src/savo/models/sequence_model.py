@@ -43,7 +43,7 @@ from torch import nn
 
 from savo.config import Config, ModelConfig
 from savo.errors import ConfigError
-from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat
+from savo.geometry import compose, inverse_warp, mat_to_pose_vec, pose_vec_to_mat
 from savo.models.code_lstm import CodeLSTM, LSTMState
 from savo.models.depth_net import DepthNet
 from savo.models.discriminator import Discriminator
@@ -143,6 +143,7 @@ class SequenceModel(nn.Module):
             use_mask=m.use_mask,
             num_scales=m.num_scales,
             pose_scale=m.pose_scale,
+            rotation_gain=m.pose_rotation_gain,
             norm=m.pose_norm,
             use_flow=m.pose_uses_flow,
         )
@@ -273,7 +274,7 @@ class SequenceModel(nn.Module):
                 starts = torch.tensor([i for i, _ in span_pairs], device=T.device)
                 product = T[:, starts]
                 for k in range(1, span):
-                    product = product @ T[:, starts + k]
+                    product = compose(product, T[:, starts + k])
                 out["tc_composed"][span] = mat_to_pose_vec(product)
 
         if with_warp:

@@ -12,11 +12,18 @@
   much smaller than ``wd * w`` - the pose head's, whose gradient is scaled by
   ``model.pose_scale`` = 0.01 - is driven to 0 at the full Adam step size (about ``lr`` per
   step), whatever the loss says: it shrank the predicted turns (docs/deviations.md).
+- ``optim.anneal_fraction`` (off in the paper preset): over the last fraction of the run both
+  learning rates fall along a half cosine to ``optim.anneal_min`` x the scheduled value
+  (:func:`anneal_factor`). A time-budgeted run (``savo demo``) otherwise ends at the full
+  rate, and its last iterate is a lottery: two checkpoints 100 steps apart differed 2.7x in
+  snippet ATE (docs/deviations.md).
 """
 
 from __future__ import annotations
 
-from typing import Iterable
+import math
+from contextlib import contextmanager
+from typing import Iterable, Iterator
 
 import torch
 
@@ -44,6 +51,38 @@ def build_discriminator_optimizer(params: Iterable[torch.nn.Parameter], cfg: Opt
 def build_scheduler(optimizer: torch.optim.Optimizer, cfg: OptimConfig) -> torch.optim.lr_scheduler.StepLR:
     """StepLR stepped once per iteration: lr is multiplied by ``lr_gamma`` every ``lr_step``."""
     return torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(1, cfg.lr_step), gamma=cfg.lr_gamma)
+
+
+def anneal_factor(progress: float, fraction: float, min_factor: float) -> float:
+    """Multiplier of the scheduled learning rate at ``progress`` in [0, 1] of the run.
+
+    1 until ``1 - fraction``, then a half cosine down to ``min_factor`` at ``progress = 1``
+    (and ``min_factor`` after it); ``fraction = 0`` is always 1.
+
+    >>> anneal_factor(0.5, 0.3, 0.05), anneal_factor(1.0, 0.3, 0.05), anneal_factor(0.85, 0.3, 0.0)
+    (1.0, 0.05, 0.5)
+    """
+    if fraction <= 0.0:
+        return 1.0
+    t = min(1.0, max(0.0, (progress - (1.0 - fraction)) / fraction))
+    return round(min_factor + (1.0 - min_factor) * 0.5 * (1.0 + math.cos(math.pi * t)), 12)
+
+
+@contextmanager
+def scaled_lr(optimizer: torch.optim.Optimizer, factor: float) -> Iterator[None]:
+    """Run the optimiser's step at ``factor`` x its groups' lr; the scheduled lr is put back
+    afterwards, so the schedule (and a checkpoint's optimiser state) never sees the factor."""
+    if factor == 1.0:
+        yield
+        return
+    saved = [group["lr"] for group in optimizer.param_groups]
+    for group in optimizer.param_groups:
+        group["lr"] = group["lr"] * factor
+    try:
+        yield
+    finally:
+        for group, lr in zip(optimizer.param_groups, saved):
+            group["lr"] = lr
 
 
 def current_lr(optimizer: torch.optim.Optimizer) -> float:

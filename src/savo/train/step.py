@@ -31,7 +31,8 @@ from savo.losses.total import compute_discriminator_loss, compute_generator_loss
 from savo.models.batch import ClipBatch
 from savo.models.outputs import SequenceOutputs
 from savo.train.distributed import DistContext, all_reduce_gradients, any_true, broadcast_module
-from savo.train.optim import clip_and_check, current_lr
+from savo.train.optim import clip_and_check, current_lr, scaled_lr
+from savo.utils.precision import bf16_is_fast
 
 
 @dataclass
@@ -43,14 +44,27 @@ class StepResult:
 
 
 def autocast_context(amp: AmpMode, device: torch.device):
-    """The autocast context of ``train.amp`` (none | bf16 | fp16) on ``device``."""
+    """The autocast context of a resolved ``train.amp`` (none | bf16 | fp16) on ``device``."""
+    if amp == "auto":
+        raise ValueError("autocast_context: resolve train.amp=auto first (resolve_amp)")
     if amp == "none":
         return contextlib.nullcontext()
     dtype = torch.bfloat16 if amp == "bf16" else torch.float16
     return torch.autocast(device_type=device.type, dtype=dtype)
 
 
+def resolve_amp(amp: AmpMode, device: torch.device) -> tuple[AmpMode, str]:
+    """(the mode a run uses, why): ``auto`` becomes ``bf16`` where bf16 is faster
+    (:func:`savo.utils.precision.bf16_is_fast`), else ``none``; the others stay."""
+    if amp != "auto":
+        return amp, "requested"
+    fast, why = bf16_is_fast(device)
+    return ("bf16" if fast else "none"), why
+
+
 def check_amp(amp: AmpMode, device: torch.device) -> None:
+    if amp == "auto":
+        raise ValueError("check_amp: resolve train.amp=auto first (resolve_amp)")
     if amp == "fp16" and device.type != "cuda":
         raise ConfigError(f"train.amp=fp16 needs a CUDA device (training on {device}); use train.amp=bf16 or none")
 
@@ -99,9 +113,16 @@ class TrainStep:
         self.d_params = [] if self.opt_d is None else [p for group in self.opt_d.param_groups for p in group["params"]]
 
     def _backward_and_step(
-        self, loss: torch.Tensor, opt: torch.optim.Optimizer, params: list, scaler, reduce_manually: bool
+        self,
+        loss: torch.Tensor,
+        opt: torch.optim.Optimizer,
+        params: list,
+        scaler,
+        reduce_manually: bool,
+        lr_factor: float = 1.0,
     ) -> tuple[float, bool]:
-        """Backward, (all-reduce), clip, step. Returns (grad norm, stepped)."""
+        """Backward, (all-reduce), clip, step at ``lr_factor`` x the scheduled lr.
+        Returns (grad norm, stepped)."""
         opt.zero_grad(set_to_none=True)
         if scaler is not None:
             scaler.scale(loss).backward()
@@ -112,18 +133,21 @@ class TrainStep:
         if scaler is not None:
             scaler.unscale_(opt)
             norm, _ = clip_and_check(params, self.cfg.optim.grad_clip)
-            scaler.step(opt)  # skips by itself on inf/NaN gradients (normal while fp16 scales calibrate)
+            with scaled_lr(opt, lr_factor):
+                scaler.step(opt)  # skips by itself on inf/NaN gradients (normal while fp16 scales calibrate)
             scaler.update()
             return norm, True
         # Gradients are identical on every rank after the reduction, so this decision is too.
         norm, finite = clip_and_check(params, self.cfg.optim.grad_clip)
         if finite:
-            opt.step()
+            with scaled_lr(opt, lr_factor):
+                opt.step()
         return norm, finite
 
-    def __call__(self, batch: ClipBatch, step: int = 0) -> StepResult:
+    def __call__(self, batch: ClipBatch, step: int = 0, lr_factor: float = 1.0) -> StepResult:
         """One iteration on ``batch``; ``step`` is the number of iterations done before it
-        (it sets the trajectory-consistency warm-up, ``loss.tc_warmup_steps``)."""
+        (it sets the trajectory-consistency warm-up, ``loss.tc_warmup_steps``); both
+        optimisers step at ``lr_factor`` x their scheduled lr (``optim.anneal_fraction``)."""
         amp = self.cfg.train.amp
         # BatchNorm statistics move during the forward passes; a skipped step must not keep
         # statistics of a non-finite forward (they would poison every later step).
@@ -144,7 +168,7 @@ class TrainStep:
                 reasons.append("non-finite discriminator loss")
             else:
                 norm, stepped = self._backward_and_step(
-                    d_losses["gan_d"], self.opt_d, self.d_params, self.scaler_d, reduce_manually=True
+                    d_losses["gan_d"], self.opt_d, self.d_params, self.scaler_d, reduce_manually=True, lr_factor=lr_factor
                 )
                 metrics["grad_norm_d"] = norm
                 if not stepped:
@@ -157,7 +181,9 @@ class TrainStep:
             reasons.append("non-finite generator loss")
         else:
             # DDP averages the generator's gradients during backward.
-            norm, stepped = self._backward_and_step(total, self.opt_g, self.g_params, self.scaler_g, reduce_manually=False)
+            norm, stepped = self._backward_and_step(
+                total, self.opt_g, self.g_params, self.scaler_g, reduce_manually=False, lr_factor=lr_factor
+            )
             metrics["grad_norm"] = norm
             if not stepped:
                 reasons.append("non-finite generator gradients")
@@ -170,9 +196,9 @@ class TrainStep:
             # BatchNorm statistics of D move in both passes; keep them rank 0's everywhere.
             broadcast_module(self.discriminator, self.ctx, buffers_only=True)
 
-        metrics["lr"] = current_lr(self.opt_g)
+        metrics["lr"] = current_lr(self.opt_g) * lr_factor
         if self.opt_d is not None:
-            metrics["lr_d"] = current_lr(self.opt_d)
+            metrics["lr_d"] = current_lr(self.opt_d) * lr_factor
         with warnings.catch_warnings():
             # A skipped first iteration makes torch warn that the schedule moved before the optimiser.
             warnings.filterwarnings("ignore", message=r"Detected call of `lr_scheduler.step\(\)`")

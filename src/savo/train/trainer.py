@@ -31,7 +31,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -56,11 +56,12 @@ from savo.train.distributed import (
 )
 from savo.train.loader import train_batches, val_batches
 from savo.train.logging import MetricsLog, Progress, TensorBoardLog, truncate_metrics
-from savo.train.optim import build_discriminator_optimizer, build_generator_optimizer, build_scheduler
+from savo.train.optim import anneal_factor, build_discriminator_optimizer, build_generator_optimizer, build_scheduler
 from savo.train.rng import capture_rng_state, derive_seed, restore_rng_state, seed_everything, set_deterministic
 from savo.train.sampler import EpochBatchSampler, SamplerPosition
-from savo.train.step import StepResult, TrainStep, autocast_context, check_amp, make_scaler
+from savo.train.step import StepResult, TrainStep, autocast_context, check_amp, make_scaler, resolve_amp
 from savo.train.validate import evenly_spread, selection_metric, validate
+from savo.train.weight_average import WeightAverage
 
 log = logging.getLogger(__name__)
 
@@ -204,13 +205,18 @@ class Trainer:
         resume_path: Path | None = None,
         init_state: dict[str, Any] | None = None,
     ):
-        self.cfg = cfg
         self.opts = opts
         self.ctx = ctx
         self.device = ctx.device
         self.out = Path(opts.out)
-        self.ckdir = ckpt_io.CheckpointDir(self.out / "checkpoints", cfg.train.keep_last)
         self.show = opts.progress and ctx.is_main
+        # train.amp=auto is resolved here, once: the saved config says what the run used.
+        amp, why = resolve_amp(cfg.train.amp, self.device)
+        if cfg.train.amp == "auto":
+            self.log(f"train.amp=auto: {'bf16 autocast' if amp == 'bf16' else 'fp32'} ({why})")
+            cfg = replace(cfg, train=replace(cfg.train, amp=amp))
+        self.cfg = cfg
+        self.ckdir = ckpt_io.CheckpointDir(self.out / "checkpoints", cfg.train.keep_last)
         check_amp(cfg.train.amp, self.device)
         set_deterministic(cfg.train.deterministic)
 
@@ -224,10 +230,13 @@ class Trainer:
         self.best_val: float | None = None
         self.best_metric: str | None = None
         self.nonfinite_in_row = 0
+        self.ema: WeightAverage | None = None
         if resume_state is not None:
             self._restore(resume_state, resume_path)
         elif opts.init is not None:
             self._init_from(Path(opts.init), init_state)
+        if cfg.optim.ema_decay > 0:
+            self._start_weight_average(resume_state)
         self.generator = wrap_generator(self.model, ctx)
         if self.discriminator is not None:
             broadcast_module(self.discriminator, ctx)
@@ -309,16 +318,42 @@ class Trainer:
             restore_rng_state(state["rng"])
         self.log(f"resumed from {where} at step {self.step}")
 
+    def _start_weight_average(self, resume_state: dict[str, Any] | None) -> None:
+        """``optim.ema_decay``: the average starts from the current weights, or continues the
+        resumed run's (a run that had none starts one at the resumed weights)."""
+        self.ema = WeightAverage(self.model, self.cfg.optim.ema_decay)
+        saved = None if resume_state is None else resume_state.get("model_ema")
+        if saved is not None:
+            try:
+                self.ema.load(saved, int(resume_state.get("ema_updates", 0)))
+            except (ValueError, RuntimeError) as e:
+                raise SavoError(f"the checkpoint's weight average does not fit this model ({e})") from None
+
+    def _match_rotation_gain(self, weights: dict[str, Any], state: dict[str, Any], path: Path) -> dict[str, Any]:
+        """``weights`` with the rotation head rescaled when the checkpoint was trained with
+        another ``model.pose_rotation_gain``, so that the initialised model predicts the
+        rotations the checkpoint predicted (the gain multiplies the head's outputs)."""
+        stored = state.get("config", {}).get("model", {}).get("pose_rotation_gain", 1.0)
+        gain = self.cfg.model.pose_rotation_gain
+        keys = [k for k in ("pose_net.rotation.weight", "pose_net.rotation.bias") if k in weights]
+        if stored == gain or not keys:
+            return weights
+        self.log(f"{path}: trained with model.pose_rotation_gain={stored:g}; its rotation head is rescaled by "
+                 f"{stored:g}/{gain:g} so that the rotations it predicts stay the same")
+        return {**weights, **{k: weights[k] * (float(stored) / gain) for k in keys}}
+
     def _init_from(self, path: Path, state: dict[str, Any] | None = None) -> None:
         state = ckpt_io.load_checkpoint(path) if state is None else state
+        weights = ckpt_io.inference_weights(state)  # the model that checkpoint stands for
+        weights = self._match_rotation_gain(weights, state, path)
         own = ckpt_io.unwrap(self.model).state_dict()
-        fitting = [k for k, v in state["model"].items() if k in own and getattr(v, "shape", None) == own[k].shape]
+        fitting = [k for k, v in weights.items() if k in own and getattr(v, "shape", None) == own[k].shape]
         if not fitting:
             raise SavoError(
-                f"{path}: none of its {len(state['model'])} weights fits the configured model (another "
-                f"architecture): {ckpt_io.state_mismatch(self.model, state['model'])}"
+                f"{path}: none of its {len(weights)} weights fits the configured model (another "
+                f"architecture): {ckpt_io.state_mismatch(self.model, weights)}"
             )
-        report = ckpt_io.load_weights(self.model, state["model"])
+        report = ckpt_io.load_weights(self.model, weights)
         self.log(f"initialised the model from {path} (step {state['step']}): {ckpt_io.summarize_keys(report)}")
 
     def _open_logs(self, resumed: bool) -> None:
@@ -358,6 +393,8 @@ class Trainer:
             best_metric=self.best_metric,
             world_size=self.ctx.world_size,
             nonfinite_in_row=self.nonfinite_in_row,
+            model_ema=None if self.ema is None else self.ema.state_dict(),
+            ema_updates=0 if self.ema is None else self.ema.updates,
         )
 
     def save_checkpoint(self) -> None:
@@ -418,7 +455,7 @@ class Trainer:
             t_wait = time.perf_counter()
             while self.step < max_steps:
                 self.position, batch = next(batches)
-                result, metrics, record = self._iterate(batch, t_wait)
+                result, metrics, record = self._iterate(batch, t_wait, self._lr_factor(deadline))
                 self._validate_when_due(result, record)
                 self._log_step(result, metrics, record, batch)
                 self._stop_if_nonfinite(result)
@@ -467,13 +504,31 @@ class Trainer:
         cfg = self.cfg
         return train_batches(self.train_set, self.sampler, self.position, cfg.data.num_workers, self.device, cfg.train.seed)
 
-    def _iterate(self, batch: ClipBatch, t_wait: float) -> tuple[StepResult, dict[str, float], dict[str, Any]]:
-        """One training iteration on ``batch`` (``t_wait``: when waiting for it began):
-        (its StepResult, the metrics averaged over the ranks, its metrics.jsonl record).
-        Counts the non-finite steps in a row and warns about a skipped one."""
+    def _lr_factor(self, deadline: float | None) -> float:
+        """The ``optim.anneal_fraction`` multiplier of the next step: progress is the larger of
+        steps / ``optim.max_steps`` and, with a ``train.max_minutes`` deadline, the part of the
+        budget spent (counted from this process's start, so a resumed run anneals over what
+        its own budget has left). Averaged over the ranks: every rank steps at the same lr."""
+        oc = self.cfg.optim
+        if oc.anneal_fraction <= 0.0:
+            return 1.0
+        progress = self.step / max(1, oc.max_steps)
+        if deadline is not None:
+            budget = 60.0 * self.cfg.train.max_minutes
+            spent = mean_scalars({"t": 1.0 - (deadline - time.perf_counter()) / budget}, self.ctx)["t"]
+            progress = max(progress, spent)
+        return anneal_factor(progress, oc.anneal_fraction, oc.anneal_min)
+
+    def _iterate(
+        self, batch: ClipBatch, t_wait: float, lr_factor: float = 1.0
+    ) -> tuple[StepResult, dict[str, float], dict[str, Any]]:
+        """One training iteration on ``batch`` (``t_wait``: when waiting for it began) at
+        ``lr_factor`` x the scheduled lr: (its StepResult, the metrics averaged over the ranks,
+        its metrics.jsonl record). Counts the non-finite steps in a row and warns about a
+        skipped one."""
         tc = self.cfg.train
         t_start = time.perf_counter()
-        result = self.train_step(batch, step=self.step)
+        result = self.train_step(batch, step=self.step, lr_factor=lr_factor)
         self.step += 1
         step = self.step
         metrics = mean_scalars(result.metrics, self.ctx)
@@ -492,6 +547,8 @@ class Trainer:
             )
         else:
             self.nonfinite_in_row = 0
+            if self.ema is not None:
+                self.ema.update(ckpt_io.unwrap(self.model))
         return result, metrics, record
 
     def _validate_when_due(self, result: StepResult, record: dict[str, Any]) -> None:

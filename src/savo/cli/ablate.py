@@ -4,6 +4,9 @@ tabulate them (see :mod:`savo.demo.ablate`)."""
 from __future__ import annotations
 
 import argparse
+import os
+
+from savo.cli import sleep_idle_openmp_threads
 
 PRESETS = ("baseline", "code", "code_gan", "code_lstm", "code_gan_lstm", "full")
 
@@ -21,9 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
-
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as savo demo (see its run())
+    sleep_idle_openmp_threads()
     from savo.demo.ablate import AblateOptions, run_ablation
 
     run_ablation(

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from savo.cli import sleep_idle_openmp_threads
+
 EPILOG = """\
 examples:
   savo adapt --input drive.mp4 --out out/drive --fx 720 --minutes 5
@@ -54,10 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
-
-    # As savo train: waiting OpenMP threads sleep instead of spinning (data workers share the cores).
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    sleep_idle_openmp_threads()
     from savo.infer.adapt import AdaptOptions, adapt_to_folder
 
     summary = adapt_to_folder(

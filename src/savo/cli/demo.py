@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from savo.cli import sleep_idle_openmp_threads
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder: report.md, report.json, figures, train/, data/")
@@ -28,12 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
-
-    # Before torch loads OpenMP: idle threads sleep instead of spinning. On a CPU that is
-    # also busy with other work (a laptop, a shared machine; the trainer's data worker),
-    # spinning threads starve each other: inference measured 50x slower on 2 busy cores.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    sleep_idle_openmp_threads()
     from savo.demo.pipeline import DemoOptions, run_demo
 
     result = run_demo(

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from savo.cli import sleep_idle_openmp_threads
+
 EPILOG = """\
 examples:
   savo train --config cpu --out runs/cpu                       # the synthetic world, on a laptop CPU
@@ -38,12 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
-
-    # Before torch loads OpenMP: waiting threads sleep instead of spinning. With the data
-    # workers (or anything else) on the same few cores, spinning threads starve each other:
-    # a CPU training step measured 9x slower on 2 busy cores without this.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    sleep_idle_openmp_threads()
     from savo.train.trainer import TrainOptions, train
 
     result = train(

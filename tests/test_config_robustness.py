@@ -40,6 +40,7 @@ def test_fields_without_a_default_value_take_their_declared_type():
         ("loss.tc_spans=[]", "loss.tc_spans must be a list of integers >= 1, got []"),
         ("model.max_depth=0.05", "model.max_depth must be larger than model.min_depth"),
         ("data.zoom_max=0.5", "data.zoom_max must be >= 1"),
+        ("data.flip_prob=1.5", "data.flip_prob must be a probability in [0, 1], got 1.5"),
     ],
 )
 def test_wrong_type_or_range_names_the_key(override, message):

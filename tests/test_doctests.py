@@ -54,6 +54,7 @@ def test_the_examples_run():
         "savo.geometry.warp.inverse_warp",
         "savo.geometry.flow.chain_flows",
         "savo.losses.total.tc_weight",
+        "savo.losses.total.ramp_weight",
     ):
         assert examples.get(documented, 0) > 0, f"no doctest example found in {documented}"
     assert sum(examples.values()) >= 20

@@ -92,6 +92,13 @@ class LossConfig:
     # lambda_tc grows linearly from 0 to its value over the first tc_warmup_steps steps
     # (0: full weight from step 0, the paper's literal form).
     tc_warmup_steps: int = 0
+    # Weight of the flow-epipolar loss on the consecutive poses (savo.losses.epipolar; not in
+    # the paper: 0). It needs the data's optical flow, which is then loaded for any model.
+    lambda_epi: float = 0.0
+    # The epipolar weight is 0 before epi_start_step, then ramps up linearly over
+    # epi_ramp_steps (it helps only once the motion points roughly forward).
+    epi_start_step: int = 150
+    epi_ramp_steps: int = 150
     # monodepth2's auto-masking: pixels the unwarped source explains better than the warp
     # get the identity error (no gradient); false = the paper's plain masked loss.
     automask: bool = False
@@ -128,6 +135,9 @@ class DataConfig:
     rotation_deg: float = 5.0
     zoom_max: float = 1.15
     color_jitter: float = 0.2
+    # Probability of mirroring a training clip left-right (its intrinsics and GT poses
+    # mirrored with it); 0 = never, the paper's list of augmentations.
+    flip_prob: float = 0.0
     flow_cache: str | None = None
     num_workers: int = 2
     cache_dir: str | None = None  # where the synthetic world is rendered (default ~/.cache/savo)
@@ -209,6 +219,9 @@ class Config:
         for key in ("pose_norm", "flow_norm", "depth_norm"):
             if getattr(m, key) not in NORMS:
                 raise ConfigError(f"model.{key} must be batch, group or none, got {getattr(m, key)!r}")
+        for key in ("epi_start_step", "epi_ramp_steps"):
+            if getattr(self.loss, key) < 0:
+                raise ConfigError(f"loss.{key} must be >= 0, got {getattr(self.loss, key)}")
         if self.loss.tc_warmup_steps < 0:
             raise ConfigError(f"loss.tc_warmup_steps must be >= 0, got {self.loss.tc_warmup_steps}")
         if self.train.amp not in AMP_MODES:
@@ -242,7 +255,7 @@ class Config:
     )
     # Real numbers that must be > 0, and those that must be >= 0.
     _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
-    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi")
 
     def _get(self, dotted: str) -> Any:
         node: Any = self
@@ -268,6 +281,8 @@ class Config:
             raise ConfigError(
                 f"model.max_depth must be larger than model.min_depth, got {self.model.max_depth} <= {self.model.min_depth}"
             )
+        if not 0.0 <= self.data.flip_prob <= 1.0:
+            raise ConfigError(f"data.flip_prob must be a probability in [0, 1], got {self.data.flip_prob}")
         if self.data.zoom_max < 1.0:
             raise ConfigError(f"data.zoom_max must be >= 1 (1: no zoom), got {self.data.zoom_max}")
         if not (math.isfinite(self.optim.ema_decay) and 0.0 <= self.optim.ema_decay < 1.0):

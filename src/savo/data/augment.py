@@ -23,8 +23,16 @@ stay a consistent video of one (virtual) camera:
   (contrast pivots on the clip's mean grey, not each frame's), so brightness constancy
   between frames - what the photometric loss relies on - is kept.
 
-No horizontal flip: a mirrored clip is a valid monocular video, but its camera motion
-(and GT poses) would be mirrored too; the paper does not list it, so savo leaves it out.
+- **horizontal flip** (with probability ``flip_prob``; the paper does not list it, so its
+  preset has 0): the whole clip is mirrored left-right after the steps above. A mirrored
+  clip is the video of the mirrored world (``x -> -x`` in every camera frame, ``S =
+  diag(-1, 1, 1)``): pixel ``u`` becomes ``W - 1 - u``, so ``K' = F K S`` with ``F`` that
+  pixel map (``cx' = W - 1 - cx``, the skew negated), depth is mirrored with the image and
+  camera-to-world poses become ``S pose S`` (:func:`mirror_poses`; a relative motion keeps
+  its forward part and negates its sideways translation, yaw and roll). Why: a sideways
+  bias of the translation can be paid for by a left-right asymmetric depth (the
+  photometric loss of the model's own depth is lowest at that bias); mirrored clips make
+  an asymmetry that depends on the image side cost as much as it gains.
 
 Depth GT follows the geometric part with nearest-neighbour sampling (0 = no depth).
 Everything is a deterministic function of :class:`AugmentParams`, which
@@ -51,6 +59,7 @@ __all__ = [
     "colour_map",
     "apply_colour",
     "rotate_poses",
+    "mirror_poses",
 ]
 
 
@@ -66,9 +75,11 @@ class AugmentParams:
     contrast: float = 1.0
     saturation: float = 1.0
     hue: float = 0.0  # fraction of a full turn of the chroma plane
+    flip: bool = False  # mirror the clip left-right (last)
 
 
 IDENTITY = AugmentParams()
+_MIRROR = np.diag([-1.0, 1.0, 1.0])  # the mirror of camera frames, x -> -x
 
 
 def zoomed_size(out_hw: tuple[int, int], zoom: float) -> tuple[int, int]:
@@ -83,17 +94,21 @@ def sample_augment_params(
     rotation_deg: float,
     zoom_max: float,
     color_jitter: float,
+    flip_prob: float = 0.0,
 ) -> AugmentParams:
     """Draw one clip's parameters.
 
-    Always draws the same eight numbers in the same order, so changing one setting
-    (say ``rotation_deg``) does not change the other draws for a given seed.
+    Always draws the same nine numbers in the same order, so changing one setting
+    (say ``rotation_deg``) does not change the other draws for a given seed (and the first
+    eight are those drawn before the flip existed).
     """
     if zoom_max < 1.0:
         raise ValueError(f"zoom_max must be >= 1, got {zoom_max}")
     if rotation_deg < 0 or color_jitter < 0:
         raise ValueError(f"rotation_deg and color_jitter must be >= 0, got {rotation_deg}, {color_jitter}")
-    u = rng.random(8)
+    if not 0.0 <= flip_prob <= 1.0:
+        raise ValueError(f"flip_prob must be in [0, 1], got {flip_prob}")
+    u = rng.random(9)
     zoom = 1.0 + (zoom_max - 1.0) * u[0]
     zh, zw = zoomed_size(out_hw, zoom)
     crop_x = min(int(u[1] * (zw - out_hw[1] + 1)), zw - out_hw[1])
@@ -113,6 +128,7 @@ def sample_augment_params(
         contrast=factor(u[5]),
         saturation=factor(u[6]),
         hue=float(0.5 * j * (2.0 * u[7] - 1.0)),
+        flip=bool(u[8] < flip_prob),
     )
 
 
@@ -121,9 +137,10 @@ class GeometryPlan:
     """How native frames map to the output frames of a clip.
 
     ``resized_hw`` is the zoomed size; ``warp`` is None for a pure crop, else the (2, 3)
-    affine map from output pixels to pixels of the resized frame (crop and rotation).
-    ``K`` is the output intrinsics; ``R_cam`` (3, 3) rotates points of the original camera
-    frame into the augmented camera's frame (identity without rotation).
+    affine map from output pixels to pixels of the resized frame (crop and rotation);
+    ``flip`` mirrors the result left-right. ``K`` is the output intrinsics (mirrored with
+    the frame); ``R_cam`` (3, 3) rotates points of the original camera frame into the
+    rotated camera's frame (identity without rotation; the mirror comes after it).
     """
 
     native_hw: tuple[int, int]
@@ -133,6 +150,7 @@ class GeometryPlan:
     warp: np.ndarray | None
     K: np.ndarray
     R_cam: np.ndarray
+    flip: bool = False
 
 
 def plan_geometry(
@@ -160,14 +178,19 @@ def plan_geometry(
         # output q = c + A (u - c) with u = p - crop, so p = crop + c + A^-1 (q - c).
         offset = np.array([params.crop_x, params.crop_y], dtype=np.float64) + c - A_inv @ c
         warp = np.concatenate([A_inv, offset[:, None]], axis=1)
+    K_out = K
+    if params.flip:
+        pixel_mirror = np.array([[-1.0, 0.0, out_hw[1] - 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+        K_out = pixel_mirror @ K @ _MIRROR
     return GeometryPlan(
         native_hw=tuple(native_hw),
         out_hw=tuple(out_hw),
         resized_hw=resized_hw,
         crop_xy=(params.crop_x, params.crop_y),
         warp=warp,
-        K=K,
+        K=K_out,
         R_cam=R_cam,
+        flip=params.flip,
     )
 
 
@@ -188,6 +211,11 @@ def _resize(img: np.ndarray, dst_hw: tuple[int, int], nearest: bool) -> np.ndarr
 
 
 def _apply(img: np.ndarray, plan: GeometryPlan, nearest: bool) -> np.ndarray:
+    out = _apply_unmirrored(img, plan, nearest)
+    return np.ascontiguousarray(out[:, ::-1]) if plan.flip else out
+
+
+def _apply_unmirrored(img: np.ndarray, plan: GeometryPlan, nearest: bool) -> np.ndarray:
     import cv2
 
     if img.shape[:2] != tuple(plan.native_hw):
@@ -260,3 +288,10 @@ def rotate_poses(poses: np.ndarray, R_cam: np.ndarray) -> np.ndarray:
     T_inv = np.eye(4)
     T_inv[:3, :3] = np.asarray(R_cam, dtype=np.float64).T
     return np.asarray(poses, dtype=np.float64) @ T_inv
+
+
+def mirror_poses(poses: np.ndarray) -> np.ndarray:
+    """Camera-to-world poses (..., 4, 4) of the mirrored world seen by mirrored cameras:
+    ``S pose S`` with ``S = diag(-1, 1, 1, 1)`` (both frames mirrored in x)."""
+    S = np.diag([-1.0, 1.0, 1.0, 1.0])
+    return S @ np.asarray(poses, dtype=np.float64) @ S

@@ -40,6 +40,7 @@ from savo.geometry.camera import (
     resize_intrinsics,
     scale_intrinsics,
 )
+from savo.geometry.epipolar import fundamental_from_pose, sampson_distance
 from savo.geometry.flow import chain_flows
 from savo.geometry.transforms import (
     axis_angle_to_matrix,
@@ -65,6 +66,8 @@ __all__ = [
     "compose",
     "relative_pose",
     "chain_flows",
+    "fundamental_from_pose",
+    "sampson_distance",
     "axis_angle_to_matrix",
     "matrix_to_axis_angle",
     "rotation_angle",

@@ -1,13 +1,16 @@
 """The training objective of Sec. 3.6:
-L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper).
+L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper),
+plus ``loss.lambda_epi`` times the flow-epipolar term (:mod:`savo.losses.epipolar`; 0 in
+the paper preset).
 
 :func:`compute_generator_losses` returns every term, always with the same keys
-(``ap, pho, ssim, mask_reg, automask, smooth, tc, gan_g, total``; ``automask`` is the
+(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, gan_g, total``; ``automask`` is the
 fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
 term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
 is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
 (:class:`savo.models.outputs.SequenceOutputs`) and the data batch
-(:class:`savo.models.batch.ClipBatch`; only ``batch["images"]`` (B, L, 3, H, W) is used).
+(:class:`savo.models.batch.ClipBatch`: ``images`` (B, L, 3, H, W), and ``flows`` and ``K``
+for the epipolar term).
 
 Targets are frames 1..L-1 (each warped from its predecessor); the smoothness term
 covers the disparities of all L frames; the GAN term uses the full-resolution warp
@@ -22,17 +25,18 @@ from collections.abc import Iterator
 import torch
 from torch import nn
 
-from savo.config import Config
+from savo.config import Config, LossConfig
 from savo.losses.adversarial import composite_fake, discriminator_bce, generator_bce
 from savo.losses.appearance import appearance_loss
+from savo.losses.epipolar import epipolar_loss
 from savo.losses.smoothness import multiscale_smoothness
 from savo.losses.trajectory_consistency import trajectory_consistency_loss
 from savo.models.batch import ClipBatch
 from savo.models.outputs import SequenceOutputs
 
-__all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight"]
+__all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight", "epi_weight", "ramp_weight"]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "gan_g", "total")
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "gan_g", "total")
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -72,6 +76,20 @@ def _discriminate(discriminator: nn.Module, real: torch.Tensor, fake: torch.Tens
     return logits[: real.shape[0]], logits[real.shape[0] :]
 
 
+def ramp_weight(value: float, step: int, start: int = 0, length: int = 0) -> float:
+    """``value`` scaled by a delayed linear ramp: 0 before ``start``, then rising linearly to
+    ``value`` over ``length`` steps (``length`` 0: full weight from ``start``).
+
+    >>> ramp_weight(0.1, 100, start=150, length=150), ramp_weight(0.1, 225, 150, 150), ramp_weight(0.1, 900, 150, 150)
+    (0.0, 0.05, 0.1)
+    """
+    if step < start:
+        return 0.0
+    if length <= 0:
+        return value
+    return value * min(1.0, (step - start) / length)
+
+
 def tc_weight(lambda_tc: float, warmup_steps: int, step: int) -> float:
     """lambda_tc at iteration ``step``: a linear ramp from 0 over ``warmup_steps`` (0: none).
 
@@ -82,9 +100,21 @@ def tc_weight(lambda_tc: float, warmup_steps: int, step: int) -> float:
     >>> tc_weight(0.14, 0, 0), tc_weight(0.14, 100, 50), tc_weight(0.14, 100, 500)
     (0.14, 0.07, 0.14)
     """
-    if warmup_steps <= 0:
-        return lambda_tc
-    return lambda_tc * min(1.0, max(step, 0) / warmup_steps)
+    return ramp_weight(lambda_tc, max(step, 0), 0, warmup_steps)
+
+
+def epi_weight(lc: LossConfig, step: int | None) -> float:
+    """``loss.lambda_epi`` at iteration ``step`` (None: after the ramp).
+
+    The epipolar loss pins the direction of the translation only near the right one: from a
+    random initial direction (75 degrees off) its slope leads to sideways motion, whose
+    horizontal epipolar lines fit a street's wall flows (a local minimum 90 degrees off).
+    So it starts at ``loss.epi_start_step``, once the photometric loss has turned the
+    motion forward, and ramps up over ``loss.epi_ramp_steps``.
+    """
+    if step is None:
+        return lc.lambda_epi
+    return ramp_weight(lc.lambda_epi, step, lc.epi_start_step, lc.epi_ramp_steps)
 
 
 def compute_generator_losses(
@@ -129,6 +159,13 @@ def compute_generator_losses(
         if mc.use_tc and outputs.get("tc_direct")
         else zero
     )
+    w_epi = epi_weight(lc, step)
+    if w_epi > 0:
+        if batch.get("flows") is None:
+            raise ValueError("compute_generator_losses: loss.lambda_epi > 0 needs batch['flows'] (the data's optical flow)")
+        terms["epi"] = epipolar_loss(batch["flows"], outputs["T"], batch["K"])
+    else:
+        terms["epi"] = zero
     if mc.use_gan:
         if discriminator is None:
             raise ValueError("compute_generator_losses: model.use_gan is on but no discriminator was given")
@@ -142,6 +179,7 @@ def compute_generator_losses(
         lc.lambda_ap * terms["ap"]
         + lc.lambda_smo * terms["smooth"]
         + (lc.lambda_tc if step is None else tc_weight(lc.lambda_tc, lc.tc_warmup_steps, step)) * terms["tc"]
+        + w_epi * terms["epi"]
         + lc.lambda_gan * terms["gan_g"]
     )
     return {k: terms[k] for k in GENERATOR_TERMS}

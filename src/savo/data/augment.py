@@ -29,10 +29,9 @@ stay a consistent video of one (virtual) camera:
   diag(-1, 1, 1)``): pixel ``u`` becomes ``W - 1 - u``, so ``K' = F K S`` with ``F`` that
   pixel map (``cx' = W - 1 - cx``, the skew negated), depth is mirrored with the image and
   camera-to-world poses become ``S pose S`` (:func:`mirror_poses`; a relative motion keeps
-  its forward part and negates its sideways translation, yaw and roll). Why: a sideways
-  bias of the translation can be paid for by a left-right asymmetric depth (the
-  photometric loss of the model's own depth is lowest at that bias); mirrored clips make
-  an asymmetry that depends on the image side cost as much as it gains.
+  its forward part and negates its sideways translation, yaw and roll). It doubles the
+  views of a scene with a handedness (which side of the road the car keeps); on the
+  synthetic world it did not straighten the translation (docs/deviations.md).
 
 Depth GT follows the geometric part with nearest-neighbour sampling (0 = no depth).
 Everything is a deterministic function of :class:`AugmentParams`, which

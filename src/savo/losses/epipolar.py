@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import torch
 
+from savo.geometry.camera import pixel_grid
 from savo.geometry.epipolar import fundamental_from_pose, sampson_distance
 from savo.geometry.precision import full_precision
 from savo.utils.shapes import check_shape
@@ -43,9 +44,7 @@ def epipolar_loss(flows: torch.Tensor, T: torch.Tensor, K: torch.Tensor, scale: 
     pairs = n_frames - 1
     size = flows.new_tensor([w, h]).view(1, 1, 2, 1, 1)
     flow_px = (flows[:, 1:] * size).reshape(b * pairs, 2, h * w).transpose(1, 2)  # (BP, HW, 2)
-    v, u = torch.meshgrid(torch.arange(h, dtype=flows.dtype, device=flows.device),
-                          torch.arange(w, dtype=flows.dtype, device=flows.device), indexing="ij")
-    p_src = torch.stack([u, v], -1).reshape(1, h * w, 2).expand(b * pairs, -1, -1)
+    p_src = pixel_grid(h, w, flows.device, flows.dtype)[:2].reshape(2, h * w).T.expand(b * pairs, -1, -1)
     p_tgt = p_src + flow_px
     inside = ((p_tgt[..., 0] >= 0) & (p_tgt[..., 0] <= w - 1) & (p_tgt[..., 1] >= 0) & (p_tgt[..., 1] <= h - 1)).to(flows.dtype)
     F = fundamental_from_pose(T.reshape(b * pairs, 4, 4), K[:, None].expand(b, pairs, 3, 3).reshape(b * pairs, 3, 3))

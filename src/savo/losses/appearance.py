@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import torch
 
-from savo.losses.ssim import ssim
+from savo.losses.ssim import ssim, ssim_many
 from savo.utils.shapes import check_shape
 
 __all__ = [
@@ -132,15 +132,18 @@ def appearance_loss(
         with torch.no_grad():
             id_l1, id_dssim = _pixel_errors(sources, target, ssim_window)
             identity = (id_l1, id_dssim, (1.0 - alpha) * id_l1 + alpha * id_dssim)
+    for w_s, v_s in zip(warped, valid):
+        _check_pair("appearance_loss", w_s, target, v_s, None)
+    # Every scale's warp against the same target in one call (the target's statistics once).
+    dssim_maps = [((1.0 - m) / 2.0).mean(1, keepdim=True) for m in ssim_many(list(warped), target, ssim_window)]
     pho, dssim, kept = [], [], []
     for s, (w_s, v_s) in enumerate(zip(warped, valid)):
-        _check_pair("appearance_loss", w_s, target, v_s, None)
         m_s = None
         if masks is not None:
             m_s = masks[s]
             if tuple(m_s.shape[-2:]) != tuple(target.shape[-2:]):
                 m_s = torch.nn.functional.interpolate(m_s.float(), size=tuple(target.shape[-2:]), mode="bilinear", align_corners=False)
-        l1, ds = _pixel_errors(w_s, target, ssim_window)
+        l1, ds = _l1_map(w_s, target), dssim_maps[s]
         v_s = v_s.float()
         if identity is not None:
             id_l1, id_dssim, id_err = identity

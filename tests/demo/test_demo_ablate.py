@@ -46,6 +46,11 @@ def test_runs_use_their_switches_and_one_world(ablation):
         assert {k: cfg["model"][k] for k in preset_switches(name)} == preset_switches(name)
         assert cfg["data"]["cache_dir"] == str((out / "data").resolve())
     assert len(list((out / "data").glob("synth-*"))) == 1  # rendered once, shared
+    # Each run's report says which model it trained.
+    assert "The baseline model (no codes, LSTM, GAN or trajectory consistency)" in (
+        out / "runs" / "baseline" / "seed_0" / "report.md"
+    ).read_text()
+    assert "The full model" in (out / "runs" / "full" / "seed_0" / "report.md").read_text()
 
 
 def test_json_and_markdown_hold_every_row(ablation):

@@ -540,6 +540,7 @@ def _run_info(run: _DemoRun, mean_depth: float, mean_step: np.ndarray, n_train_f
         "train_mean_depth_m": float(mean_depth),
         "constant_velocity_step": mean_step.tolist(),
         "image_size": [int(cfg.data.height), int(cfg.data.width)],
+        "components": {k: bool(getattr(cfg.model, f"use_{k}")) for k in ("code", "lstm", "gan", "tc")},
         "checkpoint": str(run.trained_ckpt.relative_to(run.out)),
         **run.selection,
         "untrained_checkpoint": str(run.untrained_ckpt.relative_to(run.out)),

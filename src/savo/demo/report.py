@@ -257,6 +257,31 @@ def motion_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("
     return to_markdown(table)
 
 
+_COMPONENT_NAMES = {"code": "codes", "lstm": "LSTM", "gan": "GAN", "tc": "trajectory consistency"}
+
+
+def describe_model(components: dict[str, bool] | None) -> str:
+    """"The full model" when every component of the paper is on, else which are on and off.
+
+    >>> describe_model({"code": True, "lstm": False, "gan": True, "tc": False})
+    'The model with codes and GAN, without LSTM and trajectory consistency'
+    >>> describe_model({"code": True, "lstm": True, "gan": True, "tc": False})
+    'The model with codes, LSTM and GAN, without trajectory consistency'
+    >>> describe_model({"code": False, "lstm": False, "gan": False, "tc": False})
+    'The baseline model (no codes, LSTM, GAN or trajectory consistency)'
+    """
+    if not components or all(components.values()):
+        return "The full model"
+    def listed(names: list[str], last: str) -> str:
+        return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} {last} {names[-1]}"
+
+    on = [_COMPONENT_NAMES[k] for k, v in components.items() if v]
+    off = [_COMPONENT_NAMES[k] for k, v in components.items() if not v]
+    if not on:
+        return f"The baseline model (no {listed(off, 'or')})"
+    return f"The model with {listed(on, 'and')}, without {listed(off, 'and')}"
+
+
 def render_markdown(report: dict) -> str:
     info = report["info"]
     verdict = report["verdict"]
@@ -265,7 +290,7 @@ def render_markdown(report: dict) -> str:
     lines = [
         "# savo demo: self-supervised depth and odometry on the synthetic world",
         "",
-        f"The full model (config `{info['config']}`, {info['image_size'][0]}x{info['image_size'][1]} images) was trained "
+        f"{describe_model(info.get('components'))} (config `{info['config']}`, {info['image_size'][0]}x{info['image_size'][1]} images) was trained "
         f"for **{info['train_steps']} steps** on {len(info['train_sequences'])} rendered sequence(s) "
         f"({info['train_frames']} frames; validation on sequence {info['val_sequence']}) and evaluated on the "
         f"held-out sequences {' and '.join(seqs)}, which neither training nor validation saw, with the checkpoint "

@@ -24,7 +24,8 @@ Usage::
 Variants (``--variants``, default ``fp32-serial auto``): ``fp32-serial`` is the landed
 path (fp32, Farneback then the networks), ``fp32`` adds the flow overlap (Farneback on a
 second thread beside DepthNet's encoder), ``bf16`` is bf16 autocast + channels-last with
-the overlap, ``auto`` is what ``savo infer`` does by default on this machine.
+the overlap, ``auto`` is what ``savo infer`` does by default on this machine (its precision,
+the overlap, and BatchNorm folded into the convolutions: ``savo.models.layers.fold_batchnorm``).
 """
 
 from __future__ import annotations
@@ -63,11 +64,11 @@ def load_frames(n: int) -> tuple[list[np.ndarray], str]:
     return [np.ascontiguousarray(big[:, 4 * i : 4 * i + w]) for i in range(n)], f"synthetic ({w}x{h})"
 
 
-VARIANTS = {  # name: (precision, overlap_flow)
-    "fp32-serial": ("fp32", False),
-    "fp32": ("fp32", True),
-    "bf16": ("bf16", True),
-    "auto": ("auto", True),
+VARIANTS = {  # name: (precision, overlap_flow, fold_batchnorm)
+    "fp32-serial": ("fp32", False, False),
+    "fp32": ("fp32", True, False),
+    "bf16": ("bf16", True, False),
+    "auto": ("auto", True, True),
 }
 
 
@@ -79,8 +80,8 @@ def time_preset(
     model = SequenceModel.from_config(cfg)
     model.discriminator = None  # never runs at inference
     params = sum(p.numel() for p in model.parameters())
-    precision, overlap = VARIANTS[variant]
-    engine = Odometry(model, cfg, device=device, precision=precision, overlap_flow=overlap)
+    precision, overlap, fold = VARIANTS[variant]
+    engine = Odometry(model, cfg, device=device, precision=precision, overlap_flow=overlap, fold_batchnorm=fold)
     for f in frames:
         engine.step(f)
     engine.close()

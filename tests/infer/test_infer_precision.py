@@ -29,6 +29,16 @@ def test_flow_overlap_gives_the_serial_results(tiny_ckpt):
     np.testing.assert_allclose(t_overlap, t_serial, rtol=1e-6, atol=1e-9)
 
 
+def test_folded_batchnorm_gives_the_unfolded_results(tiny_ckpt):
+    frames = scene_frames(6)
+    vo_plain, d_plain, t_plain = _run(tiny_ckpt, frames, precision="fp32", fold_batchnorm=False)
+    vo, d_folded, t_folded = _run(tiny_ckpt, frames, precision="fp32")  # from_checkpoint folds by default
+    assert vo_plain.folded_batchnorms == 0 and vo.folded_batchnorms > 0
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in vo.model.modules())
+    np.testing.assert_allclose(d_folded, d_plain, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(t_folded, t_plain, rtol=1e-4, atol=1e-6)
+
+
 def test_bf16_is_close_to_fp32(tiny_ckpt):
     frames = scene_frames(6)
     _, d32, t32 = _run(tiny_ckpt, frames, precision="fp32")

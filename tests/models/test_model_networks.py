@@ -99,3 +99,34 @@ def test_discriminator_outputs_one_logit_per_image():
     assert logits.shape == (5, 1)
     with pytest.raises(ValueError):
         disc(torch.rand(5, 3, 64, 96), torch.rand(5, 3, 64, 64))
+
+
+def test_fold_batchnorm_keeps_the_outputs_and_removes_every_batchnorm():
+    from savo.models.layers import fold_batchnorm
+
+    torch.manual_seed(0)
+    net = DepthNet(TINY, code_dim=16)
+    with torch.no_grad():  # eval-mode statistics that are not the identity
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.3, 0.3)
+                m.running_var.uniform_(0.3, 2.0)
+                m.weight.uniform_(0.5, 1.5)
+                m.bias.uniform_(-0.2, 0.2)
+    net.eval()
+    n_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+    image, code = torch.rand(2, 3, 64, 96), torch.randn(2, 16)
+    with torch.no_grad():
+        before = net(image, code)[1]
+        assert fold_batchnorm(net) == n_bn > 0
+        after = net(image, code)[1]
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+    for a, b in zip(before, after):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_fold_batchnorm_refuses_a_module_in_training_mode():
+    from savo.models.layers import fold_batchnorm
+
+    with pytest.raises(ValueError, match="training mode"):
+        fold_batchnorm(DepthNet(TINY, code_dim=None).train())

@@ -69,6 +69,7 @@ from savo.data.augment import IDENTITY, plan_geometry, warp_image
 from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
+from savo.models.layers import fold_batchnorm as fold_batchnorm_layers
 from savo.train.step import autocast_context
 from savo.utils.precision import bf16_is_fast
 
@@ -208,6 +209,10 @@ class Odometry:
             continue), so the LSTM never sees longer histories than in training
             (``cfg.data.seq_len`` frames a clip).
         checkpoint: where the model came from (for summaries).
+        fold_batchnorm: fold the model's BatchNorm layers into the convolutions before them
+            (:func:`savo.models.layers.fold_batchnorm`; same outputs up to rounding, faster).
+            It changes ``model`` in place, so it is off here by default and on in
+            :meth:`from_checkpoint`, whose model is the engine's own.
     """
 
     def __init__(
@@ -223,6 +228,7 @@ class Odometry:
         checkpoint: str | Path | None = None,
         precision: Precision = "auto",
         overlap_flow: bool = True,
+        fold_batchnorm: bool = False,
     ):
         if lstm_window is not None and lstm_window < 1:
             raise ArgumentError(f"lstm_window must be at least 1 (or None), got {lstm_window}")
@@ -235,6 +241,7 @@ class Odometry:
         self.device = torch.device(device)
         self.precision, self.precision_reason = choose_precision(precision, self.device)
         self.model = model.to(self.device).eval()
+        self.folded_batchnorms = fold_batchnorm_layers(self.model) if fold_batchnorm else 0
         if self.precision == "bf16":
             self.model = self.model.to(memory_format=torch.channels_last)
         self.cfg = cfg
@@ -268,6 +275,7 @@ class Odometry:
         lstm_window: int | None = None,
         precision: Precision = "auto",
         overlap_flow: bool = True,
+        fold_batchnorm: bool = True,
     ) -> "Odometry":
         """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
 
@@ -277,6 +285,7 @@ class Odometry:
         return cls(
             model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
             lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
+            fold_batchnorm=fold_batchnorm,
         )
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:

@@ -57,9 +57,14 @@ def _l1_map(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return (a.float() - b.float()).abs().mean(1, keepdim=True)
 
 
+def _dissimilarity(ssim_map: torch.Tensor) -> torch.Tensor:
+    """(1 - SSIM)/2 averaged over the colour channels: (N, C, H, W) -> (N, 1, H, W)."""
+    return ((1.0 - ssim_map) / 2.0).mean(1, keepdim=True)
+
+
 def _dssim_map(a: torch.Tensor, b: torch.Tensor, window: int) -> torch.Tensor:
     """Per-pixel (1 - SSIM)/2 averaged over the colour channels: (N, C, H, W) twice -> (N, 1, H, W)."""
-    return ((1.0 - ssim(a, b, window)) / 2.0).mean(1, keepdim=True)
+    return _dissimilarity(ssim(a, b, window))
 
 
 def photometric_l1(
@@ -135,7 +140,7 @@ def appearance_loss(
     for w_s, v_s in zip(warped, valid):
         _check_pair("appearance_loss", w_s, target, v_s, None)
     # Every scale's warp against the same target in one call (the target's statistics once).
-    dssim_maps = [((1.0 - m) / 2.0).mean(1, keepdim=True) for m in ssim_many(list(warped), target, ssim_window)]
+    dssim_maps = [_dissimilarity(m) for m in ssim_many(list(warped), target, ssim_window)]
     pho, dssim, kept = [], [], []
     for s, (w_s, v_s) in enumerate(zip(warped, valid)):
         m_s = None

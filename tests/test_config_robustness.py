@@ -41,6 +41,9 @@ def test_fields_without_a_default_value_take_their_declared_type():
         ("model.max_depth=0.05", "model.max_depth must be larger than model.min_depth"),
         ("data.zoom_max=0.5", "data.zoom_max must be >= 1"),
         ("data.flip_prob=1.5", "data.flip_prob must be a probability in [0, 1], got 1.5"),
+        ("loss.tc_warmup_steps=-1", "loss.tc_warmup_steps must be an integer >= 0 (0: no warm-up), got -1"),
+        ("loss.epi_start_step=-1", "loss.epi_start_step must be an integer >= 0, got -1"),
+        ("loss.epi_ramp_steps=-5", "loss.epi_ramp_steps must be an integer >= 0 (0: no ramp), got -5"),
     ],
 )
 def test_wrong_type_or_range_names_the_key(override, message):

@@ -219,11 +219,6 @@ class Config:
         for key in ("pose_norm", "flow_norm", "depth_norm"):
             if getattr(m, key) not in NORMS:
                 raise ConfigError(f"model.{key} must be batch, group or none, got {getattr(m, key)!r}")
-        for key in ("epi_start_step", "epi_ramp_steps"):
-            if getattr(self.loss, key) < 0:
-                raise ConfigError(f"loss.{key} must be >= 0, got {getattr(self.loss, key)}")
-        if self.loss.tc_warmup_steps < 0:
-            raise ConfigError(f"loss.tc_warmup_steps must be >= 0, got {self.loss.tc_warmup_steps}")
         if self.train.amp not in AMP_MODES:
             raise ConfigError(f"train.amp must be none, bf16, fp16 or auto, got {self.train.amp!r}")
         return self
@@ -242,6 +237,9 @@ class Config:
         ("model.num_scales", 1, ""),
         ("loss.ssim_window", 1, ""),
         ("loss.tc_window", 1, ""),
+        ("loss.tc_warmup_steps", 0, " (0: no warm-up)"),
+        ("loss.epi_start_step", 0, ""),
+        ("loss.epi_ramp_steps", 0, " (0: no ramp)"),
         ("optim.batch_size", 1, ""),
         ("optim.max_steps", 0, " (0: only the untrained checkpoint)"),
         ("optim.lr_step", 1, ""),

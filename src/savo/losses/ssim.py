@@ -7,8 +7,8 @@ a window of 10) so that the map has the input's size even for even windows, and 
 pixels see mirrored content rather than zeros.
 
 :func:`ssim_many` compares several images with one target (the appearance loss's warps
-at every scale, and the unwarped source, against the same target frame): the target's
-local statistics are computed once, and every comparison is one batched call.
+at every scale against the same target frame): the target's local statistics are
+computed once, and every comparison is one batched call.
 """
 
 from __future__ import annotations
@@ -31,9 +31,10 @@ def _box_mean(x: torch.Tensor, window: int) -> torch.Tensor:
         return x
     before, after = (window - 1) // 2, window // 2
     n = x.shape[1]
-    # The box filter as two 1-D depthwise convolutions (columns, then rows), on channels-last
-    # memory (and back: mixed layouts make the elementwise SSIM 3x slower): the same averages as a window x window avg_pool2d, 6x faster than it in the
-    # NCHW layout and 3x faster again channels-last (forward and backward, on the CPU).
+    # The box filter as two 1-D depthwise convolutions (columns, then rows): the same averages
+    # as a window x window avg_pool2d, 6x faster than it in NCHW memory and 3x faster again in
+    # channels-last (forward and backward, on the CPU). The result goes back to NCHW: mixed
+    # layouts make the element-wise SSIM that follows 3x slower.
     # Autocast off: in bf16, E[x^2] - E[x]^2 would cancel to noise.
     box = torch.full((n, 1, window, 1), 1.0 / window, dtype=x.dtype, device=x.device)
     with torch.autocast(device_type=x.device.type, enabled=False):

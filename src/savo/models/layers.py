@@ -99,8 +99,8 @@ def fold_batchnorm(module: nn.Module) -> int:
     map of its running statistics, so ``conv -> bn`` equals one convolution with rescaled
     weights and a bias (same outputs up to float rounding). The BatchNorm becomes an
     ``nn.Identity`` and the block stops being trainable as before, so fold a model you will
-    not train further (the online engine folds the model it loads: 13 % less DepthNet time
-    at 128x416 on a 2-core CPU, one elementwise pass fewer per layer).
+    not train further (the online engine folds the model it loads: one element-wise pass
+    fewer per layer, 7 % less time a frame for the paper model at 128x416 on a 2-core CPU).
     """
     if module.training:
         raise ValueError("fold_batchnorm: the module is in training mode; BatchNorm folds only in eval mode")

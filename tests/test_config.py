@@ -22,6 +22,13 @@ def test_paper_preset_holds_the_papers_numbers():
     assert all((cfg.model.use_code, cfg.model.use_lstm, cfg.model.use_gan, cfg.model.use_tc))
 
 
+def test_cpu_preset_trains_the_papers_components_but_the_gan():
+    # Measured in docs/deviations.md ("The GAN"): at the demo's budget the GAN costs pose.
+    m = load_config("cpu").model
+    assert (m.use_code, m.use_lstm, m.use_gan, m.use_tc) == (True, True, False, True)
+    assert load_config("cpu", ["model.use_gan=true"]).model.use_gan is True
+
+
 # The rows of Tables 3-4: (code, lstm, gan, tc).
 ABLATION_ROWS = {
     "baseline": (False, False, False, False),
@@ -48,9 +55,9 @@ def test_every_shipped_preset_loads():
 
 
 def test_dotted_overrides_parse_yaml_values():
-    cfg = load_config("cpu", ["optim.lr=3e-4", "model.use_gan=false", "loss.tc_spans=[2]", "data.synth.seed=7"])
+    cfg = load_config("cpu", ["optim.lr=3e-4", "model.use_gan=true", "loss.tc_spans=[2]", "data.synth.seed=7"])
     assert cfg.optim.lr == pytest.approx(3e-4) and isinstance(cfg.optim.lr, float)
-    assert cfg.model.use_gan is False
+    assert cfg.model.use_gan is True  # the cpu preset has it off
     assert cfg.loss.tc_spans == [2]
     assert cfg.data.synth.seed == 7
 

@@ -10,7 +10,7 @@ from savo.train.checkpoint import export_weights, load_checkpoint, load_model, m
 from savo.train.optim import build_generator_optimizer
 
 TINY = ["model.encoder_channels=[8,8,16,16,16,16]", "model.code_dim=16", "model.lstm_hidden=16", "data.height=64",
-        "data.width=96", "data.seq_len=5", "loss.tc_spans=[2,4]"]
+        "data.width=96", "data.seq_len=5", "loss.tc_spans=[2,4]", "model.use_gan=true"]
 
 
 def test_export_keeps_the_weights_and_drops_the_training_state(tmp_path):

@@ -14,6 +14,7 @@ REPO = Path(__file__).resolve().parents[2]
 def tiny_overrides(cache_dir: Path) -> list[str]:
     """The full model (codes, LSTM, pose codes, mask, GAN, TC span 2) at 64x96, clips of 3."""
     return [
+        "model.use_gan=true",  # the cpu preset has it off; the trainer tests cover it
         "data.kind=synthetic",
         f"data.cache_dir={cache_dir}",
         "data.synth.sequences=3",

@@ -1,4 +1,4 @@
-# A small preset that trains the full model (codes, LSTM, GAN, trajectory consistency,
+# A small preset that trains the paper's model (codes, LSTM, trajectory consistency,
 # explainability mask) on the built-in synthetic world on a 2-core laptop CPU; what
 # `savo demo` uses. Same networks and losses as the paper, with smaller images, clips,
 # widths and batch, and these changes (measured on the synthetic world, see the trainer's
@@ -8,6 +8,9 @@
 #   (monodepth2's form, whose weight is 1e-3); at 0.1 it holds the depth flat for the
 #   first ~700 steps, at 1e-3 depth structure appears after ~200;
 # - clips of 5 frames with TC spans 2 and 4 over the whole clip (paper: 15, spans 2/4/8);
+# - no GAN (model.use_gan=false; `model.use_gan=true` adds it back): within a 10-minute
+#   budget its discriminator costs about a fifth of the steps, and the runs without it had
+#   the better pose and depth on every seed measured (docs/deviations.md, "The GAN");
 # and, so that rotation and translation are learned within a laptop budget (measured A/Bs in
 # docs/deviations.md, "Learning odometry"):
 # - no BatchNorm in the motion networks (PoseMaskNet, FlowEncoder);
@@ -21,6 +24,7 @@
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
+  use_gan: false
   encoder_channels: [16, 32, 32, 64, 64, 64]
   code_dim: 64
   lstm_hidden: 64

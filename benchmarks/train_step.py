@@ -1,8 +1,10 @@
 """Seconds per training iteration (and per synthesised view) at the paper and CPU presets.
 
 One iteration is what ``savo train`` runs per step (:class:`savo.train.step.TrainStep`):
-generator forward over ``batch`` clips of ``L`` frames, discriminator update, generator
-update with every loss term. Data loading is left out: the batch is a fixed random one
+generator forward over ``batch`` clips of ``L`` frames, discriminator update (where the
+preset has the GAN), generator update with every loss term. A preset that trains without
+the GAN (the CPU preset, ``model.use_gan=false``) is also timed with it (a second row, GAN
+on): the model that issue 11's figures and the older rows of the README were measured on. Data loading is left out: the batch is a fixed random one
 already on the device (smooth random images, random flows, KITTI-like K), so the figure
 is the network cost. A synthesised view is one warped target frame:
 ``s/view = s/iteration / (batch * (L - 1))``.
@@ -52,8 +54,12 @@ def fake_batch(batch: int, seq_len: int, height: int, width: int, device: torch.
     return {"images": images.to(device), "flows": flows.to(device), "K": K.expand(batch, 3, 3).contiguous().to(device)}
 
 
-def time_preset(preset: str, device: torch.device, warmup: int, iters: int, amp: str) -> dict:
-    cfg = load_config(preset, [] if amp == "preset" else [f"train.amp={amp}"])
+def time_preset(preset: str, device: torch.device, warmup: int, iters: int, amp: str, gan: bool | None = None) -> dict:
+    """Time one preset; ``gan`` True / False overrides its ``model.use_gan``."""
+    overrides = [] if amp == "preset" else [f"train.amp={amp}"]
+    if gan is not None:
+        overrides.append(f"model.use_gan={str(gan).lower()}")
+    cfg = load_config(preset, overrides)
     amp, _ = resolve_amp(cfg.train.amp, device)
     cfg.train.amp = amp
     torch.manual_seed(0)
@@ -89,6 +95,7 @@ def time_preset(preset: str, device: torch.device, warmup: int, iters: int, amp:
     s_iter = statistics.median(times)
     return {
         "preset": preset,
+        "gan": cfg.model.use_gan,
         "batch": b,
         "L": d.seq_len,
         "size": f"{d.height}x{d.width}",
@@ -117,15 +124,18 @@ def main() -> None:
         iters = args.iters or (2 if slow else 5)
         warmup = args.warmup if args.warmup is not None else (1 if slow else 2)
         rows.append(time_preset(preset, device, warmup, iters, args.amp))
+        if not rows[-1]["gan"]:
+            rows.append(time_preset(preset, device, warmup, iters, args.amp, gan=True))
     header = (
-        f"{'preset':<10} {'batch':>5} {'L':>3} {'size':>8} {'encoder widths':>24} {'precision':>10} "
+        f"{'preset':<10} {'GAN':>4} {'batch':>5} {'L':>3} {'size':>8} {'encoder widths':>24} {'precision':>10} "
         f"{'s/iter':>9} {'ms/view':>9} {'n':>3}"
     )
     print(header)
     print("-" * len(header))
     for r in rows:
         print(
-            f"{r['preset']:<10} {r['batch']:>5} {r['L']:>3} {r['size']:>8} {r['widths']:>24} {r['precision']:>10} "
+            f"{r['preset']:<10} {'on' if r['gan'] else 'off':>4} {r['batch']:>5} {r['L']:>3} {r['size']:>8} "
+            f"{r['widths']:>24} {r['precision']:>10} "
             f"{r['s_iter']:>9.3f} {1000 * r['s_view']:>9.1f} {r['iters']:>3}"
         )
 

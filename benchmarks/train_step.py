@@ -15,6 +15,11 @@ Usage::
     python benchmarks/train_step.py --presets cpu --iters 10
     python benchmarks/train_step.py --device cuda --amp bf16
     python benchmarks/train_step.py --presets cpu --amp none   # the CPU preset in fp32
+    OMP_WAIT_POLICY=PASSIVE python benchmarks/train_step.py --presets cpu   # as savo trained before
+
+OpenMP's waiting threads are set up as ``savo train`` sets them
+(:func:`savo.cli.limit_openmp_spinning`: a bounded spin, ``GOMP_SPINCOUNT=100000``) unless
+``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` is set; the first line says which.
 
 ``--amp preset`` (the default) times each preset as it trains: its ``train.amp`` (the CPU
 preset's ``auto`` is bf16 on a CPU with AMX / AVX512-BF16, fp32 elsewhere) and its
@@ -31,8 +36,10 @@ import os
 import statistics
 import time
 
-# As `savo train` does (savo.cli.train): idle OpenMP threads sleep rather than spin.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+from savo.cli import limit_openmp_spinning  # noqa: E402  (imports no torch)
+
+# As `savo train` does, before torch loads OpenMP: waiting threads spin briefly, then sleep.
+limit_openmp_spinning()
 
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
@@ -117,7 +124,8 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, help="warm-up iterations (default: paper 1, others 2)")
     args = parser.parse_args()
     device = resolve_device(args.device)
-    print(f"device {device}, torch {torch.__version__}, {torch.get_num_threads()} threads, amp {args.amp}")
+    waiting = ", ".join(f"{k}={os.environ[k]}" for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT") if k in os.environ)
+    print(f"device {device}, torch {torch.__version__}, {torch.get_num_threads()} threads, amp {args.amp}, {waiting}")
     rows = []
     for preset in args.presets:
         slow = preset.startswith("paper") and device.type == "cpu"

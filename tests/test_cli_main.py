@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 
 import pytest
 
@@ -117,3 +118,22 @@ def test_library_messages_become_savo_lines_on_stderr(capsys):
         assert "savo: debug: details" in capsys.readouterr().err
     finally:
         root.setLevel(level)
+
+
+def test_training_commands_bound_openmp_spinning_unless_the_user_chose(monkeypatch):
+    from savo.cli import TRAINING_GOMP_SPINCOUNT, limit_openmp_spinning
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    monkeypatch.delenv("GOMP_SPINCOUNT", raising=False)
+    limit_openmp_spinning()
+    assert os.environ["GOMP_SPINCOUNT"] == TRAINING_GOMP_SPINCOUNT
+
+    # A user's own choice wins: GOMP_SPINCOUNT would override their OMP_WAIT_POLICY in libgomp.
+    monkeypatch.delenv("GOMP_SPINCOUNT")
+    monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")
+    limit_openmp_spinning()
+    assert "GOMP_SPINCOUNT" not in os.environ
+    monkeypatch.delenv("OMP_WAIT_POLICY")
+    monkeypatch.setenv("GOMP_SPINCOUNT", "0")
+    limit_openmp_spinning()
+    assert os.environ["GOMP_SPINCOUNT"] == "0"

@@ -54,8 +54,8 @@ def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "out"
     seed = _seed_with_long_test_drives(FRAMES)
     # One thread: on a CPU shared with other jobs, spinning OpenMP threads make these tiny
-    # networks many times slower (savo demo's CLI sets OMP_WAIT_POLICY=PASSIVE instead,
-    # which must happen before torch loads).
+    # networks many times slower (savo demo's CLI bounds the spinning instead,
+    # savo.cli.limit_openmp_spinning, which must happen before torch loads).
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from savo.cli import sleep_idle_openmp_threads
+from savo.cli import limit_openmp_spinning
 
 PRESETS = ("baseline", "code", "code_gan", "code_lstm", "code_gan_lstm", "full")
 
@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    sleep_idle_openmp_threads()
+    limit_openmp_spinning()
     from savo.demo.ablate import AblateOptions, run_ablation
 
     run_ablation(

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from savo.cli import sleep_idle_openmp_threads
+from savo.cli import limit_openmp_spinning
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    sleep_idle_openmp_threads()
+    limit_openmp_spinning()
     from savo.demo.pipeline import DemoOptions, run_demo
 
     result = run_demo(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from savo.cli import sleep_idle_openmp_threads
+from savo.cli import limit_openmp_spinning
 
 EPILOG = """\
 examples:
@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    sleep_idle_openmp_threads()
+    limit_openmp_spinning()
     from savo.train.trainer import TrainOptions, train
 
     result = train(

@@ -36,7 +36,7 @@ import os
 import statistics
 import time
 
-from savo.cli import limit_openmp_spinning  # noqa: E402  (imports no torch)
+from savo.cli import limit_openmp_spinning  # imports no torch
 
 # As `savo train` does, before torch loads OpenMP: waiting threads spin briefly, then sleep.
 limit_openmp_spinning()
@@ -44,11 +44,11 @@ limit_openmp_spinning()
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
-from savo.config import load_config
-from savo.models.sequence_model import SequenceModel
-from savo.train.distributed import DistContext, resolve_device
-from savo.train.optim import build_discriminator_optimizer, build_generator_optimizer, build_scheduler
-from savo.train.step import TrainStep, make_scaler, resolve_amp
+from savo.config import load_config  # noqa: E402
+from savo.models.sequence_model import SequenceModel  # noqa: E402
+from savo.train.distributed import DistContext, resolve_device  # noqa: E402
+from savo.train.optim import build_discriminator_optimizer, build_generator_optimizer, build_scheduler  # noqa: E402
+from savo.train.step import TrainStep, make_scaler, resolve_amp  # noqa: E402
 
 
 def fake_batch(batch: int, seq_len: int, height: int, width: int, device: torch.device) -> dict:

@@ -131,3 +131,22 @@ def test_missing_and_corrupt_checkpoint(tmp_path):
     bad.write_bytes(b"not a checkpoint at all")
     with pytest.raises(SavoError, match="bad.pt"):
         savo.Odometry.from_checkpoint(bad)
+
+
+def test_read_only_frames_are_accepted_without_warnings(tiny_ckpt):
+    # np.asarray(PIL image) is read-only; a user passing it must get the same result, silently.
+    import warnings
+
+    import cv2
+
+    ref = savo.Odometry.from_checkpoint(tiny_ckpt, device="cpu")
+    # At the network size the frame itself reaches the network (no resize copies it).
+    frames = [cv2.resize(f, ref.network_hw[::-1], interpolation=cv2.INTER_AREA) for f in scene_frames(3)]
+    expected = [ref.step(f)[0] for f in frames]
+    vo = savo.Odometry.from_checkpoint(tiny_ckpt, device="cpu")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for f, want in zip(frames, expected):
+            ro = np.array(f)
+            ro.flags.writeable = False
+            np.testing.assert_array_equal(vo.step(ro)[0], want)

@@ -373,6 +373,9 @@ class Odometry:
 
     def image_tensor(self, small: np.ndarray) -> torch.Tensor:
         """(h, w, 3) uint8 -> (1, 3, h, w) float32 in [0, 1] on the device (as the data loader)."""
+        # A caller's read-only array (np.asarray of a PIL image) must not reach from_numpy,
+        # which warns on those; the float conversion below copies anyway.
+        small = small if small.flags.writeable else small.copy()
         t = torch.from_numpy(small).to(self.device).permute(2, 0, 1)[None].float().div_(255.0)
         return t.contiguous(memory_format=torch.channels_last) if self.precision == "bf16" else t
 

@@ -9,8 +9,8 @@
 #   first ~700 steps, at 1e-3 depth structure appears after ~200;
 # - clips of 5 frames with TC spans 2 and 4 over the whole clip (paper: 15, spans 2/4/8);
 # - no GAN (model.use_gan=false; `model.use_gan=true` adds it back): within a 10-minute
-#   budget its discriminator costs about a fifth of the steps, and the runs without it had
-#   the better pose and depth on every seed measured (docs/deviations.md, "The GAN");
+#   budget the runs without it had the better snippet ATE and depth on every seed measured,
+#   also at nearly equal steps (docs/deviations.md, "The GAN");
 # and, so that rotation and translation are learned within a laptop budget (measured A/Bs in
 # docs/deviations.md, "Learning odometry"):
 # - no BatchNorm in the motion networks (PoseMaskNet, FlowEncoder);

@@ -1,5 +1,6 @@
-"""The examples in the docstrings of ``savo.geometry``, ``savo.losses`` and ``savo.utils.shapes``
-run and give what they show (``doctest``), so the documented shapes and values stay true."""
+"""The examples in the docstrings of ``savo.geometry``, ``savo.losses``, ``savo.utils.shapes`` and
+the depth and sequence models run and give what they show (``doctest``), so the documented
+shapes and values stay true."""
 
 from __future__ import annotations
 
@@ -20,7 +21,11 @@ def _modules(package) -> list[str]:
     return [package.__name__] + sorted(m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + "."))
 
 
-MODULES = _modules(savo.geometry) + _modules(savo.losses) + ["savo.utils.shapes"]
+MODULES = _modules(savo.geometry) + _modules(savo.losses) + [
+    "savo.utils.shapes",
+    "savo.models.depth_net",
+    "savo.models.sequence_model",
+]
 
 
 def _run(name: str) -> tuple[doctest.TestResults, dict[str, int], str]:

@@ -69,6 +69,9 @@ class ModelConfig:
     num_scales: int = 4
     min_depth: float = 0.1
     max_depth: float = 100.0
+    # The depth an untrained DepthNet predicts (its output bias); None: the sigmoid's midpoint
+    # (about 2 x min_depth), the usual initialisation. See savo.models.depth_net.
+    depth_init: float | None = None
     pose_scale: float = 0.01  # small initial pose outputs, as SfMLearner
     # The rotation outputs are scaled by pose_scale x pose_rotation_gain (1: one scale, the
     # paper's reading): a larger gain lets the rotation move faster than the translation.
@@ -278,6 +281,12 @@ class Config:
         if self.model.max_depth <= self.model.min_depth:
             raise ConfigError(
                 f"model.max_depth must be larger than model.min_depth, got {self.model.max_depth} <= {self.model.min_depth}"
+            )
+        d0 = self.model.depth_init
+        if d0 is not None and not (isinstance(d0, (int, float)) and self.model.min_depth < d0 < self.model.max_depth):
+            raise ConfigError(
+                f"model.depth_init must lie between model.min_depth and model.max_depth ({self.model.min_depth}, "
+                f"{self.model.max_depth}) or be null, got {d0}"
             )
         if not 0.0 <= self.data.flip_prob <= 1.0:
             raise ConfigError(f"data.flip_prob must be a probability in [0, 1], got {self.data.flip_prob}")

@@ -34,6 +34,24 @@ def test_depth_net_scales_and_range(hw):
         assert depth.min() >= 0.1 - 1e-6 and depth.max() <= 100.0 + 1e-3
 
 
+def test_depth_init_sets_the_untrained_depth_and_leaves_room_below_it():
+    # The CPU preset's range: an untrained net starts at 0.2 (as the midpoint of 0.1..100
+    # does), but can later predict 20x nearer than that instead of 2x.
+    torch.manual_seed(0)
+    net = DepthNet(TINY, code_dim=None, min_depth=0.01, max_depth=100.0, init_depth=0.2).eval()
+    mid = DepthNet(TINY, code_dim=None, min_depth=0.1, max_depth=100.0).eval()
+    no_init = DepthNet(TINY, code_dim=None, min_depth=0.01, max_depth=100.0).eval()
+    image = torch.rand(2, 3, 64, 96)
+    with torch.no_grad():
+        depths, depths_mid, depths_no_init = net(image)[1], mid(image)[1], no_init(image)[1]
+    for d, d_mid, d_no in zip(depths, depths_mid, depths_no_init):
+        assert float(d.median()) == pytest.approx(0.2, rel=0.15) and float(d_mid.median()) == pytest.approx(0.2, rel=0.15)
+        assert float(d_no.median()) == pytest.approx(0.02, rel=0.15)  # the midpoint of 0.01..100
+    assert 0.2 / net.min_depth == pytest.approx(20.0) and 0.2 / mid.min_depth == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="init_depth must lie between"):
+        DepthNet(TINY, code_dim=None, min_depth=0.1, max_depth=100.0, init_depth=0.05)
+
+
 def test_depth_net_code_changes_depth_and_baseline_has_no_code_parameters():
     net = DepthNet(TINY, code_dim=16).eval()
     image = torch.rand(1, 3, 64, 64)

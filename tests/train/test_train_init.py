@@ -78,3 +78,17 @@ def test_init_from_another_rotation_gain_keeps_the_predicted_rotations(trained, 
             out_b, _ = model.step(frames[1], flow, s)
             poses.append(out_b["pose_vec"])
     torch.testing.assert_close(poses[1], poses[0])
+
+
+def test_init_under_another_depth_range_says_the_depths_change(trained, tiny, tmp_path, capsys):
+    # The tiny source has the CPU preset's range 0.01..100; a run with 0.1..100 maps the
+    # same sigmoid outputs to other depths, and the log says how to keep them.
+    out = tmp_path / "range"
+    argv = ["train", "--config", "cpu", *tiny, "model.min_depth=0.1", "model.depth_init=null", "--out", str(out), "--max-steps", "0"]
+    assert main(argv + ["--init", str(trained)]) == 0
+    err = capsys.readouterr().err
+    assert "trained with model.min_depth=0.01 model.max_depth=100" in err and "pass model.min_depth=0.01" in err
+    same = tmp_path / "same"
+    argv = ["train", "--config", "cpu", *tiny, "--out", str(same), "--max-steps", "0"]
+    assert main(argv + ["--init", str(trained)]) == 0
+    assert "predict other depths" not in capsys.readouterr().err

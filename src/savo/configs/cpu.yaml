@@ -20,7 +20,12 @@
 # - the rotation outputs at 5x the translation's scale (model.pose_rotation_gain);
 # - bf16 autocast with channels-last memory where the CPU (or GPU) runs bf16 faster
 #   (train.amp=auto; fp32 elsewhere), with every geometry step kept in float32;
-# - the last quarter of the budget anneals the learning rates (optim.anneal_fraction).
+# - the last quarter of the budget anneals the learning rates (optim.anneal_fraction);
+# - depth range 0.01-100 with the untrained depth still at 0.2 (model.min_depth,
+#   model.depth_init): monocular training keeps the scale it starts with, and from the
+#   sigmoid's midpoint (0.2 of 0.1-100) nothing nearer than half the typical scene depth
+#   could be predicted; the near cars and walls that pin the sideways translation were
+#   clamped, and the translation leant 1.5-2 degrees.
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
@@ -32,6 +37,8 @@ model:
   flow_norm: none
   pose_uses_flow: true
   pose_rotation_gain: 5.0
+  min_depth: 0.01
+  depth_init: 0.2
 loss:
   lambda_smo: 0.001
   tc_spans: [2, 4]

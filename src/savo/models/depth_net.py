@@ -5,12 +5,18 @@ uses codes) is tiled over the bottleneck and concatenated to it; a decoder with 
 connections predicts a sigmoid disparity at ``num_scales`` scales (4 in the paper).
 The sigmoid ``s`` maps to disparity ``1/max_depth + (1/min_depth - 1/max_depth) * s``
 and depth is its inverse, so depth always lies in [min_depth, max_depth].
+``init_depth`` sets the output layers' bias so that an untrained net predicts about that
+depth (otherwise the sigmoid starts at its midpoint, about ``2 * min_depth``). Monocular
+training keeps the scale it starts with (only depth / translation is observed), so the
+start decides how much nearer than the typical scene the net can ever see: from the
+midpoint, only 2x (sigmoid 1); from ``init_depth = 20 * min_depth``, 20x.
 Without a code (``code_dim=None``) it is the single-view DepthNet of the baseline, with
 no code parameters.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -19,7 +25,7 @@ from torch import nn
 from savo.models.layers import ConvEncoder, Norm, SkipDecoder, tile_code
 from savo.utils.shapes import check_shape
 
-__all__ = ["DepthNet", "disp_to_depth", "IMAGE_MEAN", "IMAGE_STD"]
+__all__ = ["DepthNet", "disp_to_depth", "initial_logit", "IMAGE_MEAN", "IMAGE_STD"]
 
 # Images in [0, 1] are centred before the first layer (values of monodepth2).
 IMAGE_MEAN = 0.45
@@ -31,6 +37,17 @@ def disp_to_depth(sigmoid: torch.Tensor, min_depth: float, max_depth: float) -> 
     min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
     disp = min_disp + (max_disp - min_disp) * sigmoid
     return disp, 1.0 / disp
+
+
+def initial_logit(depth: float, min_depth: float, max_depth: float) -> float:
+    """The sigmoid logit whose :func:`disp_to_depth` is ``depth``.
+
+    >>> round(initial_logit(0.2, 0.01, 100.0), 3)  # sigmoid 0.0499: 1/0.2 = 0.01 + 99.99 * 0.0499
+    -2.946
+    """
+    min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
+    s = (1.0 / depth - min_disp) / (max_disp - min_disp)
+    return math.log(s / (1.0 - s))
 
 
 class DepthNet(nn.Module):
@@ -45,10 +62,13 @@ class DepthNet(nn.Module):
         min_depth: float = 0.1,
         max_depth: float = 100.0,
         norm: Norm = "batch",
+        init_depth: float | None = None,
     ):
         super().__init__()
         if not 0 < min_depth < max_depth:
             raise ValueError(f"DepthNet: need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
+        if init_depth is not None and not min_depth < init_depth < max_depth:
+            raise ValueError(f"DepthNet: init_depth must lie between min_depth and max_depth, got {init_depth}")
         self.code_dim = code_dim
         self.num_scales = num_scales
         self.min_depth = min_depth
@@ -56,6 +76,10 @@ class DepthNet(nn.Module):
         self.encoder = ConvEncoder(3, channels, norm=norm)
         bottleneck = self.encoder.channels[-1] + (code_dim or 0)
         self.decoder = SkipDecoder(bottleneck, self.encoder.channels, num_scales, norm=norm)
+        if init_depth is not None:
+            with torch.no_grad():
+                for out in self.decoder.outputs.values():
+                    out.bias.fill_(initial_logit(init_depth, min_depth, max_depth))
 
     def encode(self, image: torch.Tensor) -> list[torch.Tensor]:
         """The encoder half: image (B, 3, H, W) -> the 6 feature maps (no code needed, so an

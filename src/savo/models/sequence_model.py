@@ -136,7 +136,9 @@ class SequenceModel(nn.Module):
         self.pose_uses_flow = m.pose_uses_flow
         self.flow_encoder = FlowEncoder(channels, m.code_dim, norm=m.flow_norm) if m.use_code else None
         self.code_lstm = CodeLSTM(m.code_dim, m.lstm_hidden, m.lstm_layers) if m.use_lstm else None
-        self.depth_net = DepthNet(channels, code_dim, m.num_scales, m.min_depth, m.max_depth, norm=m.depth_norm)
+        self.depth_net = DepthNet(
+            channels, code_dim, m.num_scales, m.min_depth, m.max_depth, norm=m.depth_norm, init_depth=m.depth_init
+        )
         self.pose_net = PoseMaskNet(
             channels,
             code_dim if m.pose_uses_code else None,

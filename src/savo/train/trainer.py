@@ -342,10 +342,22 @@ class Trainer:
                  f"{stored:g}/{gain:g} so that the rotations it predicts stay the same")
         return {**weights, **{k: weights[k] * (float(stored) / gain) for k in keys}}
 
+    def _warn_on_other_depth_range(self, state: dict[str, Any], path: Path) -> None:
+        """The sigmoid-to-disparity map depends on ``model.min_depth`` / ``max_depth``, and no
+        change of the weights keeps the predicted depths under another range: say so."""
+        stored = state.get("config", {}).get("model", {})
+        own = self.cfg.model
+        old = (stored.get("min_depth", 0.1), stored.get("max_depth", 100.0))
+        if old != (own.min_depth, own.max_depth):
+            self.log(f"{path}: trained with model.min_depth={old[0]:g} model.max_depth={old[1]:g}; under this config's "
+                     f"{own.min_depth:g}..{own.max_depth:g} its weights predict other depths at first (pass "
+                     f"model.min_depth={old[0]:g} model.max_depth={old[1]:g} to keep them)")
+
     def _init_from(self, path: Path, state: dict[str, Any] | None = None) -> None:
         state = ckpt_io.load_checkpoint(path) if state is None else state
         weights = ckpt_io.inference_weights(state)  # the model that checkpoint stands for
         weights = self._match_rotation_gain(weights, state, path)
+        self._warn_on_other_depth_range(state, path)
         own = ckpt_io.unwrap(self.model).state_dict()
         fitting = [k for k, v in weights.items() if k in own and getattr(v, "shape", None) == own[k].shape]
         if not fitting:

@@ -283,7 +283,7 @@ class Config:
                 f"model.max_depth must be larger than model.min_depth, got {self.model.max_depth} <= {self.model.min_depth}"
             )
         d0 = self.model.depth_init
-        if d0 is not None and not (isinstance(d0, (int, float)) and self.model.min_depth < d0 < self.model.max_depth):
+        if d0 is not None and not self.model.min_depth < d0 < self.model.max_depth:
             raise ConfigError(
                 f"model.depth_init must lie between model.min_depth and model.max_depth ({self.model.min_depth}, "
                 f"{self.model.max_depth}) or be null, got {d0}"

@@ -77,9 +77,10 @@ class DepthNet(nn.Module):
         bottleneck = self.encoder.channels[-1] + (code_dim or 0)
         self.decoder = SkipDecoder(bottleneck, self.encoder.channels, num_scales, norm=norm)
         if init_depth is not None:
+            logit = initial_logit(init_depth, min_depth, max_depth)
             with torch.no_grad():
                 for out in self.decoder.outputs.values():
-                    out.bias.fill_(initial_logit(init_depth, min_depth, max_depth))
+                    out.bias.fill_(logit)
 
     def encode(self, image: torch.Tensor) -> list[torch.Tensor]:
         """The encoder half: image (B, 3, H, W) -> the 6 feature maps (no code needed, so an

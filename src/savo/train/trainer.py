@@ -37,7 +37,7 @@ from typing import Any
 
 import torch
 
-from savo.config import Config, apply_overrides, load_config, save_config
+from savo.config import Config, ModelConfig, apply_overrides, load_config, save_config
 from savo.data.check import check_dataset
 from savo.data.factory import build_dataset
 from savo.errors import ArgumentError, ConfigError, SavoError
@@ -333,7 +333,7 @@ class Trainer:
         """``weights`` with the rotation head rescaled when the checkpoint was trained with
         another ``model.pose_rotation_gain``, so that the initialised model predicts the
         rotations the checkpoint predicted (the gain multiplies the head's outputs)."""
-        stored = state.get("config", {}).get("model", {}).get("pose_rotation_gain", 1.0)
+        stored = state.get("config", {}).get("model", {}).get("pose_rotation_gain", ModelConfig.pose_rotation_gain)
         gain = self.cfg.model.pose_rotation_gain
         keys = [k for k in ("pose_net.rotation.weight", "pose_net.rotation.bias") if k in weights]
         if stored == gain or not keys:
@@ -347,7 +347,7 @@ class Trainer:
         change of the weights keeps the predicted depths under another range: say so."""
         stored = state.get("config", {}).get("model", {})
         own = self.cfg.model
-        old = (stored.get("min_depth", 0.1), stored.get("max_depth", 100.0))
+        old = (stored.get("min_depth", ModelConfig.min_depth), stored.get("max_depth", ModelConfig.max_depth))
         if old != (own.min_depth, own.max_depth):
             self.log(f"{path}: trained with model.min_depth={old[0]:g} model.max_depth={old[1]:g}; under this config's "
                      f"{own.min_depth:g}..{own.max_depth:g} its weights predict other depths at first (pass "

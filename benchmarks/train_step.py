@@ -61,9 +61,12 @@ def fake_batch(batch: int, seq_len: int, height: int, width: int, device: torch.
     return {"images": images.to(device), "flows": flows.to(device), "K": K.expand(batch, 3, 3).contiguous().to(device)}
 
 
-def time_preset(preset: str, device: torch.device, warmup: int, iters: int, amp: str, gan: bool | None = None) -> dict:
-    """Time one preset; ``gan`` True / False overrides its ``model.use_gan``."""
-    overrides = [] if amp == "preset" else [f"train.amp={amp}"]
+def time_preset(
+    preset: str, device: torch.device, warmup: int, iters: int, amp: str, gan: bool | None = None, extra: tuple[str, ...] = ()
+) -> dict:
+    """Time one preset; ``gan`` True / False overrides its ``model.use_gan``; ``extra`` are
+    dotted config overrides (KEY=VALUE) applied to every preset."""
+    overrides = list(extra) + ([] if amp == "preset" else [f"train.amp={amp}"])
     if gan is not None:
         overrides.append(f"model.use_gan={str(gan).lower()}")
     cfg = load_config(preset, overrides)
@@ -122,6 +125,8 @@ def main() -> None:
     parser.add_argument("--amp", default="preset", choices=["preset", "none", "bf16", "fp16", "auto"])
     parser.add_argument("--iters", type=int, help="timed iterations per preset (default: paper 2, others 5)")
     parser.add_argument("--warmup", type=int, help="warm-up iterations (default: paper 1, others 2)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for every preset")
+    parser.add_argument("--gan", choices=["both", "preset"], default="both", help="also time a GAN-off preset with the GAN")
     args = parser.parse_args()
     device = resolve_device(args.device)
     waiting = ", ".join(f"{k}={os.environ[k]}" for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT") if k in os.environ)
@@ -131,9 +136,9 @@ def main() -> None:
         slow = preset.startswith("paper") and device.type == "cpu"
         iters = args.iters or (2 if slow else 5)
         warmup = args.warmup if args.warmup is not None else (1 if slow else 2)
-        rows.append(time_preset(preset, device, warmup, iters, args.amp))
-        if not rows[-1]["gan"]:
-            rows.append(time_preset(preset, device, warmup, iters, args.amp, gan=True))
+        rows.append(time_preset(preset, device, warmup, iters, args.amp, extra=tuple(args.set)))
+        if not rows[-1]["gan"] and args.gan == "both":
+            rows.append(time_preset(preset, device, warmup, iters, args.amp, gan=True, extra=tuple(args.set)))
     header = (
         f"{'preset':<10} {'GAN':>4} {'batch':>5} {'L':>3} {'size':>8} {'encoder widths':>24} {'precision':>10} "
         f"{'s/iter':>9} {'ms/view':>9} {'n':>3}"

@@ -46,9 +46,20 @@ def test_fields_without_a_default_value_take_their_declared_type():
         ("loss.tc_warmup_steps=-1", "loss.tc_warmup_steps must be an integer >= 0 (0: no warm-up), got -1"),
         ("loss.epi_start_step=-1", "loss.epi_start_step must be an integer >= 0, got -1"),
         ("loss.epi_ramp_steps=-5", "loss.epi_ramp_steps must be an integer >= 0 (0: no ramp), got -5"),
+        ("loss.lambda_ap_span=-1", "loss.lambda_ap_span must be a number >= 0, got -1.0"),
     ],
 )
 def test_wrong_type_or_range_names_the_key(override, message):
     with pytest.raises(ConfigError) as info:
         load_config("cpu", [override])
     assert message in str(info.value)
+
+
+def test_long_span_appearance_needs_a_clip_long_enough_for_its_spans():
+    with pytest.raises(ConfigError, match="none fits a clip of data.seq_len=2 frames"):
+        load_config("cpu", ["loss.lambda_ap_span=0.5", "model.use_tc=false", "data.seq_len=2"])
+    assert load_config("cpu", ["loss.lambda_ap_span=0.5", "model.use_tc=false", "data.seq_len=3"]).loss.lambda_ap_span == 0.5
+    with pytest.raises(ConfigError, match="which model.use_tc=false does not predict"):
+        load_config("cpu", ["loss.lambda_ap_span=0.5", "loss.ap_span_pose=both", "model.use_tc=false"])
+    with pytest.raises(ConfigError, match="loss.ap_span_pose must be composed, direct or both, got 'chained'"):
+        load_config("cpu", ["loss.ap_span_pose=chained"])

@@ -40,6 +40,12 @@ AMP_MODES: tuple[AmpMode, ...] = typing.get_args(AmpMode)
 Norm = Literal["batch", "group", "none"]
 NORMS: tuple[Norm, ...] = typing.get_args(Norm)
 
+#: ``loss.ap_span_pose``: which motion warps the long-span pairs of ``loss.lambda_ap_span``:
+#: the ``composed`` consecutive poses, the pose net's ``direct`` long-span poses (those of
+#: trajectory consistency), or ``both`` (each pair warped twice).
+SpanPose = Literal["composed", "direct", "both"]
+SPAN_POSES: tuple[SpanPose, ...] = typing.get_args(SpanPose)
+
 #: ``data.kind``: the dataset classes of :func:`savo.data.factory.dataset_class`.
 DataKind = Literal["synthetic", "kitti_raw", "kitti_odometry", "cityscapes", "folder", "video"]
 DATASET_KINDS: tuple[DataKind, ...] = typing.get_args(DataKind)
@@ -105,6 +111,12 @@ class LossConfig:
     # monodepth2's auto-masking: pixels the unwarped source explains better than the warp
     # get the identity error (no gradient); false = the paper's plain masked loss.
     automask: bool = False
+    # Weight of the appearance loss of the long-span pairs (i, i+span) of loss.tc_spans,
+    # frame i warped into frame i+span with the composed consecutive poses (not in the
+    # paper, which warps consecutive frames only: 0). A longer baseline shows the rotation
+    # and the translation's direction several times larger than one frame's motion.
+    lambda_ap_span: float = 0.0
+    ap_span_pose: SpanPose = "composed"  # composed | direct | both (direct needs model.use_tc)
 
 
 @dataclass
@@ -219,6 +231,18 @@ class Config:
                 f"loss.tc_spans {self.loss.tc_spans} needs data.seq_len > {max(self.loss.tc_spans)}; "
                 f"got {d.seq_len} (or set model.use_tc=false)"
             )
+        if self.loss.lambda_ap_span > 0 and min(self.loss.tc_spans) >= d.seq_len:
+            raise ConfigError(
+                f"loss.lambda_ap_span warps the pairs of loss.tc_spans {self.loss.tc_spans}, and none fits a clip of "
+                f"data.seq_len={d.seq_len} frames (or set loss.lambda_ap_span=0)"
+            )
+        if self.loss.ap_span_pose not in SPAN_POSES:
+            raise ConfigError(f"loss.ap_span_pose must be composed, direct or both, got {self.loss.ap_span_pose!r}")
+        if self.loss.lambda_ap_span > 0 and self.loss.ap_span_pose != "composed" and not m.use_tc:
+            raise ConfigError(
+                f"loss.ap_span_pose={self.loss.ap_span_pose} warps with the direct long-span poses of trajectory "
+                "consistency, which model.use_tc=false does not predict (use loss.ap_span_pose=composed)"
+            )
         for key in ("pose_norm", "flow_norm", "depth_norm"):
             if getattr(m, key) not in NORMS:
                 raise ConfigError(f"model.{key} must be batch, group or none, got {getattr(m, key)!r}")
@@ -256,7 +280,7 @@ class Config:
     )
     # Real numbers that must be > 0, and those that must be >= 0.
     _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
-    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span")
 
     def _get(self, dotted: str) -> Any:
         node: Any = self

@@ -75,7 +75,7 @@ def test_shapes_are_checked_and_the_total_needs_the_flow():
     flows, T, K1 = _clip()
     with pytest.raises(ValueError, match=r"epipolar_loss: T must have shape \(1, 2, 4, 4\)"):
         epipolar_loss(flows, T[:, :1], K1)
-    cfg = load_config("cpu", ["loss.lambda_epi=0.1"])
+    cfg = load_config("cpu", ["loss.lambda_epi=0.1", "loss.lambda_ap_span=0"])
     outputs = {"warped": [torch.rand(1, 2, 3, H, W)], "valid": [torch.ones(1, 2, 1, H, W)], "T": T,
                "disp": [torch.rand(1, 3, 1, H, W)], "depth": [torch.rand(1, 3, 1, H, W)]}
     batch = {"images": torch.rand(1, 3, 3, H, W), "K": K1}

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from savo.config import load_config
-from savo.geometry import mat_to_pose_vec
+from savo.errors import ConfigError
+from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat
 from savo.losses import compute_generator_losses
 from savo.models import SequenceModel, tc_pairs
 
@@ -92,6 +93,62 @@ def test_composed_tc_poses_are_products_of_consecutive_transforms():
             assert torch.allclose(out["tc_composed"][span][:, k], mat_to_pose_vec(product), atol=1e-6)
 
 
+def test_span_warp_uses_the_composed_motion_of_every_long_pair():
+    # A pure yaw warps the same way at every depth, so the long pair (i, j) must be frame i
+    # warped by (j - i) times one frame's yaw, whatever the predicted depths.
+    cfg = tiny_config(seq_len=5, spans="[2,4]", window=4)
+    model = SequenceModel.from_config(cfg)
+    yaw = 0.02
+    with torch.no_grad():  # every consecutive pose: the same yaw, no translation
+        for head in (model.pose_net.rotation, model.pose_net.translation):
+            head.weight.zero_()
+            head.bias.zero_()
+        model.pose_net.rotation.bias[1] = yaw / (model.pose_net.pose_scale * model.pose_net.rotation_gain)
+    images, flows, K = clip(2, 5, 64, 96)
+    out = model(images, flows, K, span_warp="composed")
+    assert torch.allclose(out["T"][0, 0], pose_vec_to_mat(torch.tensor([0.0, yaw, 0.0, 0.0, 0.0, 0.0])), atol=1e-6)
+    assert out["span_pairs"] == [(0, 2), (1, 3), (2, 4), (0, 4)]
+    assert len(out["span_warped"]) == len(out["span_valid"]) == 1  # finest scale only
+    depth = torch.full((2, 1, 64, 96), 5.0)
+    for k, (i, j) in enumerate(out["span_pairs"]):
+        T = pose_vec_to_mat(torch.tensor([0.0, (j - i) * yaw, 0.0, 0.0, 0.0, 0.0])).expand(2, 4, 4)
+        expected, valid = inverse_warp(images[:, i], depth, T, K)
+        assert torch.allclose(out["span_warped"][0][:, k], expected, atol=1e-4), (i, j)
+        assert torch.equal(out["span_valid"][0][:, k], valid)
+    assert "span_warped" not in model(images, flows, K)  # off unless asked for
+
+    # The direct long-span poses: here the pose net predicts one frame's yaw for any pair.
+    both = model(images, flows, K, span_warp="both")
+    n = len(out["span_pairs"])
+    assert both["span_pairs"] == out["span_pairs"] * 2
+    assert torch.allclose(both["span_warped"][0][:, :n], out["span_warped"][0], atol=1e-6)
+    one_yaw = pose_vec_to_mat(torch.tensor([0.0, yaw, 0.0, 0.0, 0.0, 0.0])).expand(2, 4, 4)
+    for k, (i, _) in enumerate(out["span_pairs"]):
+        expected, _ = inverse_warp(images[:, i], depth, one_yaw, K)
+        assert torch.allclose(both["span_warped"][0][:, n + k], expected, atol=1e-4)
+    no_tc = SequenceModel.from_config(tiny_config(seq_len=5, spans="[2,4]", window=4, extra=["model.use_tc=false"]))
+    with pytest.raises(ConfigError, match="direct long-span poses"):
+        no_tc(images, flows, K, span_warp="direct")
+
+
+def test_span_appearance_loss_trains_the_consecutive_poses():
+    torch.manual_seed(0)
+    cfg = tiny_config(seq_len=5, spans="[2,4]", window=4, extra=["model.use_tc=false", "loss.lambda_ap_span=0.5"])
+    model = SequenceModel.from_config(cfg).train()
+    images, flows, K = clip(2, 5, 64, 64)
+    out = model(images, flows, K, span_warp="composed")
+    losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
+    assert losses["ap_span"] > 0 and losses["tc"] == 0
+    plain = tiny_config(seq_len=5, spans="[2,4]", window=4, extra=["model.use_tc=false"])
+    without = compute_generator_losses(out, {"images": images}, plain, model.discriminator)
+    assert torch.allclose(losses["total"], without["total"] + 0.5 * losses["ap_span"])
+    losses["ap_span"].backward()  # the long pairs alone move the pose net (no direct long-span pose exists here)
+    assert model.pose_net.translation.weight.grad.abs().max() > 0
+    assert model.pose_net.rotation.weight.grad.abs().max() > 0
+    with pytest.raises(ValueError, match="span_warp"):
+        compute_generator_losses(model(images, flows, K), {"images": images}, cfg, model.discriminator)
+
+
 @pytest.mark.parametrize("preset", sorted(ABLATIONS))
 def test_each_ablation_preset_builds_only_its_components(preset):
     use_code, use_lstm, use_gan, use_tc = ABLATIONS[preset]
@@ -144,8 +201,8 @@ def test_generator_loss_reaches_every_generator_parameter_and_no_discriminator_p
     images, flows, K = clip(2, 3, 64, 64)
     out = model(images, flows, K)
     losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
-    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "gan_g", "total"}
-    assert all(v > 0 for k, v in losses.items() if k != "epi")
+    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "gan_g", "total"}
+    assert all(v > 0 for k, v in losses.items() if k not in ("epi", "ap_span"))
     assert losses["epi"] == 0  # loss.lambda_epi is 0 in this config
     losses["total"].backward()
     for name, p in model.named_parameters():

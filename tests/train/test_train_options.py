@@ -48,3 +48,13 @@ def test_broken_dataset_fails_before_training(tiny, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "savo: error:" in err and victim.name in err
     assert not (out / "checkpoints").exists()
+
+
+def test_long_span_appearance_trains_and_validates(tiny, tmp_path):
+    # With loss.lambda_ap_span the step warps the long pairs too; validation (which reports
+    # the consecutive terms only) must not ask the forward for them.
+    out = tmp_path / "span"
+    train_run(out, tiny + ["loss.lambda_ap_span=0.5", "train.val_every=2"], 2)
+    recs = training_records(out)
+    assert all(r["ap_span"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
+    assert recs[2]["total"] > 0.5 * recs[2]["ap_span"]

@@ -25,7 +25,11 @@
 #   model.depth_init): monocular training keeps the scale it starts with, and from the
 #   sigmoid's midpoint (0.2 of 0.1-100) nothing nearer than half the typical scene depth
 #   could be predicted; the near cars and walls that pin the sideways translation were
-#   clamped, and the translation leant 1.5-2 degrees.
+#   clamped, and the translation leant 1.5-2 degrees;
+# - the appearance loss also on the long pairs of the TC spans, frame i warped into frame
+#   i+2 and i+4 with the composed consecutive poses, at the finest scale
+#   (loss.lambda_ap_span=0.75): one frame's yaw moves the image by about 0.6 px at 64x192,
+#   four frames' by four times that.
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
@@ -44,6 +48,7 @@ loss:
   tc_spans: [2, 4]
   tc_window: 4
   tc_warmup_steps: 300
+  lambda_ap_span: 0.75
 data:
   kind: synthetic
   height: 64

@@ -1,10 +1,11 @@
 """The training objective of Sec. 3.6:
 L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper),
-plus ``loss.lambda_epi`` times the flow-epipolar term (:mod:`savo.losses.epipolar`; 0 in
-the paper preset).
+plus ``loss.lambda_epi`` times the flow-epipolar term (:mod:`savo.losses.epipolar`) and
+``loss.lambda_ap_span`` times the appearance loss of the long-span pairs warped with the
+composed poses (``ap_span``), both 0 in the paper preset.
 
 :func:`compute_generator_losses` returns every term, always with the same keys
-(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, gan_g, total``; ``automask`` is the
+(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, gan_g, total``; ``automask`` is the
 fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
 term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
 is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
@@ -36,7 +37,7 @@ from savo.models.outputs import SequenceOutputs
 
 __all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight", "epi_weight", "ramp_weight"]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "gan_g", "total")
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "gan_g", "total")
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -166,6 +167,20 @@ def compute_generator_losses(
         terms["epi"] = epipolar_loss(batch["flows"], outputs["T"], batch["K"])
     else:
         terms["epi"] = zero
+    if lc.lambda_ap_span > 0:
+        if "span_warped" not in outputs:
+            raise ValueError("compute_generator_losses: loss.lambda_ap_span > 0 needs the forward's span_warp outputs")
+        span_targets = _fold(images[:, [j for _, j in outputs["span_pairs"]]])
+        terms["ap_span"] = appearance_loss(
+            [_fold(w) for w in outputs["span_warped"]],
+            span_targets,
+            [_fold(v) for v in outputs["span_valid"]],
+            None,  # the explainability masks belong to the consecutive pairs
+            alpha=lc.alpha_ssim,
+            ssim_window=lc.ssim_window,
+        )["ap"]
+    else:
+        terms["ap_span"] = zero
     if mc.use_gan:
         if discriminator is None:
             raise ValueError("compute_generator_losses: model.use_gan is on but no discriminator was given")
@@ -180,6 +195,7 @@ def compute_generator_losses(
         + lc.lambda_smo * terms["smooth"]
         + (lc.lambda_tc if step is None else tc_weight(lc.lambda_tc, lc.tc_warmup_steps, step)) * terms["tc"]
         + w_epi * terms["epi"]
+        + lc.lambda_ap_span * terms["ap_span"]
         + lc.lambda_gan * terms["gan_g"]
     )
     return {k: terms[k] for k in GENERATOR_TERMS}

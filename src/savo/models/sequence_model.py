@@ -41,7 +41,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from savo.config import Config, ModelConfig
+from savo.config import Config, ModelConfig, SpanPose
 from savo.errors import ConfigError
 from savo.geometry import compose, inverse_warp, mat_to_pose_vec, pose_vec_to_mat
 from savo.models.code_lstm import CodeLSTM, LSTMState
@@ -96,6 +96,17 @@ class StreamState:
     image: torch.Tensor
     depth: torch.Tensor
     code: torch.Tensor | None
+
+
+def _chain(T: torch.Tensor, src: list[int], tgt: list[int]) -> torch.Tensor:
+    """``T_i_j = T_i_{i+1} @ ... @ T_{j-1}_j`` for each pair: T (B, L-1, 4, 4) -> (B, n, 4, 4)."""
+    products = []
+    for i, j in zip(src, tgt):
+        product = T[:, i]
+        for k in range(i + 1, j):
+            product = compose(product, T[:, k])
+        products.append(product)
+    return torch.stack(products, 1)
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -194,6 +205,7 @@ class SequenceModel(nn.Module):
         *,
         with_tc: bool = True,
         with_warp: bool = True,
+        span_warp: SpanPose | None = None,
     ) -> SequenceOutputs:
         """Run the generator over clips.
 
@@ -204,6 +216,10 @@ class SequenceModel(nn.Module):
             K: (B, 3, 3) intrinsics at the input resolution (may be None with with_warp=False).
             with_tc: compute the long-span poses (only if the model uses TC).
             with_warp: compute the warped images (off for depth-only validation).
+            span_warp: also warp frame i into frame i+span for the long-span pairs
+                (:func:`tc_pairs` of ``tc_spans``; ``loss.lambda_ap_span``), with the
+                ``composed`` consecutive poses, the ``direct`` long-span ones (needs TC) or
+                ``both``; None: no long-span warps. Needs ``with_warp``.
         Returns a :class:`savo.models.outputs.SequenceOutputs` dict (missing keys belong to
         switched-off components), s = 0..num_scales-1:
             ``codes``, ``refined_codes``: (B, L, D) (with codes);
@@ -213,7 +229,11 @@ class SequenceModel(nn.Module):
             ``warped``: list over s of (B, L-1, 3, H, W): frame i warped into frame i+1
             with the scale-s depth upsampled to full resolution; ``valid``: same, 1 channel;
             ``tc_pairs``: {span: [(i, i+span), ...]}, ``tc_direct`` and ``tc_composed``:
-            {span: (B, n_span, 6)} direct and composed pose vectors of ``T_i_{i+span}``.
+            {span: (B, n_span, 6)} direct and composed pose vectors of ``T_i_{i+span}``;
+            with ``span_warp``: ``span_pairs`` [(i, j), ...] and ``span_warped``,
+            ``span_valid``: one-item lists (scale 0 only) of (B, n_pairs, 3 or 1, H, W),
+            frame i warped into frame j with ``T_i_j`` (``both``: the composed pairs, then
+            the same pairs again with the direct poses).
         """
         self._check_inputs(images, flows, K, with_warp)
         b, n_frames, _, h, w = images.shape
@@ -273,14 +293,33 @@ class SequenceModel(nn.Module):
                 n = len(span_pairs)
                 out["tc_direct"][span] = pose_vec[:, offset : offset + n]
                 offset += n
-                starts = torch.tensor([i for i, _ in span_pairs], device=T.device)
-                product = T[:, starts]
-                for k in range(1, span):
-                    product = compose(product, T[:, starts + k])
-                out["tc_composed"][span] = mat_to_pose_vec(product)
+                out["tc_composed"][span] = mat_to_pose_vec(_chain(T, [i for i, _ in span_pairs], [j for _, j in span_pairs]))
 
         if with_warp:
-            out["warped"], out["valid"] = self._warp(images, out["disp"], T, K)
+            consecutive_idx = list(range(n_frames - 1))
+            out["warped"], out["valid"] = self._warp(images, out["disp"], T, K, consecutive_idx, tgt_idx[: n_frames - 1])
+            if span_warp is not None:
+                # The long baselines see rotation and the translation's direction several
+                # times larger than one frame's motion (docs/deviations.md, "Long-span view
+                # synthesis"); warping with the composed poses trains the consecutive ones,
+                # with the direct ones the pose net on larger motions.
+                span_pairs = [p for ps in tc_pairs(n_frames, self.tc_spans, self.tc_window).values() for p in ps]
+                if span_warp != "composed" and not pairs:
+                    raise ConfigError("span_warp='direct' or 'both' needs the direct long-span poses of TC (model.use_tc)")
+                if span_pairs:
+                    src, tgt = [i for i, _ in span_pairs], [j for _, j in span_pairs]
+                    motions = []
+                    if span_warp in ("composed", "both"):
+                        motions.append(_chain(T, src, tgt))
+                    if span_warp in ("direct", "both"):
+                        motions.append(pose_vec_to_mat(torch.cat([out["tc_direct"][s] for s in pairs], 1)))
+                    reps = len(motions)
+                    out["span_pairs"] = span_pairs * reps
+                    # Finest scale only: the coarse scales are there for the depth's holes,
+                    # the long pairs are there for the motion (and cost a warp + SSIM each).
+                    out["span_warped"], out["span_valid"] = self._warp(
+                        images, out["disp"][:1], torch.cat(motions, 1), K, src * reps, tgt * reps
+                    )
         return out
 
     @staticmethod
@@ -304,24 +343,32 @@ class SequenceModel(nn.Module):
             return torch.cat([flow_between(i, j) for i, j in zip(src_idx, tgt_idx)], 0)
 
     def _warp(
-        self, images: torch.Tensor, disps: list[torch.Tensor], T: torch.Tensor, K: torch.Tensor
+        self,
+        images: torch.Tensor,
+        disps: list[torch.Tensor],
+        T: torch.Tensor,
+        K: torch.Tensor,
+        src_idx: list[int],
+        tgt_idx: list[int],
     ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """Source frames 0..L-2 warped into targets 1..L-1 at full resolution, every scale in one call."""
-        b, n_frames, _, h, w = images.shape
-        n = b * (n_frames - 1)
+        """Frames ``src_idx`` warped into frames ``tgt_idx`` (T: (B, n, 4, 4), ``T_src_tgt``)
+        at full resolution, every scale in one call."""
+        b, _, _, h, w = images.shape
+        n_pairs = len(src_idx)
+        n = b * n_pairs
         target_depths = []
         for disp in disps:
-            d = _fold(disp[:, 1:])
+            d = _fold(disp[:, tgt_idx])
             if tuple(d.shape[-2:]) != (h, w):
                 d = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
             target_depths.append(1.0 / d.float())
         s = len(disps)
-        src = _fold(images[:, :-1]).repeat(s, 1, 1, 1)
+        src = _fold(images[:, src_idx]).repeat(s, 1, 1, 1)
         warped, valid = inverse_warp(
             src,
             torch.cat(target_depths, 0),
             _fold(T).repeat(s, 1, 1),
-            K[:, None].expand(b, n_frames - 1, 3, 3).reshape(n, 3, 3).float().repeat(s, 1, 1),
+            K[:, None].expand(b, n_pairs, 3, 3).reshape(n, 3, 3).float().repeat(s, 1, 1),
         )
         warped = [_unfold(x, b) for x in warped.split(n, 0)]
         valid = [_unfold(x, b) for x in valid.split(n, 0)]

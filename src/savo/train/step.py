@@ -157,7 +157,12 @@ class TrainStep:
         metrics: dict[str, float] = {}
         reasons: list[str] = []
         with autocast_context(amp, self.device):
-            outputs = self.generator(batch["images"], batch.get("flows"), batch["K"])
+            outputs = self.generator(
+                batch["images"],
+                batch.get("flows"),
+                batch["K"],
+                span_warp=self.cfg.loss.ap_span_pose if self.cfg.loss.lambda_ap_span > 0 else None,
+            )
 
         d_losses = {}
         if self.discriminator is not None:

@@ -1,8 +1,9 @@
 """The training objective of Sec. 3.6:
 L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper),
 plus ``loss.lambda_epi`` times the flow-epipolar term (:mod:`savo.losses.epipolar`) and
-``loss.lambda_ap_span`` times the appearance loss of the long-span pairs warped with the
-composed poses (``ap_span``), both 0 in the paper preset.
+``loss.lambda_ap_span`` times the appearance loss of the long-span pairs (frame i warped
+into i+span with the composed or direct poses, ``loss.ap_span_pose``; ``ap_span``), both 0
+in the paper preset.
 
 :func:`compute_generator_losses` returns every term, always with the same keys
 (``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, gan_g, total``; ``automask`` is the

@@ -14,7 +14,10 @@ are absent:
 - ``warped``: list over s of (B, L-1, 3, H, W), frame i warped into frame i+1 with the
   scale-s depth upsampled to full resolution; ``valid``: the same with 1 channel (with warps);
 - ``tc_pairs``: ``{span: [(i, i+span), ...]}``; ``tc_direct``, ``tc_composed``:
-  ``{span: (B, n_span, 6)}`` direct and composed pose vectors of ``T_i_{i+span}`` (with TC).
+  ``{span: (B, n_span, 6)}`` direct and composed pose vectors of ``T_i_{i+span}`` (with TC);
+- ``span_pairs``: ``[(i, j), ...]``; ``span_warped``, ``span_valid``: one-item lists (scale 0)
+  of (B, n_pairs, 3 or 1, H, W), frame i warped into frame j for the long-span appearance
+  loss (``loss.lambda_ap_span``; forward's ``span_warp``).
 
 :class:`StreamOutputs` (:meth:`SequenceModel.step`, one new frame): ``disp``, ``depth``
 (B, 1, H, W); ``refined_code`` (B, D) or None; ``pose_vec`` (B, 6) and ``T`` (B, 4, 4)
@@ -48,6 +51,9 @@ class SequenceOutputs(_SequenceOutputsRequired, total=False):
     tc_pairs: dict[int, list[tuple[int, int]]]
     tc_direct: dict[int, torch.Tensor]
     tc_composed: dict[int, torch.Tensor]
+    span_pairs: list[tuple[int, int]]
+    span_warped: list[torch.Tensor]
+    span_valid: list[torch.Tensor]
 
 
 class StreamOutputs(TypedDict):

@@ -296,14 +296,14 @@ class SequenceModel(nn.Module):
                 out["tc_composed"][span] = mat_to_pose_vec(_chain(T, [i for i, _ in span_pairs], [j for _, j in span_pairs]))
 
         if with_warp:
-            consecutive_idx = list(range(n_frames - 1))
-            out["warped"], out["valid"] = self._warp(images, out["disp"], T, K, consecutive_idx, tgt_idx[: n_frames - 1])
+            out["warped"], out["valid"] = self._warp(images, out["disp"], T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1])
             if span_warp is not None:
                 # The long baselines see rotation and the translation's direction several
                 # times larger than one frame's motion (docs/deviations.md, "Long-span view
                 # synthesis"); warping with the composed poses trains the consecutive ones,
                 # with the direct ones the pose net on larger motions.
-                span_pairs = [p for ps in tc_pairs(n_frames, self.tc_spans, self.tc_window).values() for p in ps]
+                # TC's pairs when it ran (the same spans and window), else computed here.
+                span_pairs = [p for ps in (pairs or tc_pairs(n_frames, self.tc_spans, self.tc_window)).values() for p in ps]
                 if span_warp != "composed" and not pairs:
                     raise ConfigError("span_warp='direct' or 'both' needs the direct long-span poses of TC (model.use_tc)")
                 if span_pairs:

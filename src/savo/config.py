@@ -117,6 +117,10 @@ class LossConfig:
     # and the translation's direction several times larger than one frame's motion.
     lambda_ap_span: float = 0.0
     ap_span_pose: SpanPose = "composed"  # composed | direct | both (direct needs model.use_tc)
+    # Weight of the appearance loss of the backward warps, frame i+1 warped into frame i with
+    # the inverse of the consecutive pose (finest scale, no mask; not in the paper, which warps
+    # each pair one way: 0). Each pose is then checked against the depths of both its frames.
+    lambda_ap_back: float = 0.0
 
 
 @dataclass
@@ -280,7 +284,7 @@ class Config:
     )
     # Real numbers that must be > 0, and those that must be >= 0.
     _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
-    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back")
 
     def _get(self, dotted: str) -> Any:
         node: Any = self

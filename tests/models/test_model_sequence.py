@@ -131,6 +131,56 @@ def test_span_warp_uses_the_composed_motion_of_every_long_pair():
         no_tc(images, flows, K, span_warp="direct")
 
 
+def test_back_warp_warps_each_next_frame_with_the_inverted_motion():
+    # A pure yaw: frame i+1 warped into frame i must turn by minus one frame's yaw, whatever
+    # the depths; a forward-only model must not spend the warps.
+    cfg = tiny_config(seq_len=4, spans="[2]", window=2)
+    model = SequenceModel.from_config(cfg)
+    yaw = 0.02
+    with torch.no_grad():
+        for head in (model.pose_net.rotation, model.pose_net.translation):
+            head.weight.zero_()
+            head.bias.zero_()
+        model.pose_net.rotation.bias[1] = yaw / (model.pose_net.pose_scale * model.pose_net.rotation_gain)
+    images, flows, K = clip(2, 4, 64, 96)
+    out = model(images, flows, K, back_warp=True)
+    assert len(out["back_warped"]) == len(out["back_valid"]) == 1  # finest scale only
+    assert out["back_warped"][0].shape == (2, 3, 3, 64, 96)
+    minus_yaw = pose_vec_to_mat(torch.tensor([0.0, -yaw, 0.0, 0.0, 0.0, 0.0])).expand(2, 4, 4)
+    depth = torch.full((2, 1, 64, 96), 7.0)
+    for i in range(3):
+        expected, valid = inverse_warp(images[:, i + 1], depth, minus_yaw, K)
+        assert torch.allclose(out["back_warped"][0][:, i], expected, atol=1e-4), i
+        assert torch.equal(out["back_valid"][0][:, i], valid)
+    assert "back_warped" not in model(images, flows, K)
+
+    # With a translation the warp depends on depth: it must be that of frame i, the target.
+    with torch.no_grad():
+        model.pose_net.translation.bias[2] = 0.3 / model.pose_net.pose_scale
+    out = model(images, flows, K, back_warp=True)
+    for i in range(3):
+        T_back = torch.linalg.inv(out["T"][:, i])
+        expected, _ = inverse_warp(images[:, i + 1], out["depth"][0][:, i], T_back, K)
+        assert torch.allclose(out["back_warped"][0][:, i], expected, atol=1e-4), i
+
+
+def test_back_appearance_loss_adds_its_weighted_term_and_trains_the_pose():
+    torch.manual_seed(0)
+    cfg = tiny_config(seq_len=3, extra=["loss.lambda_ap_back=0.5"])
+    model = SequenceModel.from_config(cfg).train()
+    images, flows, K = clip(2, 3, 64, 64)
+    out = model(images, flows, K, back_warp=True)
+    losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
+    without = compute_generator_losses(out, {"images": images}, tiny_config(seq_len=3), model.discriminator)
+    assert losses["ap_back"] > 0 and without["ap_back"] == 0
+    assert torch.allclose(losses["total"], without["total"] + 0.5 * losses["ap_back"])
+    losses["ap_back"].backward()
+    assert model.pose_net.translation.weight.grad.abs().max() > 0
+    assert model.pose_net.rotation.weight.grad.abs().max() > 0
+    with pytest.raises(ValueError, match="back_warp"):
+        compute_generator_losses(model(images, flows, K), {"images": images}, cfg, model.discriminator)
+
+
 def test_span_appearance_loss_trains_the_consecutive_poses():
     torch.manual_seed(0)
     cfg = tiny_config(seq_len=5, spans="[2,4]", window=4, extra=["model.use_tc=false", "loss.lambda_ap_span=0.5"])
@@ -201,8 +251,8 @@ def test_generator_loss_reaches_every_generator_parameter_and_no_discriminator_p
     images, flows, K = clip(2, 3, 64, 64)
     out = model(images, flows, K)
     losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
-    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "gan_g", "total"}
-    assert all(v > 0 for k, v in losses.items() if k not in ("epi", "ap_span"))
+    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gan_g", "total"}
+    assert all(v > 0 for k, v in losses.items() if k not in ("epi", "ap_span", "ap_back"))
     assert losses["epi"] == 0  # loss.lambda_epi is 0 in this config
     losses["total"].backward()
     for name, p in model.named_parameters():

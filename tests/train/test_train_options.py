@@ -50,11 +50,11 @@ def test_broken_dataset_fails_before_training(tiny, tmp_path, capsys):
     assert not (out / "checkpoints").exists()
 
 
-def test_long_span_appearance_trains_and_validates(tiny, tmp_path):
-    # With loss.lambda_ap_span the step warps the long pairs too; validation (which reports
-    # the consecutive terms only) must not ask the forward for them.
+def test_long_span_and_backward_appearance_train_and_validate(tiny, tmp_path):
+    # With loss.lambda_ap_span / lambda_ap_back the step warps the long pairs and the backward
+    # pairs too; validation (which reports the consecutive terms only) must not ask for them.
     out = tmp_path / "span"
-    train_run(out, tiny + ["loss.lambda_ap_span=0.5", "train.val_every=2"], 2)
+    train_run(out, tiny + ["loss.lambda_ap_span=0.5", "loss.lambda_ap_back=0.5", "train.val_every=2"], 2)
     recs = training_records(out)
-    assert all(r["ap_span"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
-    assert recs[2]["total"] > 0.5 * recs[2]["ap_span"]
+    assert all(r["ap_span"] > 0 and r["ap_back"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
+    assert recs[2]["total"] > 0.5 * (recs[2]["ap_span"] + recs[2]["ap_back"])

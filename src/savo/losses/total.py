@@ -2,11 +2,12 @@
 L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper),
 plus ``loss.lambda_epi`` times the flow-epipolar term (:mod:`savo.losses.epipolar`) and
 ``loss.lambda_ap_span`` times the appearance loss of the long-span pairs (frame i warped
-into i+span with the composed or direct poses, ``loss.ap_span_pose``; ``ap_span``), both 0
-in the paper preset.
+into i+span with the composed or direct poses, ``loss.ap_span_pose``; ``ap_span``) and
+``loss.lambda_ap_back`` times that of the backward warps (frame i+1 warped into frame i with
+the inverted consecutive pose; ``ap_back``), all 0 in the paper preset.
 
 :func:`compute_generator_losses` returns every term, always with the same keys
-(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, gan_g, total``; ``automask`` is the
+(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, ap_back, gan_g, total``; ``automask`` is the
 fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
 term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
 is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
@@ -38,7 +39,7 @@ from savo.models.outputs import SequenceOutputs
 
 __all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight", "epi_weight", "ramp_weight"]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "gan_g", "total")
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gan_g", "total")
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -119,6 +120,14 @@ def epi_weight(lc: LossConfig, step: int | None) -> float:
     return ramp_weight(lc.lambda_epi, step, lc.epi_start_step, lc.epi_ramp_steps)
 
 
+def _unmasked_appearance(warped: list[torch.Tensor], valid: list[torch.Tensor], targets: torch.Tensor, lc: LossConfig) -> torch.Tensor:
+    """Appearance loss (L1 + SSIM) of extra warps (B, n, C, H, W) against ``targets`` (B*n, 3, H, W),
+    without the explainability masks, which belong to the consecutive forward pairs."""
+    return appearance_loss(
+        [_fold(w) for w in warped], targets, [_fold(v) for v in valid], None, alpha=lc.alpha_ssim, ssim_window=lc.ssim_window
+    )["ap"]
+
+
 def compute_generator_losses(
     outputs: SequenceOutputs,
     batch: ClipBatch,
@@ -172,16 +181,15 @@ def compute_generator_losses(
         if "span_warped" not in outputs:
             raise ValueError("compute_generator_losses: loss.lambda_ap_span > 0 needs the forward's span_warp outputs")
         span_targets = _fold(images[:, [j for _, j in outputs["span_pairs"]]])
-        terms["ap_span"] = appearance_loss(
-            [_fold(w) for w in outputs["span_warped"]],
-            span_targets,
-            [_fold(v) for v in outputs["span_valid"]],
-            None,  # the explainability masks belong to the consecutive pairs
-            alpha=lc.alpha_ssim,
-            ssim_window=lc.ssim_window,
-        )["ap"]
+        terms["ap_span"] = _unmasked_appearance(outputs["span_warped"], outputs["span_valid"], span_targets, lc)
     else:
         terms["ap_span"] = zero
+    if lc.lambda_ap_back > 0:
+        if "back_warped" not in outputs:
+            raise ValueError("compute_generator_losses: loss.lambda_ap_back > 0 needs the forward's back_warp outputs")
+        terms["ap_back"] = _unmasked_appearance(outputs["back_warped"], outputs["back_valid"], _fold(images[:, :-1]), lc)
+    else:
+        terms["ap_back"] = zero
     if mc.use_gan:
         if discriminator is None:
             raise ValueError("compute_generator_losses: model.use_gan is on but no discriminator was given")
@@ -197,6 +205,7 @@ def compute_generator_losses(
         + (lc.lambda_tc if step is None else tc_weight(lc.lambda_tc, lc.tc_warmup_steps, step)) * terms["tc"]
         + w_epi * terms["epi"]
         + lc.lambda_ap_span * terms["ap_span"]
+        + lc.lambda_ap_back * terms["ap_back"]
         + lc.lambda_gan * terms["gan_g"]
     )
     return {k: terms[k] for k in GENERATOR_TERMS}

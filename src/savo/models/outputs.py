@@ -17,7 +17,9 @@ are absent:
   ``{span: (B, n_span, 6)}`` direct and composed pose vectors of ``T_i_{i+span}`` (with TC);
 - ``span_pairs``: ``[(i, j), ...]``; ``span_warped``, ``span_valid``: one-item lists (scale 0)
   of (B, n_pairs, 3 or 1, H, W), frame i warped into frame j for the long-span appearance
-  loss (``loss.lambda_ap_span``; forward's ``span_warp``).
+  loss (``loss.lambda_ap_span``; forward's ``span_warp``);
+- ``back_warped``, ``back_valid``: one-item lists (scale 0) of (B, L-1, 3 or 1, H, W), frame
+  i+1 warped into frame i (``loss.lambda_ap_back``; forward's ``back_warp``).
 
 :class:`StreamOutputs` (:meth:`SequenceModel.step`, one new frame): ``disp``, ``depth``
 (B, 1, H, W); ``refined_code`` (B, D) or None; ``pose_vec`` (B, 6) and ``T`` (B, 4, 4)
@@ -54,6 +56,8 @@ class SequenceOutputs(_SequenceOutputsRequired, total=False):
     span_pairs: list[tuple[int, int]]
     span_warped: list[torch.Tensor]
     span_valid: list[torch.Tensor]
+    back_warped: list[torch.Tensor]
+    back_valid: list[torch.Tensor]
 
 
 class StreamOutputs(TypedDict):

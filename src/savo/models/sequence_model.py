@@ -43,7 +43,7 @@ from torch import nn
 
 from savo.config import Config, ModelConfig, SpanPose
 from savo.errors import ConfigError
-from savo.geometry import compose, inverse_warp, mat_to_pose_vec, pose_vec_to_mat
+from savo.geometry import compose, invert_pose, inverse_warp, mat_to_pose_vec, pose_vec_to_mat
 from savo.models.code_lstm import CodeLSTM, LSTMState
 from savo.models.depth_net import DepthNet
 from savo.models.discriminator import Discriminator
@@ -100,13 +100,18 @@ class StreamState:
 
 def _chain(T: torch.Tensor, src: list[int], tgt: list[int]) -> torch.Tensor:
     """``T_i_j = T_i_{i+1} @ ... @ T_{j-1}_j`` for each pair: T (B, L-1, 4, 4) -> (B, n, 4, 4)."""
-    products = []
-    for i, j in zip(src, tgt):
-        product = T[:, i]
-        for k in range(i + 1, j):
-            product = compose(product, T[:, k])
-        products.append(product)
-    return torch.stack(products, 1)
+    out: list[torch.Tensor | None] = [None] * len(src)
+    by_span: dict[int, list[int]] = {}
+    for k, (i, j) in enumerate(zip(src, tgt)):
+        by_span.setdefault(j - i, []).append(k)
+    for span, ks in by_span.items():  # one batched product per span length
+        starts = [src[k] for k in ks]
+        product = T[:, starts]
+        for m in range(1, span):
+            product = compose(product, T[:, [i + m for i in starts]])
+        for n, k in enumerate(ks):
+            out[k] = product[:, n]
+    return torch.stack(out, 1)  # type: ignore[arg-type]
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -206,6 +211,7 @@ class SequenceModel(nn.Module):
         with_tc: bool = True,
         with_warp: bool = True,
         span_warp: SpanPose | None = None,
+        back_warp: bool = False,
     ) -> SequenceOutputs:
         """Run the generator over clips.
 
@@ -220,6 +226,8 @@ class SequenceModel(nn.Module):
                 (:func:`tc_pairs` of ``tc_spans``; ``loss.lambda_ap_span``), with the
                 ``composed`` consecutive poses, the ``direct`` long-span ones (needs TC) or
                 ``both``; None: no long-span warps. Needs ``with_warp``.
+            back_warp: also warp frame i+1 into frame i with ``T_i_{i+1}^-1``
+                (``loss.lambda_ap_back``), finest scale. Needs ``with_warp``.
         Returns a :class:`savo.models.outputs.SequenceOutputs` dict (missing keys belong to
         switched-off components), s = 0..num_scales-1:
             ``codes``, ``refined_codes``: (B, L, D) (with codes);
@@ -233,7 +241,9 @@ class SequenceModel(nn.Module):
             with ``span_warp``: ``span_pairs`` [(i, j), ...] and ``span_warped``,
             ``span_valid``: one-item lists (scale 0 only) of (B, n_pairs, 3 or 1, H, W),
             frame i warped into frame j with ``T_i_j`` (``both``: the composed pairs, then
-            the same pairs again with the direct poses).
+            the same pairs again with the direct poses);
+            with ``back_warp``: ``back_warped``, ``back_valid``: one-item lists (scale 0) of
+            (B, L-1, 3 or 1, H, W), frame i+1 warped into frame i.
         """
         self._check_inputs(images, flows, K, with_warp)
         b, n_frames, _, h, w = images.shape
@@ -297,6 +307,12 @@ class SequenceModel(nn.Module):
 
         if with_warp:
             out["warped"], out["valid"] = self._warp(images, out["disp"], T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1])
+            if back_warp:
+                # The same motion seen from its other end: the pose must also fit the depth of
+                # its source frame (and frame 0's depth gets a photometric target).
+                out["back_warped"], out["back_valid"] = self._warp(
+                    images, out["disp"][:1], invert_pose(T), K, tgt_idx[: n_frames - 1], src_idx[: n_frames - 1]
+                )
             if span_warp is not None:
                 # The long baselines see rotation and the translation's direction several
                 # times larger than one frame's motion (docs/deviations.md, "Long-span view

@@ -162,6 +162,7 @@ class TrainStep:
                 batch.get("flows"),
                 batch["K"],
                 span_warp=self.cfg.loss.ap_span_pose if self.cfg.loss.lambda_ap_span > 0 else None,
+                back_warp=self.cfg.loss.lambda_ap_back > 0,
             )
 
         d_losses = {}

@@ -85,11 +85,11 @@ def validate(
     ``model`` is the bare generator (not DDP-wrapped); it is put in eval mode and back
     into train mode afterwards.
     """
-    # The GAN, TC and long-span terms are training signals, not validation measures.
+    # The GAN, TC, long-span and backward terms are training signals, not validation measures.
     val_cfg = dataclasses.replace(
         cfg,
         model=dataclasses.replace(cfg.model, use_gan=False, use_tc=False),
-        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0),
+        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0, lambda_ap_back=0.0),
     )
     was_training = model.training
     model.eval()

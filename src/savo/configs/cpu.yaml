@@ -28,8 +28,9 @@
 #   clamped, and the translation leant 1.5-2 degrees;
 # - the appearance loss also on the long pairs of the TC spans, frame i warped into frame
 #   i+2 and i+4 with the composed consecutive poses, at the finest scale
-#   (loss.lambda_ap_span=0.75): one frame's yaw moves the image by about 0.6 px at 64x192,
-#   four frames' by four times that.
+#   (loss.lambda_ap_span=0.35): one frame's yaw moves the image by about 0.6 px at 64x192,
+#   four frames' by four times that; 0.35 had a better snippet ATE and depth than 0.75
+#   in all four same-hour pairs measured (seeds 0-3).
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
@@ -48,7 +49,7 @@ loss:
   tc_spans: [2, 4]
   tc_window: 4
   tc_warmup_steps: 300
-  lambda_ap_span: 0.75
+  lambda_ap_span: 0.35
 data:
   kind: synthetic
   height: 64

@@ -7,7 +7,7 @@
 #   model.pose_norm=none model.flow_norm=none model.pose_uses_flow=true
 #   loss.tc_warmup_steps=300 optim.decoupled_weight_decay=true
 #   model.pose_rotation_gain=5 optim.anneal_fraction=0.25
-#   model.min_depth=0.01 model.depth_init=0.2 loss.lambda_ap_span=0.75
+#   model.min_depth=0.01 model.depth_init=0.2 loss.lambda_ap_span=0.35
 #   train.amp=auto train.channels_last=true   (bf16 where the CPU / GPU runs it faster)
 model:
   use_code: true

@@ -43,7 +43,7 @@ from torch import nn
 
 from savo.config import Config, ModelConfig, SpanPose
 from savo.errors import ConfigError
-from savo.geometry import compose, invert_pose, inverse_warp, mat_to_pose_vec, pose_vec_to_mat
+from savo.geometry import compose, inverse_warp, invert_pose, mat_to_pose_vec, pose_vec_to_mat
 from savo.models.code_lstm import CodeLSTM, LSTMState
 from savo.models.depth_net import DepthNet
 from savo.models.discriminator import Discriminator

@@ -48,6 +48,8 @@ def test_fields_without_a_default_value_take_their_declared_type():
         ("loss.epi_ramp_steps=-5", "loss.epi_ramp_steps must be an integer >= 0 (0: no ramp), got -5"),
         ("loss.lambda_ap_span=-1", "loss.lambda_ap_span must be a number >= 0, got -1.0"),
         ("loss.lambda_ap_back=-0.5", "loss.lambda_ap_back must be a number >= 0, got -0.5"),
+        ("loss.lambda_gc=-1", "loss.lambda_gc must be a number >= 0, got -1.0"),
+        ("loss.warp_resolution=half", "loss.warp_resolution must be full or native, got 'half'"),
     ],
 )
 def test_wrong_type_or_range_names_the_key(override, message):

@@ -46,6 +46,12 @@ NORMS: tuple[Norm, ...] = typing.get_args(Norm)
 SpanPose = Literal["composed", "direct", "both"]
 SPAN_POSES: tuple[SpanPose, ...] = typing.get_args(SpanPose)
 
+#: ``loss.warp_resolution``: where the appearance loss of the coarser scales compares images:
+#: ``full`` (each scale's depth upsampled to the input size, full-resolution warps; monodepth2)
+#: or ``native`` (each scale warped and compared at its own size; SfMLearner).
+WarpResolution = Literal["full", "native"]
+WARP_RESOLUTIONS: tuple[WarpResolution, ...] = typing.get_args(WarpResolution)
+
 #: ``data.kind``: the dataset classes of :func:`savo.data.factory.dataset_class`.
 DataKind = Literal["synthetic", "kitti_raw", "kitti_odometry", "cityscapes", "folder", "video"]
 DATASET_KINDS: tuple[DataKind, ...] = typing.get_args(DataKind)
@@ -121,6 +127,20 @@ class LossConfig:
     # the inverse of the consecutive pose (finest scale, no mask; not in the paper, which warps
     # each pair one way: 0). Each pose is then checked against the depths of both its frames.
     lambda_ap_back: float = 0.0
+    # Weight of the geometry-consistency term (Bian et al. 2019; not in the paper: 0): each
+    # frame's depth, moved by the predicted motion into its predecessor's camera, must match
+    # the predecessor's own depth there (scale-free), so the depth scale cannot wander from
+    # frame to frame and take the step lengths with it.
+    lambda_gc: float = 0.0
+    # full | native (WARP_RESOLUTIONS): native warps each scale at its own size, so the
+    # coarse scales compare blurred images and still see a near pixel that moved further
+    # than a full-resolution window reaches (and cost a quarter, a sixteenth, ...).
+    warp_resolution: WarpResolution = "full"
+    # Weight of a smooth-motion prior (savo.losses.motion_smoothness; not in the paper: 0):
+    # the relative change of the translation between consecutive steps of a clip. It ramps
+    # up linearly over accel_warmup_steps (0: full weight from step 0).
+    lambda_accel: float = 0.0
+    accel_warmup_steps: int = 300
 
 
 @dataclass
@@ -240,6 +260,8 @@ class Config:
                 f"loss.lambda_ap_span warps the pairs of loss.tc_spans {self.loss.tc_spans}, and none fits a clip of "
                 f"data.seq_len={d.seq_len} frames (or set loss.lambda_ap_span=0)"
             )
+        if self.loss.warp_resolution not in WARP_RESOLUTIONS:
+            raise ConfigError(f"loss.warp_resolution must be full or native, got {self.loss.warp_resolution!r}")
         if self.loss.ap_span_pose not in SPAN_POSES:
             raise ConfigError(f"loss.ap_span_pose must be composed, direct or both, got {self.loss.ap_span_pose!r}")
         if self.loss.lambda_ap_span > 0 and self.loss.ap_span_pose != "composed" and not m.use_tc:
@@ -269,6 +291,7 @@ class Config:
         ("loss.ssim_window", 1, ""),
         ("loss.tc_window", 1, ""),
         ("loss.tc_warmup_steps", 0, " (0: no warm-up)"),
+        ("loss.accel_warmup_steps", 0, " (0: no warm-up)"),
         ("loss.epi_start_step", 0, ""),
         ("loss.epi_ramp_steps", 0, " (0: no ramp)"),
         ("optim.batch_size", 1, ""),
@@ -284,7 +307,7 @@ class Config:
     )
     # Real numbers that must be > 0, and those that must be >= 0.
     _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
-    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back", "loss.lambda_gc", "loss.lambda_accel")
 
     def _get(self, dotted: str) -> Any:
         node: Any = self

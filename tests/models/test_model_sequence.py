@@ -7,7 +7,7 @@ import torch
 
 from savo.config import load_config
 from savo.errors import ConfigError
-from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat
+from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat, resize_intrinsics, warp_depth
 from savo.losses import compute_generator_losses
 from savo.models import SequenceModel, tc_pairs
 
@@ -181,6 +181,64 @@ def test_back_appearance_loss_adds_its_weighted_term_and_trains_the_pose():
         compute_generator_losses(model(images, flows, K), {"images": images}, cfg, model.discriminator)
 
 
+def _moving_model(cfg):
+    # A model whose every consecutive pose is a small yaw and a forward step, so that the
+    # warps depend on the depths.
+    model = SequenceModel.from_config(cfg)
+    with torch.no_grad():
+        for head in (model.pose_net.rotation, model.pose_net.translation):
+            head.weight.zero_()
+            head.bias.zero_()
+        model.pose_net.rotation.bias[1] = 0.02 / (model.pose_net.pose_scale * model.pose_net.rotation_gain)
+        model.pose_net.translation.bias[2] = 0.3 / model.pose_net.pose_scale
+    return model
+
+
+def test_native_warp_resolution_warps_each_scale_at_its_own_size():
+    # Scale s: the source area-downsampled to the scale's size, that scale's depth, K resized;
+    # the finest scale is the full-resolution warp either way.
+    cfg = tiny_config(seq_len=3)
+    model = _moving_model(cfg)
+    images, flows, K = clip(2, 3, 64, 96)
+    full = model(images, flows, K)
+    native = model(images, flows, K, warp_resolution="native")
+    assert torch.allclose(native["warped"][0], full["warped"][0], atol=1e-6)
+    for s in range(1, len(native["warped"])):
+        h, w = 64 >> s, 96 >> s
+        assert native["warped"][s].shape == (2, 2, 3, h, w) and native["valid"][s].shape == (2, 2, 1, h, w)
+        for i in range(2):
+            src = torch.nn.functional.interpolate(images[:, i], size=(h, w), mode="area")
+            expected, valid = inverse_warp(src, 1.0 / native["disp"][s][:, i + 1], native["T"][:, i], resize_intrinsics(K, (64, 96), (h, w)))
+            assert torch.allclose(native["warped"][s][:, i], expected, atol=1e-5), (s, i)
+            assert torch.equal(native["valid"][s][:, i], valid)
+    losses = compute_generator_losses(native, {"images": images}, load_config("paper", TINY + ["data.seq_len=3", "loss.tc_spans=[2]", "loss.tc_window=2", "loss.warp_resolution=native"]), model.discriminator)
+    assert torch.isfinite(losses["total"]) and losses["ap"] > 0
+    with pytest.raises(ValueError, match="warp_resolution"):
+        model(images, flows, K, warp_resolution="half")
+
+
+def test_depth_consistency_outputs_and_its_weighted_term():
+    torch.manual_seed(0)
+    cfg = tiny_config(seq_len=3, extra=["loss.lambda_gc=0.5"])
+    model = _moving_model(cfg).train()
+    images, flows, K = clip(2, 3, 64, 64)
+    out = model(images, flows, K, depth_consistency=True)
+    assert out["gc_computed"].shape == out["gc_sampled"].shape == out["gc_valid"].shape == (2, 2, 1, 64, 64)
+    for i in range(2):  # target i+1, source i, the consecutive motion
+        computed, sampled, valid = warp_depth(out["depth"][0][:, i], out["depth"][0][:, i + 1], out["T"][:, i], K)
+        assert torch.allclose(out["gc_computed"][:, i], computed) and torch.allclose(out["gc_sampled"][:, i], sampled)
+    losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
+    without = compute_generator_losses(out, {"images": images}, tiny_config(seq_len=3), model.discriminator)
+    assert losses["gc"] > 0 and without["gc"] == 0
+    assert torch.allclose(losses["total"], without["total"] + 0.5 * losses["gc"])
+    losses["gc"].backward()
+    assert model.pose_net.translation.weight.grad.abs().max() > 0
+    assert any(p.grad is not None and p.grad.abs().max() > 0 for p in model.depth_net.parameters())
+    assert "gc_computed" not in model(images, flows, K)
+    with pytest.raises(ValueError, match="depth_consistency"):
+        compute_generator_losses(model(images, flows, K), {"images": images}, cfg, model.discriminator)
+
+
 def test_span_appearance_loss_trains_the_consecutive_poses():
     torch.manual_seed(0)
     cfg = tiny_config(seq_len=5, spans="[2,4]", window=4, extra=["model.use_tc=false", "loss.lambda_ap_span=0.5"])
@@ -251,8 +309,8 @@ def test_generator_loss_reaches_every_generator_parameter_and_no_discriminator_p
     images, flows, K = clip(2, 3, 64, 64)
     out = model(images, flows, K)
     losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
-    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gan_g", "total"}
-    assert all(v > 0 for k, v in losses.items() if k not in ("epi", "ap_span", "ap_back"))
+    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gc", "accel", "gan_g", "total"}
+    assert all(v > 0 for k, v in losses.items() if k not in ("epi", "ap_span", "ap_back", "gc", "accel"))
     assert losses["epi"] == 0  # loss.lambda_epi is 0 in this config
     losses["total"].backward()
     for name, p in model.named_parameters():

@@ -58,3 +58,21 @@ def test_long_span_and_backward_appearance_train_and_validate(tiny, tmp_path):
     recs = training_records(out)
     assert all(r["ap_span"] > 0 and r["ap_back"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
     assert recs[2]["total"] > 0.5 * (recs[2]["ap_span"] + recs[2]["ap_back"])
+
+
+def test_geometry_consistency_and_native_warps_train_and_validate(tiny, tmp_path):
+    # loss.lambda_gc adds the consistency term to every step; loss.warp_resolution=native
+    # warps the coarse scales at their own sizes, in training and in validation alike.
+    out = tmp_path / "gc"
+    train_run(out, tiny + ["loss.lambda_gc=0.5", "loss.warp_resolution=native", "train.val_every=2"], 2)
+    recs = training_records(out)
+    assert all(r["gc"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
+    assert math.isfinite(recs[2]["val"]["ap"])
+
+
+def test_smooth_motion_prior_trains_and_stays_out_of_validation(tiny, tmp_path):
+    out = tmp_path / "accel"
+    train_run(out, tiny + ["loss.lambda_accel=0.1", "loss.accel_warmup_steps=0", "train.val_every=2"], 2)
+    recs = training_records(out)
+    assert all(r["accel"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
+    assert math.isfinite(recs[2]["val"]["ap"]) and "accel" not in recs[2]["val"]

@@ -55,7 +55,7 @@ from savo.geometry.transforms import (
     rotation_angle,
     skew,
 )
-from savo.geometry.warp import MIN_WARP_DEPTH, inverse_warp
+from savo.geometry.warp import MIN_WARP_DEPTH, inverse_warp, warp_depth
 
 __all__ = [
     "euler_to_matrix",
@@ -79,6 +79,7 @@ __all__ = [
     "resize_intrinsics",
     "crop_intrinsics",
     "inverse_warp",
+    "warp_depth",
     "MIN_WARP_DEPTH",
     "umeyama_alignment",
     "least_squares_scale",

@@ -14,7 +14,7 @@ from savo.geometry.camera import backproject, project
 from savo.geometry.precision import full_precision
 from savo.utils.shapes import check_shape
 
-__all__ = ["inverse_warp", "MIN_WARP_DEPTH"]
+__all__ = ["inverse_warp", "warp_depth", "MIN_WARP_DEPTH"]
 
 #: Projected points closer than this (in depth units) count as behind the camera.
 MIN_WARP_DEPTH = 1e-3
@@ -75,6 +75,15 @@ def inverse_warp(
     _check_warp_inputs(src, depth_tgt, T_src_tgt, K)
     if padding_mode not in _PADDING_MODES:
         raise ValueError(f"inverse_warp: padding_mode must be one of {_PADDING_MODES}, got {padding_mode!r}")
+    warped, valid, _ = _sample_source(src, depth_tgt, T_src_tgt, K, padding_mode)
+    return warped, valid
+
+
+def _sample_source(
+    src: torch.Tensor, depth_tgt: torch.Tensor, T_src_tgt: torch.Tensor, K: torch.Tensor, padding_mode: str
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(warped source, valid mask, z): z (B, 1, H, W) is each target pixel's depth in the
+    source camera (unclamped; valid marks z > MIN_WARP_DEPTH), what the source depth should read there."""
     b, _, h, w = src.shape
     dtype = src.dtype
     depth_tgt = depth_tgt.to(dtype)
@@ -98,4 +107,33 @@ def inverse_warp(
         inside = (u >= -tol) & (u <= w - 1 + tol) & (v >= -tol) & (v <= h - 1 + tol)
         valid = inside.unsqueeze(1) & (z > MIN_WARP_DEPTH) & (depth_tgt > 0)
         valid = valid.to(dtype)
-    return warped, valid
+    return warped, valid, z
+
+
+@full_precision
+def warp_depth(
+    depth_src: torch.Tensor, depth_tgt: torch.Tensor, T_src_tgt: torch.Tensor, K: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The two depths a target pixel has in the source camera (geometry consistency,
+    Bian et al., NeurIPS 2019).
+
+    Args:
+        depth_src: (B, 1, H, W) depth of the source view.
+        depth_tgt: (B, 1, H, W) depth of the target view, same units.
+        T_src_tgt, K: as :func:`inverse_warp`.
+    Returns:
+        ``computed`` (B, 1, H, W): the target pixel's point moved into the source camera,
+        its z; ``sampled`` (B, 1, H, W): the source depth map read (bilinearly) where that
+        point projects; ``valid`` as :func:`inverse_warp`. With consistent depths and
+        motion the two agree; both are differentiable w.r.t. the depths and the motion.
+
+    >>> K = torch.tensor([[[50.0, 0.0, 15.5], [0.0, 50.0, 11.5], [0.0, 0.0, 1.0]]])
+    >>> T = torch.eye(4)[None].clone(); T[0, 2, 3] = -1.0  # the source camera 1 unit ahead
+    >>> computed, sampled, valid = warp_depth(torch.full((1, 1, 24, 32), 4.0), torch.full((1, 1, 24, 32), 5.0), T, K)
+    >>> round(float(computed.mean()), 4), round(float(sampled[valid > 0].mean()), 4)
+    (4.0, 4.0)
+    """
+    _check_warp_inputs(depth_src, depth_tgt, T_src_tgt, K)
+    check_shape("depth_src", depth_src, ("B", 1, "H", "W"), "warp_depth")
+    sampled, valid, z = _sample_source(depth_src, depth_tgt, T_src_tgt, K, "border")
+    return z, sampled, valid

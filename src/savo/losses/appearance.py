@@ -10,7 +10,11 @@
 - ``L_reg``: SfMLearner's mask regulariser, the binary cross-entropy of the mask against
   1 (``-log M``), averaged over pixels.
 
-Each term is computed per scale and averaged over the scales.
+Each term is computed per scale and averaged over the scales. A scale whose warp is
+smaller than the target (``loss.warp_resolution=native``: each scale warped at its own
+size) is compared with the target (and the sources) area-downsampled to its size, and its
+SSIM window covers the same part of the image as the full-resolution one
+(:func:`scaled_window`, at least 3 pixels).
 
 Auto-masking (``sources`` given; ``loss.automask``, monodepth2's): a pixel whose
 *unwarped* source already matches the target better than the warped one (a camera that
@@ -30,6 +34,7 @@ from savo.losses.ssim import ssim, ssim_many
 from savo.utils.shapes import check_shape
 
 __all__ = [
+    "scaled_window",
     "photometric_l1",
     "ssim_dissimilarity",
     "mask_regularization",
@@ -83,6 +88,24 @@ def ssim_dissimilarity(
     return _weighted_mean(_dssim_map(warped, target, window), valid.float(), mask)
 
 
+def scaled_window(window: int, full_width: int, width: int) -> int:
+    """The SSIM window at an image ``width`` that covers what ``window`` covers at ``full_width``.
+
+    >>> [scaled_window(10, 192, w) for w in (192, 96, 48, 24)]
+    [10, 5, 3, 3]
+    """
+    if width == full_width:
+        return window
+    return max(min(3, window), round(window * width / full_width))
+
+
+def _downsampled(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """(N, C, H, W) -> (N, C, *size), area-averaged (the identity at the same size)."""
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return torch.nn.functional.interpolate(x.float(), size=tuple(size), mode="area")
+
+
 #: Margin by which the identity error must beat the warp's to mask a pixel.
 AUTOMASK_TIE = 1e-5
 
@@ -112,9 +135,10 @@ def appearance_loss(
     """L_ap averaged over scales.
 
     Args:
-        warped: per scale, (N, 3, H, W) source frames warped into the targets.
-        target: (N, 3, H, W) target frames (the same at every scale: warps are full resolution).
-        valid: per scale, (N, 1, H, W) 1 where the warp landed inside the source image.
+        warped: per scale, (N, 3, H, W) source frames warped into the targets, or
+            (N, 3, H_s, W_s) for a scale warped at its own size (module docstring).
+        target: (N, 3, H, W) target frames (the same at every scale).
+        valid: per scale, (N, 1, H, W) (or H_s x W_s) 1 where the warp landed inside the source image.
         masks: per scale, (N, 1, h_s, w_s) explainability masks (upsampled bilinearly
             to H x W for the photometric terms), or None for mask = 1 and no L_reg.
         alpha: SSIM weight (0.85); ssim_window: SSIM window (10);
@@ -131,27 +155,38 @@ def appearance_loss(
             f"appearance_loss: need one warped, valid (and mask) per scale, got {len(warped)}, {len(valid)}, "
             f"{None if masks is None else len(masks)}"
         )
-    identity = None
     if sources is not None:
         check_shape("sources", sources, tuple(target.shape), "appearance_loss", context=" (the target's shape)")
-        with torch.no_grad():
-            id_l1, id_dssim = _pixel_errors(sources, target, ssim_window)
-            identity = (id_l1, id_dssim, (1.0 - alpha) * id_l1 + alpha * id_dssim)
+    full_hw = tuple(target.shape[-2:])
+    sizes = [tuple(w_s.shape[-2:]) for w_s in warped]
+    targets = {size: _downsampled(target, size) for size in dict.fromkeys(sizes)}
+    windows = {size: scaled_window(ssim_window, full_hw[1], size[1]) for size in targets}
     for w_s, v_s in zip(warped, valid):
-        _check_pair("appearance_loss", w_s, target, v_s, None)
-    # Every scale's warp against the same target in one call (the target's statistics once).
-    dssim_maps = [_dissimilarity(m) for m in ssim_many(list(warped), target, ssim_window)]
+        _check_pair("appearance_loss", w_s, targets[tuple(w_s.shape[-2:])], v_s, None)
+    identities = {}
+    if sources is not None:
+        with torch.no_grad():
+            for size, target_s in targets.items():
+                id_l1, id_dssim = _pixel_errors(_downsampled(sources, size), target_s, windows[size])
+                identities[size] = (id_l1, id_dssim, (1.0 - alpha) * id_l1 + alpha * id_dssim)
+    # The warps of one size against their target in one call (the target's statistics once).
+    dssim_maps: list[torch.Tensor | None] = [None] * len(warped)
+    for size, target_s in targets.items():
+        group = [s for s, sz in enumerate(sizes) if sz == size]
+        for s, m in zip(group, ssim_many([warped[s] for s in group], target_s, windows[size])):
+            dssim_maps[s] = _dissimilarity(m)
     pho, dssim, kept = [], [], []
     for s, (w_s, v_s) in enumerate(zip(warped, valid)):
+        size = sizes[s]
         m_s = None
         if masks is not None:
             m_s = masks[s]
-            if tuple(m_s.shape[-2:]) != tuple(target.shape[-2:]):
-                m_s = torch.nn.functional.interpolate(m_s.float(), size=tuple(target.shape[-2:]), mode="bilinear", align_corners=False)
-        l1, ds = _l1_map(w_s, target), dssim_maps[s]
+            if tuple(m_s.shape[-2:]) != size:
+                m_s = torch.nn.functional.interpolate(m_s.float(), size=size, mode="bilinear", align_corners=False)
+        l1, ds = _l1_map(w_s, targets[size]), dssim_maps[s]
         v_s = v_s.float()
-        if identity is not None:
-            id_l1, id_dssim, id_err = identity
+        if sources is not None:
+            id_l1, id_dssim, id_err = identities[size]
             # Ties go to the warp (monodepth2 adds 1e-5 noise to the identity error for the
             # same reason): at initialisation the predicted motion is ~0, the warp equals
             # the source, and masking ties would leave no gradient to leave zero motion.

@@ -4,10 +4,13 @@ plus ``loss.lambda_epi`` times the flow-epipolar term (:mod:`savo.losses.epipola
 ``loss.lambda_ap_span`` times the appearance loss of the long-span pairs (frame i warped
 into i+span with the composed or direct poses, ``loss.ap_span_pose``; ``ap_span``) and
 ``loss.lambda_ap_back`` times that of the backward warps (frame i+1 warped into frame i with
-the inverted consecutive pose; ``ap_back``), all 0 in the paper preset.
+the inverted consecutive pose; ``ap_back``) and ``loss.lambda_gc`` times the geometry
+consistency of consecutive depths (:mod:`savo.losses.geometry_consistency`; ``gc``) and
+``loss.lambda_accel`` times the smooth-motion prior (:mod:`savo.losses.motion_smoothness`;
+``accel``), all 0 in the paper preset.
 
 :func:`compute_generator_losses` returns every term, always with the same keys
-(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, ap_back, gan_g, total``; ``automask`` is the
+(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, ap_back, gc, accel, gan_g, total``; ``automask`` is the
 fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
 term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
 is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
@@ -32,6 +35,8 @@ from savo.config import Config, LossConfig
 from savo.losses.adversarial import composite_fake, discriminator_bce, generator_bce
 from savo.losses.appearance import appearance_loss
 from savo.losses.epipolar import epipolar_loss
+from savo.losses.geometry_consistency import geometry_consistency_loss
+from savo.losses.motion_smoothness import acceleration_penalty
 from savo.losses.smoothness import multiscale_smoothness
 from savo.losses.trajectory_consistency import trajectory_consistency_loss
 from savo.models.batch import ClipBatch
@@ -39,7 +44,7 @@ from savo.models.outputs import SequenceOutputs
 
 __all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight", "epi_weight", "ramp_weight"]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gan_g", "total")
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gc", "accel", "gan_g", "total")
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -190,6 +195,14 @@ def compute_generator_losses(
         terms["ap_back"] = _unmasked_appearance(outputs["back_warped"], outputs["back_valid"], _fold(images[:, :-1]), lc)
     else:
         terms["ap_back"] = zero
+    if lc.lambda_gc > 0:
+        if "gc_computed" not in outputs:
+            raise ValueError("compute_generator_losses: loss.lambda_gc > 0 needs the forward's depth_consistency outputs")
+        terms["gc"] = geometry_consistency_loss(_fold(outputs["gc_computed"]), _fold(outputs["gc_sampled"]), _fold(outputs["gc_valid"]))
+    else:
+        terms["gc"] = zero
+    terms["accel"] = acceleration_penalty(outputs["T"]) if lc.lambda_accel > 0 else zero
+    w_accel = lc.lambda_accel if step is None else ramp_weight(lc.lambda_accel, max(step, 0), 0, lc.accel_warmup_steps)
     if mc.use_gan:
         if discriminator is None:
             raise ValueError("compute_generator_losses: model.use_gan is on but no discriminator was given")
@@ -206,6 +219,8 @@ def compute_generator_losses(
         + w_epi * terms["epi"]
         + lc.lambda_ap_span * terms["ap_span"]
         + lc.lambda_ap_back * terms["ap_back"]
+        + lc.lambda_gc * terms["gc"]
+        + w_accel * terms["accel"]
         + lc.lambda_gan * terms["gan_g"]
     )
     return {k: terms[k] for k in GENERATOR_TERMS}

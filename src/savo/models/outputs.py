@@ -19,7 +19,10 @@ are absent:
   of (B, n_pairs, 3 or 1, H, W), frame i warped into frame j for the long-span appearance
   loss (``loss.lambda_ap_span``; forward's ``span_warp``);
 - ``back_warped``, ``back_valid``: one-item lists (scale 0) of (B, L-1, 3 or 1, H, W), frame
-  i+1 warped into frame i (``loss.lambda_ap_back``; forward's ``back_warp``).
+  i+1 warped into frame i (``loss.lambda_ap_back``; forward's ``back_warp``);
+- ``gc_computed``, ``gc_sampled``, ``gc_valid``: (B, L-1, 1, H, W) the two depths of each
+  consecutive pair's target pixels in the source camera (``loss.lambda_gc``; forward's
+  ``depth_consistency``; :func:`savo.geometry.warp_depth`).
 
 :class:`StreamOutputs` (:meth:`SequenceModel.step`, one new frame): ``disp``, ``depth``
 (B, 1, H, W); ``refined_code`` (B, D) or None; ``pose_vec`` (B, 6) and ``T`` (B, 4, 4)
@@ -58,6 +61,9 @@ class SequenceOutputs(_SequenceOutputsRequired, total=False):
     span_valid: list[torch.Tensor]
     back_warped: list[torch.Tensor]
     back_valid: list[torch.Tensor]
+    gc_computed: torch.Tensor
+    gc_sampled: torch.Tensor
+    gc_valid: torch.Tensor
 
 
 class StreamOutputs(TypedDict):

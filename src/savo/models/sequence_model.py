@@ -23,6 +23,10 @@ Warping is done at full resolution for every scale: the scale-s disparity of the
 is upsampled (bilinear) to the input size and inverted to depth, and the full-resolution
 source image is warped with the full-resolution K (monodepth2's choice: low-resolution
 warps compare blurred images and leave holes that the coarse scales learn to exploit).
+With ``warp_resolution="native"`` (``loss.warp_resolution``) each scale warps the source
+image area-downsampled to that scale's size with K resized to it (SfMLearner's form): the
+coarse comparisons see blurred images, whose photometric error still slopes towards the
+right depth when a near pixel moves further than a full-resolution window reaches.
 
 Trajectory consistency (``model.use_tc``): the clip's L-1 consecutive transforms are cut
 into windows of ``loss.tc_window`` transforms (frames w .. w+tc_window for
@@ -43,7 +47,15 @@ from torch import nn
 
 from savo.config import Config, ModelConfig, SpanPose
 from savo.errors import ConfigError
-from savo.geometry import compose, inverse_warp, invert_pose, mat_to_pose_vec, pose_vec_to_mat
+from savo.geometry import (
+    compose,
+    inverse_warp,
+    invert_pose,
+    mat_to_pose_vec,
+    pose_vec_to_mat,
+    resize_intrinsics,
+    warp_depth,
+)
 from savo.models.code_lstm import CodeLSTM, LSTMState
 from savo.models.depth_net import DepthNet
 from savo.models.discriminator import Discriminator
@@ -122,6 +134,12 @@ def _fold(x: torch.Tensor) -> torch.Tensor:
 def _unfold(x: torch.Tensor, b: int) -> torch.Tensor:
     """(B*N, ...) -> (B, N, ...)."""
     return x.reshape((b, x.shape[0] // b) + tuple(x.shape[1:]))
+
+
+def _pair_intrinsics(K: torch.Tensor, n_pairs: int) -> torch.Tensor:
+    """(B, 3, 3) -> (B*n_pairs, 3, 3) float32, each clip's K for each of its pairs (the _fold order)."""
+    b = K.shape[0]
+    return K[:, None].expand(b, n_pairs, 3, 3).reshape(b * n_pairs, 3, 3).float()
 
 
 class SequenceModel(nn.Module):
@@ -212,6 +230,8 @@ class SequenceModel(nn.Module):
         with_warp: bool = True,
         span_warp: SpanPose | None = None,
         back_warp: bool = False,
+        depth_consistency: bool = False,
+        warp_resolution: str = "full",
     ) -> SequenceOutputs:
         """Run the generator over clips.
 
@@ -228,6 +248,10 @@ class SequenceModel(nn.Module):
                 ``both``; None: no long-span warps. Needs ``with_warp``.
             back_warp: also warp frame i+1 into frame i with ``T_i_{i+1}^-1``
                 (``loss.lambda_ap_back``), finest scale. Needs ``with_warp``.
+            depth_consistency: also move frame i+1's depth into frame i's camera and read
+                frame i's depth there (``loss.lambda_gc``), finest scale. Needs ``with_warp``.
+            warp_resolution: ``full`` (every scale's depth upsampled, full-resolution warps)
+                or ``native`` (each scale warped at its own size; module docstring).
         Returns a :class:`savo.models.outputs.SequenceOutputs` dict (missing keys belong to
         switched-off components), s = 0..num_scales-1:
             ``codes``, ``refined_codes``: (B, L, D) (with codes);
@@ -235,7 +259,8 @@ class SequenceModel(nn.Module):
             ``pose_vec``: (B, L-1, 6) and ``T``: (B, L-1, 4, 4), T[:, i] = T_{i}_{i+1};
             ``mask``: list over s of (B, L-1, 1, H/2^s, W/2^s) for target frames 1..L-1;
             ``warped``: list over s of (B, L-1, 3, H, W): frame i warped into frame i+1
-            with the scale-s depth upsampled to full resolution; ``valid``: same, 1 channel;
+            with the scale-s depth upsampled to full resolution (``native``: (B, L-1, 3,
+            H/2^s, W/2^s), at the scale's size); ``valid``: same, 1 channel;
             ``tc_pairs``: {span: [(i, i+span), ...]}, ``tc_direct`` and ``tc_composed``:
             {span: (B, n_span, 6)} direct and composed pose vectors of ``T_i_{i+span}``;
             with ``span_warp``: ``span_pairs`` [(i, j), ...] and ``span_warped``,
@@ -243,7 +268,10 @@ class SequenceModel(nn.Module):
             frame i warped into frame j with ``T_i_j`` (``both``: the composed pairs, then
             the same pairs again with the direct poses);
             with ``back_warp``: ``back_warped``, ``back_valid``: one-item lists (scale 0) of
-            (B, L-1, 3 or 1, H, W), frame i+1 warped into frame i.
+            (B, L-1, 3 or 1, H, W), frame i+1 warped into frame i;
+            with ``depth_consistency``: ``gc_computed``, ``gc_sampled``, ``gc_valid``
+            (B, L-1, 1, H, W) of :func:`savo.geometry.warp_depth` for each consecutive pair
+            (target i+1, source i).
         """
         self._check_inputs(images, flows, K, with_warp)
         b, n_frames, _, h, w = images.shape
@@ -306,12 +334,20 @@ class SequenceModel(nn.Module):
                 out["tc_composed"][span] = mat_to_pose_vec(_chain(T, [i for i, _ in span_pairs], [j for _, j in span_pairs]))
 
         if with_warp:
-            out["warped"], out["valid"] = self._warp(images, out["disp"], T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1])
+            if warp_resolution not in ("full", "native"):
+                raise ValueError(f"warp_resolution must be 'full' or 'native', got {warp_resolution!r}")
+            out["warped"], out["valid"] = self._warp(
+                images, out["disp"], T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1], native=warp_resolution == "native"
+            )
             if back_warp:
                 # The same motion seen from its other end: the pose must also fit the depth of
                 # its source frame (and frame 0's depth gets a photometric target).
                 out["back_warped"], out["back_valid"] = self._warp(
                     images, out["disp"][:1], invert_pose(T), K, tgt_idx[: n_frames - 1], src_idx[: n_frames - 1]
+                )
+            if depth_consistency:
+                out["gc_computed"], out["gc_sampled"], out["gc_valid"] = self._depth_pairs(
+                    out["depth"][0], T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1]
                 )
             if span_warp is not None:
                 # The long baselines see rotation and the translation's direction several
@@ -366,12 +402,25 @@ class SequenceModel(nn.Module):
         K: torch.Tensor,
         src_idx: list[int],
         tgt_idx: list[int],
+        native: bool = False,
     ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         """Frames ``src_idx`` warped into frames ``tgt_idx`` (T: (B, n, 4, 4), ``T_src_tgt``)
-        at full resolution, every scale in one call."""
+        at full resolution, every scale in one call; ``native``: each scale at its own size,
+        the source frames area-downsampled to it and K resized (one call per scale)."""
         b, _, _, h, w = images.shape
         n_pairs = len(src_idx)
         n = b * n_pairs
+        if native:
+            src_full, T_f, K_f = _fold(images[:, src_idx]), _fold(T), _pair_intrinsics(K, n_pairs)
+            warped, valid = [], []
+            for disp in disps:
+                d = _fold(disp[:, tgt_idx]).float()
+                size = tuple(d.shape[-2:])
+                src = src_full if size == (h, w) else F.interpolate(src_full, size=size, mode="area")
+                w_s, v_s = inverse_warp(src, 1.0 / d, T_f, resize_intrinsics(K_f, (h, w), size))
+                warped.append(_unfold(w_s, b))
+                valid.append(_unfold(v_s, b))
+            return warped, valid
         target_depths = []
         for disp in disps:
             d = _fold(disp[:, tgt_idx])
@@ -384,11 +433,24 @@ class SequenceModel(nn.Module):
             src,
             torch.cat(target_depths, 0),
             _fold(T).repeat(s, 1, 1),
-            K[:, None].expand(b, n_pairs, 3, 3).reshape(n, 3, 3).float().repeat(s, 1, 1),
+            _pair_intrinsics(K, n_pairs).repeat(s, 1, 1),
         )
         warped = [_unfold(x, b) for x in warped.split(n, 0)]
         valid = [_unfold(x, b) for x in valid.split(n, 0)]
         return warped, valid
+
+    @staticmethod
+    def _depth_pairs(
+        depth: torch.Tensor, T: torch.Tensor, K: torch.Tensor, src_idx: list[int], tgt_idx: list[int]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:func:`savo.geometry.warp_depth` of the pairs (``depth`` (B, L, 1, H, W) at the
+        input resolution), each output (B, n_pairs, 1, H, W)."""
+        b = depth.shape[0]
+        results = warp_depth(
+            _fold(depth[:, src_idx]).float(), _fold(depth[:, tgt_idx]).float(), _fold(T), _pair_intrinsics(K, len(src_idx))
+        )
+        computed, sampled, valid = (_unfold(x, b) for x in results)
+        return computed, sampled, valid
 
     # ------------------------------------------------------------------ streaming
     def encode_frame(

@@ -85,11 +85,12 @@ def validate(
     ``model`` is the bare generator (not DDP-wrapped); it is put in eval mode and back
     into train mode afterwards.
     """
-    # The GAN, TC, long-span and backward terms are training signals, not validation measures.
+    # The GAN, TC, long-span, backward, consistency and smooth-motion terms are training
+    # signals, not validation measures.
     val_cfg = dataclasses.replace(
         cfg,
         model=dataclasses.replace(cfg.model, use_gan=False, use_tc=False),
-        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0, lambda_ap_back=0.0),
+        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0, lambda_ap_back=0.0, lambda_gc=0.0, lambda_accel=0.0),
     )
     was_training = model.training
     model.eval()
@@ -103,7 +104,7 @@ def validate(
         for batch in batches:
             ctx = autocast() if autocast is not None else _null()
             with ctx:
-                outputs = model(batch["images"], batch.get("flows"), batch["K"], with_tc=False)
+                outputs = model(batch["images"], batch.get("flows"), batch["K"], with_tc=False, warp_resolution=cfg.loss.warp_resolution)
                 losses = compute_generator_losses(outputs, batch, val_cfg)
             for k in VAL_LOSS_TERMS:
                 sums[k] += float(losses[k].float())

@@ -69,8 +69,6 @@ def test_appearance_combines_terms_with_alpha_and_averages_scales():
 def test_a_scale_warped_at_its_own_size_is_compared_with_the_downsampled_target():
     import torch.nn.functional as F
 
-    from savo.losses.appearance import appearance_loss
-
     g = torch.Generator().manual_seed(0)
     target = F.interpolate(torch.rand(2, 3, 8, 24, generator=g), size=(32, 96), mode="bilinear", align_corners=False)
     half = F.interpolate(target, size=(16, 48), mode="area")

@@ -12,7 +12,9 @@ is scale-free, so the term does not pull the global scale; it makes each frame's
 agree in scale with its neighbour's through the motion between them. Why savo has it: a
 monocular pose fits the depth of the frame it is warped into, so a depth scale that
 wanders from frame to frame makes the step lengths wander with it (the step-length spread
-of ``savo.eval.motion_diagnostics``).
+of ``savo.eval.motion_diagnostics``). Measured on the synthetic world, that is not what
+happens (the depth's scale changes by 2-3 % between frames, the steps by 9-15 %) and the
+term did not help (docs/deviations.md, "Seventh round"); it is off in every preset.
 
 Inputs are what :func:`savo.geometry.warp_depth` returns for the pairs.
 """

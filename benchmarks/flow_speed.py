@@ -1,8 +1,9 @@
-"""Data-pipeline speed: Farneback per frame pair, and whole training items, per process.
+"""Data-pipeline speed: the optical flow per frame pair, and whole training items, per process.
 
 Reports medians over ``--repeats`` of
 
-- ``flow_ms``: one ``farneback_flow`` call on a grey frame pair at the network size;
+- ``flow_ms``: one ``dense_flow`` call (``--flow-method``: farneback or dis) on a grey
+  frame pair at the network size;
 - ``item_ms`` (aug / no aug): one ``dataset[i]`` of ``data.seq_len`` frames (decode, resize,
   augmentation, ``seq_len`` flows), and the same without flow;
 - ``cached_item_ms``: an un-augmented item whose flows come from a filled flow cache.
@@ -15,6 +16,7 @@ Usage::
 
     python benchmarks/flow_speed.py                    # 128x416, seq_len 15
     python benchmarks/flow_speed.py --size 64x192 --seq-len 9
+    python benchmarks/flow_speed.py --flow-method dis
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 
 from savo.config import load_config
 from savo.data import build_dataset
-from savo.data.flow import farneback_flow, to_grey
+from savo.data.flow import dense_flow, to_grey
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -64,6 +66,7 @@ def main() -> None:
     ap.add_argument("--size", default="128x416", help="HxW network size")
     ap.add_argument("--seq-len", type=int, default=15)
     ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--flow-method", default="farneback", choices=("farneback", "dis"))
     args = ap.parse_args()
     h, w = (int(v) for v in args.size.lower().split("x"))
     with tempfile.TemporaryDirectory() as tmp_dir:
@@ -80,13 +83,14 @@ def main() -> None:
             f"data.width={w}",
             f"data.seq_len={args.seq_len}",
             f"data.flow_cache={tmp / 'flows'}",
+            f"data.flow_method={args.flow_method}",
         ]
         cfg = load_config(None, overrides)
         train = build_dataset(cfg, "train", with_flow=True)
         a = to_grey(train.resized_frame("06", 0))
         b = to_grey(train.resized_frame("06", 1))
-        res = {"size": f"{h}x{w}", "seq_len": args.seq_len, "opencv_threads": cv2.getNumThreads()}
-        res["flow_ms"] = _median_ms(lambda: farneback_flow(a, b), args.repeats * 3)
+        res = {"size": f"{h}x{w}", "seq_len": args.seq_len, "flow_method": args.flow_method, "opencv_threads": cv2.getNumThreads()}
+        res["flow_ms"] = _median_ms(lambda: dense_flow(a, b, train.flow_params), args.repeats * 3)
         res["item_ms_aug"] = _median_ms(lambda: train[(0, 0)], args.repeats)
         train.with_flow = False
         res["item_ms_aug_noflow"] = _median_ms(lambda: train[(0, 0)], args.repeats)

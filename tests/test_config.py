@@ -20,6 +20,7 @@ def test_paper_preset_holds_the_papers_numbers():
     assert (o.beta1, o.beta2, o.lr, o.lr_step, o.lr_gamma) == (0.9, 0.99, 1e-4, 15000, 0.5)
     assert (o.batch_size, o.weight_decay, o.max_steps) == (4, 3e-4, 100000)
     assert all((cfg.model.use_code, cfg.model.use_lstm, cfg.model.use_gan, cfg.model.use_tc))
+    assert cfg.data.flow_method == "farneback"
 
 
 def test_cpu_preset_trains_the_papers_components_but_the_gan():
@@ -27,6 +28,12 @@ def test_cpu_preset_trains_the_papers_components_but_the_gan():
     m = load_config("cpu").model
     assert (m.use_code, m.use_lstm, m.use_gan, m.use_tc) == (True, True, False, True)
     assert load_config("cpu", ["model.use_gan=true"]).model.use_gan is True
+
+
+def test_cpu_preset_uses_dis_flow_and_farneback_is_one_override_away():
+    # Measured in docs/deviations.md (eighth round): DIS recovers the near pixels' motion at 64x192.
+    assert load_config("cpu").data.flow_method == "dis"
+    assert load_config("cpu", ["data.flow_method=farneback"]).data.flow_method == "farneback"
 
 
 # The rows of Tables 3-4: (code, lstm, gan, tc).

@@ -50,6 +50,7 @@ def test_fields_without_a_default_value_take_their_declared_type():
         ("loss.lambda_ap_back=-0.5", "loss.lambda_ap_back must be a number >= 0, got -0.5"),
         ("loss.lambda_gc=-1", "loss.lambda_gc must be a number >= 0, got -1.0"),
         ("loss.warp_resolution=half", "loss.warp_resolution must be full or native, got 'half'"),
+        ("data.flow_method=raft", "data.flow_method must be farneback or dis, got 'raft'"),
     ],
 )
 def test_wrong_type_or_range_names_the_key(override, message):

@@ -52,6 +52,11 @@ SPAN_POSES: tuple[SpanPose, ...] = typing.get_args(SpanPose)
 WarpResolution = Literal["full", "native"]
 WARP_RESOLUTIONS: tuple[WarpResolution, ...] = typing.get_args(WarpResolution)
 
+#: ``data.flow_method``: the classic optical flow of consecutive frames (:mod:`savo.data.flow`):
+#: OpenCV's Farneback (the paper's reading) or its DIS flow (Kroeger et al. 2016).
+FlowMethod = Literal["farneback", "dis"]
+FLOW_METHODS: tuple[FlowMethod, ...] = typing.get_args(FlowMethod)
+
 #: ``data.kind``: the dataset classes of :func:`savo.data.factory.dataset_class`.
 DataKind = Literal["synthetic", "kitti_raw", "kitti_odometry", "cityscapes", "folder", "video"]
 DATASET_KINDS: tuple[DataKind, ...] = typing.get_args(DataKind)
@@ -177,6 +182,9 @@ class DataConfig:
     # Probability of mirroring a training clip left-right (its intrinsics and GT poses
     # mirrored with it); 0 = never, the paper's list of augmentations.
     flip_prob: float = 0.0
+    # farneback | dis (FLOW_METHODS): which classic flow feeds the FlowEncoder (and the pose
+    # net's flow input); a checkpoint's inference uses the method it was trained with.
+    flow_method: FlowMethod = "farneback"
     flow_cache: str | None = None
     num_workers: int = 2
     cache_dir: str | None = None  # where the synthetic world is rendered (default ~/.cache/savo)
@@ -260,6 +268,8 @@ class Config:
                 f"loss.lambda_ap_span warps the pairs of loss.tc_spans {self.loss.tc_spans}, and none fits a clip of "
                 f"data.seq_len={d.seq_len} frames (or set loss.lambda_ap_span=0)"
             )
+        if d.flow_method not in FLOW_METHODS:
+            raise ConfigError(f"data.flow_method must be farneback or dis, got {d.flow_method!r}")
         if self.loss.warp_resolution not in WARP_RESOLUTIONS:
             raise ConfigError(f"loss.warp_resolution must be full or native, got {self.loss.warp_resolution!r}")
         if self.loss.ap_span_pose not in SPAN_POSES:

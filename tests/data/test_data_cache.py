@@ -10,7 +10,7 @@ from data_fixtures import make_odometry, panning_frames, write_png
 from savo.cli.main import main
 from savo.config import load_config
 from savo.data import build_dataset
-from savo.data.flow import FarnebackParams
+from savo.data.flow import DISParams, FarnebackParams
 from savo.data.flow_cache import FlowCache
 from savo.data.prepare import prepare_flow_cache
 
@@ -28,8 +28,9 @@ def test_key_depends_on_every_parameter(tmp_path):
         FlowCache(tmp_path, {"kind": "k", "root": "/b"}, 64, 192, FarnebackParams()),
         FlowCache(tmp_path, {"kind": "k", "root": "/a"}, 128, 192, FarnebackParams()),
         FlowCache(tmp_path, {"kind": "k", "root": "/a"}, 64, 192, FarnebackParams(winsize=21)),
+        FlowCache(tmp_path, {"kind": "k", "root": "/a"}, 64, 192, DISParams()),
     ]
-    assert len({base.key, *(o.key for o in others)}) == 4
+    assert len({base.key, *(o.key for o in others)}) == 5
 
 
 def test_validation_items_hit_and_miss(tmp_path):

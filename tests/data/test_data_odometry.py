@@ -146,3 +146,19 @@ def test_dataloader_workers_collate_the_same_items(tmp_path):
     for b, (i, j) in zip(batches, [(0, 1), (2, 3)]):
         assert torch.equal(b["images"][0], direct[i]["images"]) and torch.equal(b["flows"][1], direct[j]["flows"])
         assert torch.equal(b["K"][1], direct[j]["K"])
+
+
+@pytest.mark.parametrize("method", ["farneback", "dis"])
+def test_item_flows_use_the_configured_method(tmp_path, method):
+    from savo.data.flow import dense_flow, flow_params_for, normalise_flow, to_grey
+
+    root = make_odometry(tmp_path / "odo", {"00": 6}, poses=False)
+    cfg = cfg_for(root, "data.train_sequences=['00']", "data.augment=false", "data.seq_len=3",
+                  "data.height=64", "data.width=96", f"data.flow_method={method}")
+    ds = build_dataset(cfg, "train", with_flow=True)
+    item = ds[0]
+    a, b = (to_grey(ds.resized_frame("00", int(f))) for f in item["frame_ids"][:2])
+    expected = normalise_flow(dense_flow(a, b, flow_params_for(method)), 96, 64).transpose(2, 0, 1)
+    np.testing.assert_allclose(item["flows"][1].numpy(), expected, atol=1e-6)
+    other = "dis" if method == "farneback" else "farneback"
+    assert not np.allclose(expected, normalise_flow(dense_flow(a, b, flow_params_for(other)), 96, 64).transpose(2, 0, 1), atol=1e-4)

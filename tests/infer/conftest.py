@@ -27,6 +27,12 @@ def tiny_ckpt(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def dis_ckpt(tmp_path_factory) -> Path:
+    """The full model trained on DIS flow (data.flow_method=dis): inference must use DIS too."""
+    return make_checkpoint(tmp_path_factory.mktemp("ckpt_dis") / "dis.pt", ["data.flow_method=dis"], seed=2)
+
+
+@pytest.fixture(scope="session")
 def baseline_ckpt(tmp_path_factory) -> Path:
     """No codes, no LSTM, no flow into the pose net (the paper's single-view baseline): no flow at all."""
     return make_checkpoint(

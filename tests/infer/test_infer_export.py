@@ -114,6 +114,8 @@ def test_per_network_graphs_match_torch(tiny_ckpt, tmp_path, fmt):
             np.testing.assert_allclose(got[name], r.numpy(), atol=ATOL, err_msg=f"{spec.name}.{name}")
     assert info["graphs"][1]["inputs"] == {"image": ["B", 3, 64, 96], "code": ["B", 16]}
     assert list(info["graphs"][2]["inputs"]) == ["image_a", "depth_a", "image_b", "depth_b", "code_a", "code_b", "flow"]
+    # The recipe for the flow input names the method the checkpoint was trained with (the CPU preset's DIS).
+    assert info["preprocessing"]["flow"].startswith("cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(")
 
 
 def test_baseline_export_has_no_code_inputs(baseline_ckpt, tmp_path):

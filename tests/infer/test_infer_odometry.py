@@ -34,7 +34,7 @@ def _clip_reference(ckpt, folder, n):
     return out["depth"][0][0, :, 0].numpy(), out["disp"][0][0, :, 0].numpy(), out["T"][0].double().numpy()
 
 
-@pytest.mark.parametrize("which", ["tiny_ckpt", "baseline_ckpt"])
+@pytest.mark.parametrize("which", ["tiny_ckpt", "dis_ckpt", "baseline_ckpt"])
 def test_stream_matches_training_clip(which, request, tmp_path):
     ckpt = request.getfixturevalue(which)
     frames = scene_frames(5)

@@ -1,6 +1,6 @@
 """``savo prepare --config PRESET [KEY=VALUE ...] [--workers N]``: fill the optical-flow cache.
 
-Computes the Farneback flow of every frame pair the train and val clips use, on the
+Computes the optical flow (``data.flow_method``) of every frame pair the train and val clips use, on the
 un-augmented network-size frames, into ``data.flow_cache`` (see :mod:`savo.data.flow_cache`;
 the job is :func:`savo.data.prepare.prepare_flow_cache`).
 Already cached pairs are skipped, so an interrupted run continues where it stopped.

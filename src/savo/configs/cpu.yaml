@@ -31,6 +31,11 @@
 #   (loss.lambda_ap_span=0.35): one frame's yaw moves the image by about 0.6 px at 64x192,
 #   four frames' by four times that; 0.35 had a better snippet ATE and depth than 0.75
 #   in all four same-hour pairs measured (seeds 0-3).
+# - DIS optical flow in place of Farneback (data.flow_method=dis): OpenCV stops Farneback's
+#   pyramid above 32 px, so at 64 px height it has two levels and underestimates the
+#   5-35 px motions of near pixels (end-point error 5.6 px on pixels moving over 5 px,
+#   DIS 2.2 px); with DIS the steps' length spread and the rotation error fell on both
+#   seeds measured, with fewer steps.
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
@@ -52,6 +57,7 @@ loss:
   lambda_ap_span: 0.35
 data:
   kind: synthetic
+  flow_method: dis
   height: 64
   width: 192
   seq_len: 5

@@ -9,7 +9,16 @@ missing or unreadable; ``prepare_flow_cache(cfg)`` fills the flow cache.
 from savo.data.base import SPLITS, SequenceDataset
 from savo.data.check import DataReport, check_dataset
 from savo.data.factory import DATASET_KINDS, build_dataset
-from savo.data.flow import FARNEBACK, FarnebackParams, farneback_flow, normalise_flow
+from savo.data.flow import (
+    DIS,
+    FARNEBACK,
+    DISParams,
+    FarnebackParams,
+    dense_flow,
+    farneback_flow,
+    flow_params_for,
+    normalise_flow,
+)
 from savo.data.flow_cache import FlowCache
 from savo.data.prepare import prepare_flow_cache
 from savo.models.batch import ClipBatch, ClipItem
@@ -25,7 +34,11 @@ __all__ = [
     "build_dataset",
     "FARNEBACK",
     "FarnebackParams",
+    "DIS",
+    "DISParams",
+    "dense_flow",
     "farneback_flow",
+    "flow_params_for",
     "normalise_flow",
     "FlowCache",
     "prepare_flow_cache",

@@ -16,7 +16,7 @@ An item (``dataset[i]``) is the dict of the batch contract, without the batch ax
 (:class:`savo.models.batch.ClipItem`; collated: :class:`savo.models.batch.ClipBatch`):
 
 - ``images`` (L, 3, H, W) float32 in [0, 1] at ``data.height x data.width``;
-- ``flows`` (L, 2, H, W) float32 Farneback flow F(I_{t-1}, I_t) on the grey versions of the
+- ``flows`` (L, 2, H, W) float32 optical flow (``data.flow_method``) F(I_{t-1}, I_t) on the grey versions of the
   images the network sees (after augmentation), divided by (W, H); only when ``with_flow``;
 - ``K`` (3, 3) float32 intrinsics of those images;
 - ``depth_gt`` (L, 1, H, W) float32 metres, 0 = none (datasets with depth only);
@@ -56,7 +56,7 @@ from savo.data.augment import (
     warp_depth,
     warp_image,
 )
-from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
+from savo.data.flow import dense_flow, flow_params_for, normalise_flow, to_grey
 from savo.data.flow_cache import FlowCache, source_signature
 from savo.errors import DataError
 from savo.models.batch import ClipItem
@@ -108,7 +108,7 @@ class SequenceDataset(Dataset):
         self.frame_step = int(cfg.frame_step)
         self.clip_stride = max(1, int(cfg.clip_stride if clip_stride is None else clip_stride))
         self.require_predecessor = require_predecessor
-        self.flow_params = FARNEBACK
+        self.flow_params = flow_params_for(cfg.flow_method)
         self._K: dict[str, np.ndarray] = {}
         self._poses: dict[str, np.ndarray] = {}
         self.sequences: list[str] = list(self.discover_sequences())
@@ -345,7 +345,7 @@ class SequenceDataset(Dataset):
                 for k in (j - 1, j):
                     if k not in greys:
                         greys[k] = to_grey(frames[k])
-                flow = normalise_flow(farneback_flow(greys[j - 1], greys[j], self.flow_params), W, H)
+                flow = normalise_flow(dense_flow(greys[j - 1], greys[j], self.flow_params), W, H)
                 if use_cache:
                     self.flow_cache.save(seq, a, b, sig, flow)
             out[t] = flow.transpose(2, 0, 1)

@@ -1,11 +1,19 @@
 """Dense optical flow of consecutive frames (the input of the paper's FlowEncoder, Sec. 3.1).
 
-The paper computes a classic optical flow (its ref. [classicopticalflow]); savo uses
-OpenCV's Farneback flow on grey images at network resolution, with fixed parameters
-(:data:`FARNEBACK`): ``pyr_scale 0.5, levels 3, winsize 15, iterations 3, poly_n 5,
-poly_sigma 1.2, flags 0`` - OpenCV's documented typical values. At 128x416 the largest
-KITTI motions (about 15 px near the image borders at 10 Hz) are within what three pyramid
-levels with a 15 px window recover, so no tuning for that size was needed.
+The paper computes a classic optical flow (its ref. [classicopticalflow]); savo computes
+it with OpenCV on grey images at network resolution, by one of two methods
+(``data.flow_method``, :func:`flow_params_for`):
+
+- ``farneback`` (:data:`FARNEBACK`, the paper preset's): ``pyr_scale 0.5, levels 3,
+  winsize 15, iterations 3, poly_n 5, poly_sigma 1.2, flags 0``, OpenCV's documented
+  typical values. OpenCV stops the pyramid where a level would be under 32 px, so at
+  64x192 only two levels are used, and motions beyond a few pixels are underestimated:
+  on the synthetic world's test frames (GT flow from GT depth and motion) its end-point
+  error is 2.45 px mean, and 5.6 px on the 36 % of pixels that move more than 5 px
+  (9.3 px on average).
+- ``dis`` (:data:`DIS`, the CPU preset's): OpenCV's Dense Inverse Search flow (Kroeger
+  et al. 2016) with its ``MEDIUM`` preset. On the same frames: 1.04 px mean, 2.2 px on the
+  fast-moving pixels, and faster (1.8 ms a 64x192 pair against 2.7 ms on one core).
 
 Flow convention: ``flow = F(prev, next)`` is defined on the grid of ``prev``:
 ``prev[y, x] ~ next[y + flow[y, x, 1], x + flow[y, x, 0]]``; channel 0 is the horizontal
@@ -22,13 +30,20 @@ the ``spawn`` start method and one OpenCV thread each.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import ClassVar, Union
 
 import numpy as np
 
 __all__ = [
     "FarnebackParams",
     "FARNEBACK",
+    "DISParams",
+    "DIS",
+    "FlowParams",
+    "flow_params_for",
+    "dense_flow",
     "farneback_flow",
+    "dis_flow",
     "normalise_flow",
     "to_grey",
 ]
@@ -38,6 +53,7 @@ __all__ = [
 class FarnebackParams:
     """Arguments of ``cv2.calcOpticalFlowFarneback`` (part of the flow-cache key)."""
 
+    method: ClassVar[str] = "farneback"
     pyr_scale: float = 0.5
     levels: int = 3
     winsize: int = 15
@@ -50,8 +66,63 @@ class FarnebackParams:
         return asdict(self)
 
 
-#: The parameters savo uses everywhere (training, ``savo prepare``, inference).
+@dataclass(frozen=True)
+class DISParams:
+    """Settings of ``cv2.DISOpticalFlow`` (part of the flow-cache key)."""
+
+    method: ClassVar[str] = "dis"
+    preset: str = "medium"  # ultrafast | fast | medium: OpenCV's DISOPTICAL_FLOW_PRESET_*
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+FlowParams = Union[FarnebackParams, DISParams]
+
+#: The Farneback parameters savo uses everywhere (training, ``savo prepare``, inference).
 FARNEBACK = FarnebackParams()
+#: The DIS settings of ``data.flow_method=dis``.
+DIS = DISParams()
+
+
+def flow_params_for(method: str) -> FlowParams:
+    """The fixed parameters of a ``data.flow_method`` (``farneback`` or ``dis``)."""
+    if method == "farneback":
+        return FARNEBACK
+    if method == "dis":
+        return DIS
+    raise ValueError(f"unknown flow method {method!r} (known: farneback, dis)")
+
+
+def dense_flow(prev_grey: np.ndarray, next_grey: np.ndarray, params: FlowParams = FARNEBACK) -> np.ndarray:
+    """``F(prev, next)`` by the method of ``params`` (see :func:`farneback_flow`, :func:`dis_flow`)."""
+    if isinstance(params, DISParams):
+        return dis_flow(prev_grey, next_grey, params)
+    return farneback_flow(prev_grey, next_grey, params)
+
+
+def _check_pair(fn: str, prev_grey: np.ndarray, next_grey: np.ndarray) -> None:
+    for name, img in (("prev_grey", prev_grey), ("next_grey", next_grey)):
+        if not isinstance(img, np.ndarray) or img.ndim != 2 or img.dtype != np.uint8:
+            got = (img.shape, img.dtype) if isinstance(img, np.ndarray) else type(img).__name__
+            raise ValueError(f"{fn}: {name} must be an (H, W) uint8 array, got {got}")
+    if prev_grey.shape != next_grey.shape:
+        raise ValueError(f"{fn}: image sizes differ: {prev_grey.shape} vs {next_grey.shape}")
+
+
+_DIS_PRESETS = {"ultrafast": "DISOPTICAL_FLOW_PRESET_ULTRAFAST", "fast": "DISOPTICAL_FLOW_PRESET_FAST", "medium": "DISOPTICAL_FLOW_PRESET_MEDIUM"}
+
+
+def dis_flow(prev_grey: np.ndarray, next_grey: np.ndarray, params: DISParams = DIS) -> np.ndarray:
+    """OpenCV's DIS flow ``F(prev, next)``, same inputs and output as :func:`farneback_flow`."""
+    import cv2
+
+    _check_pair("dis_flow", prev_grey, next_grey)
+    if params.preset not in _DIS_PRESETS:
+        raise ValueError(f"dis_flow: unknown preset {params.preset!r} (known: {', '.join(_DIS_PRESETS)})")
+    # A new instance per call: cheap (microseconds), and no state shared between threads.
+    dis = cv2.DISOpticalFlow_create(getattr(cv2, _DIS_PRESETS[params.preset]))
+    return dis.calc(prev_grey, next_grey, None).astype(np.float32, copy=False)
 
 
 def farneback_flow(prev_grey: np.ndarray, next_grey: np.ndarray, params: FarnebackParams = FARNEBACK) -> np.ndarray:
@@ -65,12 +136,7 @@ def farneback_flow(prev_grey: np.ndarray, next_grey: np.ndarray, params: Farneba
     """
     import cv2
 
-    for name, img in (("prev_grey", prev_grey), ("next_grey", next_grey)):
-        if not isinstance(img, np.ndarray) or img.ndim != 2 or img.dtype != np.uint8:
-            got = (img.shape, img.dtype) if isinstance(img, np.ndarray) else type(img).__name__
-            raise ValueError(f"farneback_flow: {name} must be an (H, W) uint8 array, got {got}")
-    if prev_grey.shape != next_grey.shape:
-        raise ValueError(f"farneback_flow: image sizes differ: {prev_grey.shape} vs {next_grey.shape}")
+    _check_pair("farneback_flow", prev_grey, next_grey)
     flow = cv2.calcOpticalFlowFarneback(
         prev_grey,
         next_grey,

@@ -1,4 +1,4 @@
-"""On-disk cache of the Farneback flows of un-augmented frames (filled by ``savo prepare``).
+"""On-disk cache of the optical flows of un-augmented frames (filled by ``savo prepare``).
 
 A cached flow is only valid for the exact images it was computed from, so the cache is
 used only where a dataset serves frames without augmentation (validation, evaluation,
@@ -8,13 +8,13 @@ the augmented frames.
 Layout: ``<data.flow_cache>/<key>/<sequence>/<prev>_<next>-<sig>.npy`` where
 
 - ``key`` hashes everything that changes the flow of a frame pair: the dataset's identity
-  (kind, resolved root, camera, ...), the network size ``H x W``, the Farneback parameters,
+  (kind, resolved root, camera, ...), the network size ``H x W``, the flow method and its parameters,
   the storage format and a format version (``meta.json`` beside records them);
 - ``sig`` hashes the size and modification time of the two source files, so a re-rendered
   or replaced image never reuses a stale flow.
 
 Each file is (H, W, 2) float16 flow already divided by (W, H) (about 0.2 MB at 128x416);
-float16 keeps it to ~1e-3 relative precision, below Farneback's own error. Files are
+float16 keeps it to ~1e-3 relative precision, below the flow's own error. Files are
 written atomically, so concurrent DataLoader workers or ``prepare`` processes may fill
 the same cache. ``savo prepare`` (:mod:`savo.data.prepare`) fills it ahead of training.
 """
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from savo.data.flow import FarnebackParams
+from savo.data.flow import FlowParams
 from savo.utils.atomic import atomic_open, atomic_write_json
 
 __all__ = ["FlowCache", "source_signature"]
@@ -62,13 +62,13 @@ def source_signature(*paths: str | Path | None) -> str:
 class FlowCache:
     """Flows of frame pairs of one dataset at one network size and one flow setting."""
 
-    def __init__(self, root: str | Path, identity: dict, height: int, width: int, params: FarnebackParams):
+    def __init__(self, root: str | Path, identity: dict, height: int, width: int, params: FlowParams):
         self.meta = {
             "version": CACHE_VERSION,
             "dataset": identity,
             "height": int(height),
             "width": int(width),
-            "farneback": params.as_dict(),
+            params.method: params.as_dict(),  # "farneback": as before DIS existed, so old caches stay valid
             "storage": "float16, divided by (W, H)",
         }
         self.key = _digest(self.meta)[:16]

@@ -1,7 +1,7 @@
 """``savo prepare``: fill the flow cache (:mod:`savo.data.flow_cache`) with all cores.
 
 The job builds the train and val datasets of a config (:func:`savo.data.factory.build_dataset`)
-and computes the Farneback flow of every frame pair their clips use, in a pool of
+and computes the optical flow (``data.flow_method``) of every frame pair their clips use, in a pool of
 ``spawn``-ed worker processes, into the cache those datasets read. It lives apart from the
 cache store so that the store (used by every dataset) does not depend on the dataset
 factory (which depends on the datasets).
@@ -18,7 +18,7 @@ import numpy as np
 
 from savo.data.base import SPLITS
 from savo.data.factory import build_dataset
-from savo.data.flow import farneback_flow, normalise_flow, to_grey
+from savo.data.flow import dense_flow, normalise_flow, to_grey
 from savo.data.flow_cache import FlowCache
 from savo.errors import ConfigError
 
@@ -50,7 +50,7 @@ def _fill_chunk(task: tuple[int, str, list[tuple[int, int]]]) -> tuple[int, int]
         for f in (a, b):
             if f not in greys:
                 greys[f] = to_grey(ds.resized_frame(seq, f))
-        flow = normalise_flow(farneback_flow(greys[a], greys[b], ds.flow_params), ds.width, ds.height)
+        flow = normalise_flow(dense_flow(greys[a], greys[b], ds.flow_params), ds.width, ds.height)
         cache.save(seq, a, b, sig, flow)
         computed += 1
         for f in [f for f in greys if f < a]:  # pairs are sorted: older frames are done

@@ -12,7 +12,7 @@ All tensors float32. Inputs/outputs in brackets exist only when the model has th
 input                 shape              meaning
 ====================  =================  ====================================================
 ``image``             (B, 3, H, W)       new frame, RGB in [0, 1]
-[``flow``]            (B, 2, H, W)       Farneback F(prev, new) / (W, H); zeros at frame 0
+[``flow``]            (B, 2, H, W)       optical flow F(prev, new) / (W, H); zeros at frame 0
 [``h_in``, ``c_in``]  (NL, B, NH)        CodeLSTM state; zeros at frame 0
 ``prev_image``        (B, 3, H, W)       previous frame (any image at frame 0)
 ``prev_depth``        (B, 1, H, W)       previous ``depth`` output (ones at frame 0)
@@ -54,7 +54,7 @@ import torch
 from torch import nn
 
 from savo.checkpoint_io import load_model
-from savo.data.flow import FARNEBACK
+from savo.data.flow import DISParams, flow_params_for
 from savo.errors import SavoError
 from savo.utils.atomic import atomic_write_bytes, atomic_write_json
 
@@ -326,7 +326,15 @@ def export_model(
             except ImportError:
                 entry["max_abs_diff"] = None
         described.append(entry)
-    farneback_args = ", ".join(f"{v:g}" for v in FARNEBACK.as_dict().values())
+    flow_params = flow_params_for(cfg.data.flow_method)
+    if isinstance(flow_params, DISParams):
+        flow_call = (
+            f"cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_{flow_params.preset.upper()})"
+            ".calc(prev_grey, new_grey, None)"
+        )
+    else:
+        farneback_args = ", ".join(f"{v:g}" for v in flow_params.as_dict().values())
+        flow_call = f"cv2.calcOpticalFlowFarneback(prev_grey, new_grey, None, {farneback_args})"
     info = {
         "format": fmt,
         "opset": opset if fmt == "onnx" else None,
@@ -334,7 +342,7 @@ def export_model(
         "image_size": [h, w],
         "preprocessing": {
             "image": "RGB float32 in [0, 1], resized to image_size (area interpolation when shrinking)",
-            "flow": f"cv2.calcOpticalFlowFarneback(prev_grey, new_grey, None, {farneback_args}) on the "
+            "flow": f"{flow_call} on the "
             "uint8 grey versions of the resized frames, channels (u, v) divided by (W, H); zeros at frame 0",
             "state": "h_in/c_in zeros, prev_depth ones, prev_code zeros at frame 0",
         },

@@ -11,9 +11,9 @@ Per frame (:meth:`Odometry.step`):
    as the training data loader does (:func:`savo.data.augment.warp_image` with the
    identity augmentation: area interpolation when shrinking, bilinear when enlarging; no
    crop, so a different aspect ratio is stretched as it was in training);
-2. the Farneback flow F(I_prev, I_new) is computed on the grey versions of the previous
-   and the new *network-size* frames with the training parameters
-   (:data:`savo.data.flow.FARNEBACK`) and divided by (W, H) (zeros for the first frame,
+2. the optical flow F(I_prev, I_new) is computed on the grey versions of the previous
+   and the new *network-size* frames by the method and parameters the model was trained
+   with (``cfg.data.flow_method``, :func:`savo.data.flow.flow_params_for`) and divided by (W, H) (zeros for the first frame,
    the convention of a stream without a predecessor); skipped when the model has no codes;
 3. :meth:`savo.models.sequence_model.SequenceModel.step` runs the flow encoder, one
    CodeLSTM step (its state is carried between calls), DepthNet and the pose head of
@@ -43,7 +43,7 @@ images at their native size as ``K`` and :attr:`Odometry.intrinsics` gives them 
 network size (:func:`savo.geometry.resize_intrinsics`). Without K everything else works.
 
 Stage timings (ms per frame; :attr:`Odometry.timings`): ``preprocess`` (resize, grey,
-tensor), ``flow`` (Farneback; with ``overlap_flow``, the wall time of Farneback on a second
+tensor), ``flow`` (the optical flow; with ``overlap_flow``, its wall time on a second
 thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
 decoder only when the encoder overlapped the flow), ``pose``
 (PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
@@ -66,7 +66,7 @@ import torch
 
 from savo.checkpoint_io import load_model
 from savo.data.augment import IDENTITY, plan_geometry, warp_image
-from savo.data.flow import FARNEBACK, farneback_flow, normalise_flow, to_grey
+from savo.data.flow import dense_flow, flow_params_for, normalise_flow, to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
 from savo.models.layers import fold_batchnorm as fold_batchnorm_layers
@@ -249,7 +249,8 @@ class Odometry:
         self.depth_scale = float(depth_scale)
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self.uses_flow = bool(getattr(model, "needs_flow", True))
-        # Farneback (OpenCV, releases the GIL) runs on a second thread while DepthNet's
+        self.flow_params = flow_params_for(cfg.data.flow_method)
+        # The flow (OpenCV, releases the GIL) runs on a second thread while DepthNet's
         # encoder, which needs no flow, runs here: on 2 cores the flow costs no wall time.
         self.overlap_flow = bool(overlap_flow) and self.uses_flow and hasattr(getattr(model, "depth_net", None), "encode")
         self._pool = None
@@ -365,10 +366,10 @@ class Odometry:
         return warp_image(rgb, plan)
 
     def flow_tensor(self, prev_grey: np.ndarray | None, grey: np.ndarray) -> torch.Tensor | None:
-        """(1, 2, h, w) normalised Farneback flow F(prev, new) on the device; None = zeros."""
+        """(1, 2, h, w) normalised optical flow F(prev, new) on the device; None = zeros."""
         if prev_grey is None:
             return None
-        flow = normalise_flow(farneback_flow(prev_grey, grey, FARNEBACK), self.width, self.height)
+        flow = normalise_flow(dense_flow(prev_grey, grey, self.flow_params), self.width, self.height)
         return torch.from_numpy(np.ascontiguousarray(flow.transpose(2, 0, 1)))[None].to(self.device)
 
     def image_tensor(self, small: np.ndarray) -> torch.Tensor:

@@ -10,7 +10,7 @@ built with ``with_flow=False`` leaves out ``flows``).
 Shapes and conventions (H x W = ``data.height`` x ``data.width``):
 
 - ``images`` (B, L, 3, H, W) float32 in [0, 1];
-- ``flows`` (B, L, 2, H, W) float32 Farneback flow ``F(I_{t-1}, I_t)`` divided by (W, H);
+- ``flows`` (B, L, 2, H, W) float32 optical flow (``data.flow_method``) ``F(I_{t-1}, I_t)`` divided by (W, H);
   ``flows[:, 0]`` pairs the first frame with the frame before the clip (zeros without one);
 - ``K`` (B, 3, 3) float32 intrinsics of the images;
 - ``depth_gt`` (B, L, 1, H, W) float32 metres, 0 = no measurement;

@@ -2,7 +2,7 @@
 
 Same architecture as the encoding part of DepthNet (6 stride-2 Conv-BN-ReLU layers),
 followed by global average pooling and a linear output layer to the code size (128 in the
-paper, ``model.code_dim``). The flow is the data loader's Farneback flow divided by (W, H),
+paper, ``model.code_dim``). The flow is the data loader's optical flow divided by (W, H),
 so the code does not depend on the image size; it enters the first layer multiplied by
 :data:`FLOW_INPUT_GAIN` (in per cent of the image size), so its values are of order 1:
 at the raw scale (a 0.6 px turn at 192 px is 0.003) the first layer's responses were as

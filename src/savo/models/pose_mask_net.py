@@ -1,7 +1,7 @@
 """PoseMaskNet P of Sec. 3.4: T_{a}_{b} = P((I_a, D_a), (I_b, D_b)), plus the explainability mask.
 
 Input: two RGBD images stacked into 8 channels ``[I_a, d_a, I_b, d_b]`` (10 with
-``use_flow``: the pair's Farneback flow F(I_a, I_b), normalised as the flow encoder's
+``use_flow``: the pair's optical flow F(I_a, I_b), normalised as the flow encoder's
 input, appended; see docs/deviations.md). The depth
 channels are disparities ``1/D`` divided by the mean disparity of the pair: disparity is
 bounded (far points -> 0, no blow-up at 100 m), and dividing both maps by one joint mean

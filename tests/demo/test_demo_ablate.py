@@ -71,6 +71,30 @@ def test_json_and_markdown_hold_every_row(ablation):
     assert md == render_ablation(data)
 
 
+def test_the_shared_world_is_rendered_before_the_first_run(tmp_path, monkeypatch):
+    # Were the first run to render it, that row would train for less of its budget.
+    import savo.demo.pipeline as pipeline
+
+    out = tmp_path / "out"
+    world_at_start = []
+
+    class Stop(Exception):
+        pass
+
+    def first_run(demo_opts):
+        world_at_start.append(sorted(p.name for p in (out / "data").glob("synth-*/sequences/*")))
+        raise Stop
+
+    monkeypatch.setattr(pipeline, "run_demo", first_run)
+    opts = AblateOptions(
+        out=out, minutes=5, presets=["baseline"], seeds=1, config="cpu", overrides=TINY,
+        device="cpu", progress=False, world=DemoWorld(sequences=4, frames=12), max_steps=2,
+    )
+    with pytest.raises(Stop):
+        run_ablation(opts)
+    assert world_at_start == [["00", "01", "02", "03"]]
+
+
 def test_rerun_reuses_finished_runs(ablation):
     out, opts, _ = ablation
     report = out / "runs" / "full" / "seed_0" / "report.json"

@@ -132,7 +132,7 @@ def _mean_std(runs: list[dict]) -> tuple[dict[str, float], dict[str, float]]:
 
 def run_ablation(opts: AblateOptions) -> dict:
     """Train and evaluate every (preset, seed); write ``ablation.json`` / ``ablation.md``."""
-    from savo.demo.pipeline import DemoOptions, DemoWorld, run_demo
+    from savo.demo.pipeline import DemoOptions, DemoWorld, ensure_demo_world, run_demo
     from savo.utils.atomic import atomic_write_json, atomic_write_text
 
     _check(opts)
@@ -141,6 +141,24 @@ def run_ablation(opts: AblateOptions) -> dict:
     switches = {name: preset_switches(name) for name in opts.presets}
     results: dict[str, Any] = {"presets": {}, "info": {}}
     test_sequences: list[str] = []
+
+    def demo_options(name: str, seed: int) -> DemoOptions:
+        return DemoOptions(
+            out=out / "runs" / name / f"seed_{seed}",
+            minutes=opts.minutes,
+            seed=seed,
+            world_seed=0,
+            data_dir=out / "data",
+            device=opts.device,
+            config=opts.config,
+            overrides=[f"model.{k}={str(v).lower()}" for k, v in switches[name].items()] + list(opts.overrides),
+            progress=opts.progress,
+            world=opts.world or DemoWorld(),
+            max_steps=opts.max_steps,
+        )
+
+    # Render the shared world before the first run, or that run's budget would pay for it.
+    ensure_demo_world(demo_options(opts.presets[0], 0))
     for name in opts.presets:
         runs = []
         for seed in range(opts.seeds):
@@ -150,21 +168,7 @@ def run_ablation(opts: AblateOptions) -> dict:
                 log.info("ablate: %s seed %d already done (%s)", name, seed, report_path)
             else:
                 log.info("ablate: training %s, seed %d, for %g min", name, seed, opts.minutes)
-                run_demo(
-                    DemoOptions(
-                        out=run_dir,
-                        minutes=opts.minutes,
-                        seed=seed,
-                        world_seed=0,
-                        data_dir=out / "data",
-                        device=opts.device,
-                        config=opts.config,
-                        overrides=[f"model.{k}={str(v).lower()}" for k, v in switches[name].items()] + list(opts.overrides),
-                        progress=opts.progress,
-                        world=opts.world or DemoWorld(),
-                        max_steps=opts.max_steps,
-                    )
-                )
+                run_demo(demo_options(name, seed))
             try:
                 report = json.loads(report_path.read_text())
             except (OSError, ValueError) as e:

@@ -52,6 +52,7 @@ import numpy as np
 from savo.errors import ArgumentError, ConfigError, DataError, SavoError
 
 if TYPE_CHECKING:  # annotations only (the engine loads torch)
+    from savo.config import Config
     from savo.infer.odometry import Precision
 
 log = logging.getLogger(__name__)
@@ -64,6 +65,7 @@ __all__ = [
     "DEPTH_CAPS",
     "METHODS",
     "world_for_budget",
+    "ensure_demo_world",
     "split_sequences",
     "depth_metrics",
     "pose_metrics",
@@ -379,8 +381,6 @@ def _check_options(opts: DemoOptions) -> None:
 
 def _start(opts: DemoOptions) -> _DemoRun:
     """Start the clock, pick the device and the world, prepare OUT and load the config."""
-    from savo.config import load_config
-
     out = Path(opts.out)
     budget_s = 60.0 * float(opts.minutes)
     clock = PhaseClock()
@@ -388,17 +388,33 @@ def _start(opts: DemoOptions) -> _DemoRun:
     world = opts.world or world_for_budget(opts.minutes)
     _prepare_out(out)
     run = _DemoRun(opts=opts, out=out, budget_s=budget_s, clock=clock, device=device, world=world, show=opts.progress)
+    run.cfg = _demo_config(opts, device, world)
+    return run
+
+
+def _demo_config(opts: DemoOptions, device: str, world: DemoWorld) -> Config:
+    """The demo's resolved Config before the world's split is known."""
+    from savo.config import load_config
+
     base = [
         f"data.synth.sequences={world.sequences}",
         f"data.synth.frames={world.frames}",
         f"data.synth.seed={opts.seed if opts.world_seed is None else opts.world_seed}",
         "data.synth.val_sequences=1",
-        f"data.cache_dir={json.dumps(str(Path(opts.data_dir or out / 'data').resolve()))}",
+        f"data.cache_dir={json.dumps(str(Path(opts.data_dir or Path(opts.out) / 'data').resolve()))}",
         f"train.seed={opts.seed}",
         f"train.device={device}",
     ]
-    run.cfg = load_config(opts.config, base + list(opts.overrides))
-    return run
+    return load_config(opts.config, base + list(opts.overrides))
+
+
+def ensure_demo_world(opts: DemoOptions) -> Path:
+    """Render (or reuse) the world a demo with ``opts`` would train on, outside any demo's
+    budget: ``savo ablate`` renders its shared world first, so that no run pays for it."""
+    from savo.data.synthetic import ensure_synthetic_world
+
+    world = opts.world or world_for_budget(opts.minutes)
+    return ensure_synthetic_world(_demo_config(opts, _resolve_device(opts.device), world), progress=opts.progress)
 
 
 def _render(run: _DemoRun) -> None:

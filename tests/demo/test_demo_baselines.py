@@ -148,6 +148,18 @@ def test_verdict_follows_the_numbers():
     assert all(c["text"] in bad["summary"] for c in failed)
 
 
+def test_a_failed_verdict_on_a_slow_machine_suggests_a_budget():
+    # The slow hour's run: 461 steps in 484 s of a 10-minute budget, rotation just failed.
+    slow = compute_verdict(_results(0.20, 0.30, trained_re=0.0105), ["08"], train_steps=461, minutes=10, train_s=484.0)
+    assert slow["learned"] is False
+    assert "0.95 steps a second" in slow["summary"] and "only 461 steps" in slow["summary"]
+    assert "rerun with --minutes 20." in slow["summary"]  # (1000 / 0.95 + 116 s) rounded up to 5 minutes
+    # Enough steps, or a pass: no hint; a quick look keeps its own note.
+    assert "rerun with" not in compute_verdict(_results(0.20, 0.30, trained_re=0.0105), ["08"], 900, 10, 484.0)["summary"]
+    assert "rerun with" not in compute_verdict(_results(0.20, 0.30), ["08"], 461, 10, 484.0)["summary"]
+    assert "rerun with" not in compute_verdict(_results(0.42, 0.30), ["08"], 30, 1, 20.0)["summary"]
+
+
 def test_verdict_requires_rotation_and_turns():
     # Good depth and ATE, but the rotations are those of zero motion: not learned.
     flat = compute_verdict(_results(0.20, 0.30, trained_re=0.019, yaw_gain=0.04), ["08"], train_steps=500, minutes=10)

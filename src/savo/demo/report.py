@@ -58,6 +58,11 @@ _POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained")
 MIN_RELATIVE_GAIN = 0.01
 #: Rotation is learned when the snippet RE is at most this fraction of zero motion's.
 MAX_RE_RATIO = 0.5
+#: Fewest training steps of a 10-minute CPU-preset demo that passed the verdict (DIS flow,
+#: seed 1: 806 steps; 461 steps on a slow hour failed by 06's RE, 0.51x). Below it, a failed
+#: verdict says how many minutes would give about STEPS_TO_SUGGEST steps on this machine.
+STEPS_SEEN_TO_LEARN = 800
+STEPS_TO_SUGGEST = 1000
 #: The turns are followed when the per-frame yaw gain lies in this range ...
 YAW_GAIN_RANGE = (0.5, 1.5)
 #: ... and the predicted yaw correlates with the ground truth's at least this much.
@@ -99,8 +104,13 @@ def _check(
     }
 
 
-def compute_verdict(results: dict[str, dict], test_sequences: Sequence[str], train_steps: int, minutes: float) -> dict:
-    """Checks of the trained model against the baselines (lower is better for both metrics)."""
+def compute_verdict(
+    results: dict[str, dict], test_sequences: Sequence[str], train_steps: int, minutes: float, train_s: float | None = None
+) -> dict:
+    """Checks of the trained model against the baselines (lower is better for both metrics).
+
+    ``train_s``: seconds the training loop ran; with it, a failed verdict of a run that trained
+    fewer than :data:`STEPS_SEEN_TO_LEARN` steps suggests a ``--minutes`` for this machine."""
     checks = []
     for cap, m in results["trained"]["depth"].items():
         for base in ("untrained", "train_mean_depth"):
@@ -140,11 +150,26 @@ def compute_verdict(results: dict[str, dict], test_sequences: Sequence[str], tra
                 f" A {minutes:g}-minute demo is a quick look at the pipeline and trains too little to learn much;"
                 " the default 10-minute run is the one meant to show learning."
             )
+        elif train_s and 0 < train_steps < STEPS_SEEN_TO_LEARN:
+            summary += _slow_machine_hint(train_steps, minutes, train_s)
     extra = [c for c in checks if not c["required"]]
     beaten_cv = [c for c in extra if c["baseline"] == "constant_velocity" and c["passed"]]
     n_cv = sum(c["baseline"] == "constant_velocity" for c in extra)
     summary += f" Against constant velocity (not required) it wins on {len(beaten_cv)} of {n_cv} test sequences."
     return {"learned": learned, "summary": summary, "checks": checks}
+
+
+def _slow_machine_hint(train_steps: int, minutes: float, train_s: float) -> str:
+    """What a run too short for the verdict tells the user: the pace, and the budget that
+    would give about STEPS_TO_SUGGEST steps at it (the rest of the budget taken as it was)."""
+    pace = train_steps / train_s
+    other_s = max(60.0 * minutes - train_s, 0.0)
+    suggest = max(math.ceil((STEPS_TO_SUGGEST / pace + other_s) / 60.0 / 5.0) * 5, math.ceil(minutes) + 5)
+    return (
+        f" This machine trained {pace:.2f} steps a second, so the budget held only {train_steps} steps;"
+        f" the CPU preset's 10-minute demos that learned had {STEPS_SEEN_TO_LEARN} or more."
+        f" For about {STEPS_TO_SUGGEST} steps here, rerun with --minutes {suggest}."
+    )
 
 
 def _turn_check(seq: str, motion: dict) -> dict:
@@ -372,7 +397,8 @@ def render_markdown(report: dict) -> str:
 
 def assemble(results: dict[str, dict], info: dict[str, Any]) -> dict:
     report = {m: results[m] for m in results}
-    report["verdict"] = compute_verdict(results, info["test_sequences"], info["train_steps"], info["minutes"])
+    train_s = (info.get("phases_s") or {}).get("train")
+    report["verdict"] = compute_verdict(results, info["test_sequences"], info["train_steps"], info["minutes"], train_s)
     report["info"] = info
     return report
 

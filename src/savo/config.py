@@ -73,6 +73,7 @@ class ModelConfig:
     use_mask: bool = True  # explainability mask decoder of PoseMaskNet
     pose_uses_code: bool = True  # PoseMaskNet also sees (c'_a, c'_b) at its bottleneck
     pose_uses_flow: bool = False  # PoseMaskNet also sees the pair's Farneback flow (2 more input channels)
+    depth_uses_flow: bool = False  # DepthNet also sees the frame's incoming flow, on its own grid (2 more channels)
     # Normalisation layers (batch | group | none) of PoseMaskNet, FlowEncoder and DepthNet.
     pose_norm: Norm = "batch"
     flow_norm: Norm = "batch"

@@ -1,11 +1,11 @@
-"""chain_flows: F(a, c) from F(a, b) and F(b, c), in normalised units."""
+"""chain_flows: F(a, c) from F(a, b) and F(b, c); invert_flow: F(b, a) from F(a, b); in normalised units."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from savo.geometry import chain_flows
+from savo.geometry import chain_flows, invert_flow
 
 
 def test_uniform_flows_add():
@@ -35,3 +35,27 @@ def test_shapes_are_checked():
         chain_flows(torch.zeros(1, 3, 4, 4), torch.zeros(1, 2, 4, 4))
     with pytest.raises(ValueError, match="differ in shape"):
         chain_flows(torch.zeros(1, 2, 4, 4), torch.zeros(1, 2, 4, 5))
+
+
+def test_inverted_zoom_flow_maps_every_point_back():
+    # A forward motion's flow: points move away from the centre by 5 % of their offset (up to
+    # 1.5 px at this size). F(a, b) chained with its inverse F(b, a) must return every point.
+    h, w = 16, 48
+    ys = (torch.arange(h, dtype=torch.float64) + 0.5) / h - 0.5
+    xs = (torch.arange(w, dtype=torch.float64) + 0.5) / w - 0.5
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    forward = torch.stack([0.05 * gx, 0.05 * gy])[None]
+    inverse = invert_flow(forward)
+    # Exactly: the point y of b came from y / 1.05, so F(b, a)(y) = -y * 0.05 / 1.05.
+    torch.testing.assert_close(inverse, -forward / 1.05, atol=2e-5, rtol=0)
+    # Away from the border (where the sampling clamps) the round trip is the identity.
+    round_trip = chain_flows(forward, inverse)[..., 2:-2, 2:-2]
+    assert round_trip.abs().max() < 1e-4 * 48  # under 0.005 px
+    assert not torch.allclose(inverse, -forward, atol=1e-4)  # more than a sign change
+
+
+def test_invert_flow_checks_its_input():
+    with pytest.raises(ValueError, match=r"flow must have shape \(B, 2, H, W\)"):
+        invert_flow(torch.zeros(1, 3, 4, 4))
+    with pytest.raises(ValueError, match="iterations must be >= 1"):
+        invert_flow(torch.zeros(1, 2, 4, 4), iterations=0)

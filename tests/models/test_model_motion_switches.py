@@ -1,4 +1,4 @@
-"""The switches of the motion networks: normalisation, flow into PoseMaskNet, the rotation gain."""
+"""The switches of the motion networks: normalisation, flow into PoseMaskNet and DepthNet, the rotation gain."""
 
 from __future__ import annotations
 
@@ -53,10 +53,35 @@ def test_pose_flow_changes_the_pose_and_long_spans_use_chained_flow():
         m(images, None, K, with_warp=False)
 
 
+def test_depth_flow_is_read_and_streaming_matches_the_clip_forward():
+    torch.manual_seed(0)
+    m = _model("model.depth_uses_flow=true").eval()
+    assert m.depth_net.encoder.in_channels == 5 and m.needs_flow
+    b, n = 1, 5
+    images = torch.rand(b, n, 3, 64, 96)
+    flows = 0.01 * torch.randn(b, n, 2, 64, 96)
+    K = torch.tensor([[60.0, 0, 47.5], [0, 60.0, 31.5], [0, 0, 1]])[None]
+    with torch.no_grad():
+        out = m(images, flows, K, with_warp=False)
+        other = m(images, flows.flip(-1), K, with_warp=False)
+        assert not torch.allclose(out["depth"][0], other["depth"][0])  # the flow is read per pixel
+        # The online step feeds the same flow to the depth: the clip's depths come back.
+        state = None
+        for t in range(n):
+            step, state = m.step(images[:, t], flows[:, t], state)
+            torch.testing.assert_close(step["depth"], out["depth"][0][:, t], rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="takes the frame's flow"):
+        m.depth_net(images[:, 0], torch.zeros(b, 16))
+    plain = _model()
+    with pytest.raises(ValueError, match="built without flow"):
+        plain.depth_net(images[:, 0], torch.zeros(b, 16), flow=flows[:, 0])
+
+
 def test_paper_defaults_are_the_literal_form():
     cfg = load_config("paper")
     assert (cfg.model.pose_norm, cfg.model.flow_norm, cfg.model.depth_norm) == ("batch", "batch", "batch")
     assert cfg.model.pose_uses_flow is False and cfg.loss.tc_warmup_steps == 0 and cfg.loss.automask is False
+    assert cfg.model.depth_uses_flow is False
     assert cfg.optim.decoupled_weight_decay is False
     assert cfg.model.pose_rotation_gain == 1.0 and cfg.optim.anneal_fraction == 0.0
     cpu = load_config("cpu")

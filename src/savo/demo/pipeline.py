@@ -385,11 +385,16 @@ def _start(opts: DemoOptions) -> _DemoRun:
     budget_s = 60.0 * float(opts.minutes)
     clock = PhaseClock()
     device = _resolve_device(opts.device)
-    world = opts.world or world_for_budget(opts.minutes)
+    world = _world(opts)
     _prepare_out(out)
     run = _DemoRun(opts=opts, out=out, budget_s=budget_s, clock=clock, device=device, world=world, show=opts.progress)
     run.cfg = _demo_config(opts, device, world)
     return run
+
+
+def _world(opts: DemoOptions) -> DemoWorld:
+    """The world the options ask for, else the one sized for their budget."""
+    return opts.world or world_for_budget(opts.minutes)
 
 
 def _demo_config(opts: DemoOptions, device: str, world: DemoWorld) -> Config:
@@ -413,8 +418,7 @@ def ensure_demo_world(opts: DemoOptions) -> Path:
     budget: ``savo ablate`` renders its shared world first, so that no run pays for it."""
     from savo.data.synthetic import ensure_synthetic_world
 
-    world = opts.world or world_for_budget(opts.minutes)
-    return ensure_synthetic_world(_demo_config(opts, _resolve_device(opts.device), world), progress=opts.progress)
+    return ensure_synthetic_world(_demo_config(opts, _resolve_device(opts.device), _world(opts)), progress=opts.progress)
 
 
 def _render(run: _DemoRun) -> None:

@@ -41,7 +41,7 @@ from savo.geometry.camera import (
     scale_intrinsics,
 )
 from savo.geometry.epipolar import fundamental_from_pose, sampson_distance
-from savo.geometry.flow import chain_flows
+from savo.geometry.flow import chain_flows, invert_flow
 from savo.geometry.transforms import (
     axis_angle_to_matrix,
     compose,
@@ -66,6 +66,7 @@ __all__ = [
     "compose",
     "relative_pose",
     "chain_flows",
+    "invert_flow",
     "fundamental_from_pose",
     "sampson_distance",
     "axis_angle_to_matrix",

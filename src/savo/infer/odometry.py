@@ -251,8 +251,12 @@ class Odometry:
         self.uses_flow = bool(getattr(model, "needs_flow", True))
         self.flow_params = flow_params_for(cfg.data.flow_method)
         # The flow (OpenCV, releases the GIL) runs on a second thread while DepthNet's
-        # encoder, which needs no flow, runs here: on 2 cores the flow costs no wall time.
-        self.overlap_flow = bool(overlap_flow) and self.uses_flow and hasattr(getattr(model, "depth_net", None), "encode")
+        # encoder, which needs no flow (unless it reads it), runs here: on 2 cores the flow
+        # costs no wall time.
+        depth_net = getattr(model, "depth_net", None)
+        self.overlap_flow = (
+            bool(overlap_flow) and self.uses_flow and hasattr(depth_net, "encode") and not getattr(depth_net, "use_flow", False)
+        )
         self._pool = None
         self._K_native: np.ndarray | None = None
         self._K_hw: tuple[int, int] | None = None

@@ -171,8 +171,16 @@ class SequenceModel(nn.Module):
         self.flow_encoder = FlowEncoder(channels, m.code_dim, norm=m.flow_norm) if m.use_code else None
         self.code_lstm = CodeLSTM(m.code_dim, m.lstm_hidden, m.lstm_layers) if m.use_lstm else None
         self.depth_net = DepthNet(
-            channels, code_dim, m.num_scales, m.min_depth, m.max_depth, norm=m.depth_norm, init_depth=m.depth_init
+            channels,
+            code_dim,
+            m.num_scales,
+            m.min_depth,
+            m.max_depth,
+            norm=m.depth_norm,
+            init_depth=m.depth_init,
+            use_flow=m.depth_uses_flow,
         )
+        self.depth_uses_flow = m.depth_uses_flow
         self.pose_net = PoseMaskNet(
             channels,
             code_dim if m.pose_uses_code else None,
@@ -187,8 +195,8 @@ class SequenceModel(nn.Module):
 
     @property
     def needs_flow(self) -> bool:
-        """Whether the model reads optical flow (flow codes, or the pose net's flow input)."""
-        return self.use_code or self.pose_uses_flow
+        """Whether the model reads optical flow (flow codes, or the pose or depth net's flow input)."""
+        return self.use_code or self.pose_uses_flow or self.depth_uses_flow
 
     @classmethod
     def from_config(cls, cfg: Config) -> "SequenceModel":
@@ -283,7 +291,9 @@ class SequenceModel(nn.Module):
             refined = self.code_lstm(codes)[0] if self.code_lstm is not None else codes
             out["codes"], out["refined_codes"] = codes, refined
 
-        disps, depths = self.depth_net(_fold(images), None if refined is None else _fold(refined))
+        disps, depths = self.depth_net(
+            _fold(images), None if refined is None else _fold(refined), flow=_fold(flows) if self.depth_uses_flow else None
+        )
         out["disp"] = [_unfold(d, b) for d in disps]
         out["depth"] = [_unfold(d, b) for d in depths]
         depth0 = out["depth"][0]
@@ -464,21 +474,24 @@ class SequenceModel(nn.Module):
         (B, D) or None, new LSTM state).
 
         ``flow`` (B, 2, H, W) is F(I_prev, I_new) normalised by (W, H); None means zeros
-        (the first frame of a stream). Ignored without codes. ``image_features``:
+        (the first frame of a stream). Ignored when the model reads no flow. ``image_features``:
         ``depth_net.encode(image)`` if already computed (the online engine runs it while
         the flow is computed).
         """
         dims = check_shape("image", image, ("B", 3, "H", "W"), "SequenceModel.encode_frame")
         refined = None
-        if self.use_code:
+        if self.needs_flow:
             if flow is None:
                 flow = image.new_zeros((image.shape[0], 2) + tuple(image.shape[-2:]))
             else:
                 check_shape("flow", flow, ("B", 2, "H", "W"), "SequenceModel.encode_frame", dims)
+        if self.use_code:
             refined = self.flow_encoder(flow)
             if self.code_lstm is not None:
                 refined, lstm_state = self.code_lstm.step(refined, lstm_state)
-        disps, depths = self.depth_net(image, refined, features=image_features)
+        disps, depths = self.depth_net(
+            image, refined, features=image_features, flow=flow if self.depth_uses_flow else None
+        )
         return disps, depths, refined, lstm_state
 
     def relative_pose(

@@ -16,6 +16,14 @@ def _model(*overrides):
     return SequenceModel.from_config(load_config("cpu", TINY + list(overrides)))
 
 
+def _clip(b, n):
+    """Random images and flows of a (b, n)-clip at the tiny size, with its intrinsics."""
+    images = torch.rand(b, n, 3, 64, 96)
+    flows = 0.01 * torch.randn(b, n, 2, 64, 96)
+    K = torch.tensor([[60.0, 0, 47.5], [0, 60.0, 31.5], [0, 0, 1]])[None]
+    return images, flows, K
+
+
 def _count(module, kind):
     return sum(isinstance(m, kind) for m in module.modules())
 
@@ -39,9 +47,7 @@ def test_pose_flow_changes_the_pose_and_long_spans_use_chained_flow():
     m = _model("model.pose_uses_flow=true").eval()
     assert m.pose_net.encoder.in_channels == 10
     b, n = 1, 5
-    images = torch.rand(b, n, 3, 64, 96)
-    flows = 0.01 * torch.randn(b, n, 2, 64, 96)
-    K = torch.tensor([[60.0, 0, 47.5], [0, 60.0, 31.5], [0, 0, 1]])[None]
+    images, flows, K = _clip(b, n)
     with torch.no_grad():
         out = m(images, flows, K, with_warp=False)
         other = m(images, 2 * flows, K, with_warp=False)
@@ -58,9 +64,7 @@ def test_depth_flow_is_read_and_streaming_matches_the_clip_forward():
     m = _model("model.depth_uses_flow=true").eval()
     assert m.depth_net.encoder.in_channels == 5 and m.needs_flow
     b, n = 1, 5
-    images = torch.rand(b, n, 3, 64, 96)
-    flows = 0.01 * torch.randn(b, n, 2, 64, 96)
-    K = torch.tensor([[60.0, 0, 47.5], [0, 60.0, 31.5], [0, 0, 1]])[None]
+    images, flows, K = _clip(b, n)
     with torch.no_grad():
         out = m(images, flows, K, with_warp=False)
         other = m(images, flows.flip(-1), K, with_warp=False)

@@ -95,6 +95,11 @@ class ModelConfig:
     # paper's reading): a larger gain lets the rotation move faster than the translation.
     pose_rotation_gain: float = 1.0
 
+    @property
+    def reads_flow(self) -> bool:
+        """Whether the networks read optical flow: the flow codes, or PoseMaskNet's or DepthNet's flow input."""
+        return self.use_code or self.pose_uses_flow or self.depth_uses_flow
+
 
 @dataclass
 class LossConfig:

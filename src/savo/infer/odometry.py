@@ -253,9 +253,11 @@ class Odometry:
         # The flow (OpenCV, releases the GIL) runs on a second thread while DepthNet's
         # encoder, which needs no flow (unless it reads it), runs here: on 2 cores the flow
         # costs no wall time.
-        depth_net = getattr(model, "depth_net", None)
         self.overlap_flow = (
-            bool(overlap_flow) and self.uses_flow and hasattr(depth_net, "encode") and not getattr(depth_net, "use_flow", False)
+            bool(overlap_flow)
+            and self.uses_flow
+            and hasattr(getattr(model, "depth_net", None), "encode")
+            and not getattr(model, "depth_uses_flow", False)
         )
         self._pool = None
         self._K_native: np.ndarray | None = None

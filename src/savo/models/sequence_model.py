@@ -180,7 +180,6 @@ class SequenceModel(nn.Module):
             init_depth=m.depth_init,
             use_flow=m.depth_uses_flow,
         )
-        self.depth_uses_flow = m.depth_uses_flow
         self.pose_net = PoseMaskNet(
             channels,
             code_dim if m.pose_uses_code else None,
@@ -195,8 +194,13 @@ class SequenceModel(nn.Module):
 
     @property
     def needs_flow(self) -> bool:
-        """Whether the model reads optical flow (flow codes, or the pose or depth net's flow input)."""
-        return self.use_code or self.pose_uses_flow or self.depth_uses_flow
+        """Whether the model reads optical flow (:attr:`savo.config.ModelConfig.reads_flow`)."""
+        return self.cfg.reads_flow
+
+    @property
+    def depth_uses_flow(self) -> bool:
+        """Whether DepthNet reads the frame's flow (``model.depth_uses_flow``)."""
+        return self.depth_net.use_flow
 
     @classmethod
     def from_config(cls, cfg: Config) -> "SequenceModel":

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from savo.data.flow import dense_flow, flow_params_for, to_grey
-from savo.geometry import backproject, project
+from savo.geometry.warp import reproject
 from savo.io.kitti import intrinsics_from_calib, read_depth_png, read_image
 from savo.io.poses import read_kitti_poses
 
@@ -46,10 +46,8 @@ def exact_flow(depth: np.ndarray, K: np.ndarray, T_next_this: np.ndarray) -> tup
     h, w = depth.shape
     d = torch.from_numpy(depth.astype(np.float64))[None, None]
     Kt = torch.from_numpy(K.astype(np.float64))[None]
-    X = backproject(d, Kt).reshape(3, -1)  # points of camera i
-    T = torch.from_numpy(T_next_this.astype(np.float64))
-    X2 = (T[:3, :3] @ X + T[:3, 3:]).reshape(1, 3, h, w)  # the same points in camera i+1
-    pix, z2 = project(X2, Kt)
+    T = torch.from_numpy(T_next_this.astype(np.float64))[None]
+    pix, z2 = reproject(d, T, Kt)  # frame i's pixels and their depth in camera i+1
     uv = pix[0].permute(2, 0, 1).numpy()  # (2, H, W)
     z2 = z2[0, 0].numpy()
     ys, xs = np.mgrid[0:h, 0:w]

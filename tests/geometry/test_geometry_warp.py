@@ -145,3 +145,20 @@ def test_warp_and_compose_keep_float32_under_bf16_autocast():
     assert warped.dtype == torch.float32 and product.dtype == torch.float32
     torch.testing.assert_close(warped, expected)
     torch.testing.assert_close(product, pose_vec_to_mat(torch.tensor([[0.001, 0.002, 0.003, 0.0101, 0.0203, 1.0007]])) @ small)
+
+
+def test_reproject_gives_the_rigid_flow_of_a_sideways_step():
+    from savo.geometry.warp import reproject
+
+    # A target 4 m away, the source camera 0.2 m to the right: every pixel lands
+    # f * 0.2 / 4 = 2.5 px further left, at the same row and depth.
+    K = torch.tensor([[[50.0, 0.0, 15.5], [0.0, 50.0, 11.5], [0.0, 0.0, 1.0]]])
+    T = torch.eye(4)[None]
+    T[0, 0, 3] = -0.2  # points of the target camera in the source camera's frame
+    pix, z = reproject(torch.full((1, 1, 24, 32), 4.0), T, K)
+    v, u = torch.meshgrid(torch.arange(24.0), torch.arange(32.0), indexing="ij")
+    torch.testing.assert_close(pix[0, ..., 0], u - 2.5)
+    torch.testing.assert_close(pix[0, ..., 1], v)
+    torch.testing.assert_close(z, torch.full((1, 1, 24, 32), 4.0))
+    with pytest.raises(ValueError, match=r"T_src_tgt must have shape"):
+        reproject(torch.ones(1, 1, 24, 32), torch.eye(3)[None], K)

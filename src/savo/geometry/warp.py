@@ -14,7 +14,7 @@ from savo.geometry.camera import backproject, project
 from savo.geometry.precision import full_precision
 from savo.utils.shapes import check_shape
 
-__all__ = ["inverse_warp", "warp_depth", "MIN_WARP_DEPTH"]
+__all__ = ["inverse_warp", "warp_depth", "reproject", "MIN_WARP_DEPTH"]
 
 #: Projected points closer than this (in depth units) count as behind the camera.
 MIN_WARP_DEPTH = 1e-3
@@ -79,6 +79,26 @@ def inverse_warp(
     return warped, valid
 
 
+@full_precision
+def reproject(depth_tgt: torch.Tensor, T_src_tgt: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where each target pixel lands in the source camera: ``p_s ~ K T_src_tgt D_t K^-1 p_t``.
+
+    Args: ``depth_tgt`` (B, 1, H, W), ``T_src_tgt`` (B, 4, 4), ``K`` (B, 3, 3), one dtype.
+    Returns: ``pix`` (B, H, W, 2) source pixel coordinates ``(u, v)`` (``pix - p_t`` is the
+    rigid flow of the target pixels) and ``z`` (B, 1, H, W) their depth in the source
+    camera, unclamped, as :func:`savo.geometry.camera.project` (which divides by at least
+    ``MIN_WARP_DEPTH``).
+    """
+    dims = check_shape("depth_tgt", depth_tgt, ("B", 1, "H", "W"), "reproject")
+    check_shape("T_src_tgt", T_src_tgt, ("B", 4, 4), "reproject", dims)
+    b, _, h, w = depth_tgt.shape
+    points_tgt = backproject(depth_tgt, K)  # (B, 3, H, W) in the target camera
+    R = T_src_tgt[:, :3, :3]
+    t = T_src_tgt[:, :3, 3:]
+    points_src = (R @ points_tgt.reshape(b, 3, h * w) + t).reshape(b, 3, h, w)
+    return project(points_src, K, eps=MIN_WARP_DEPTH)  # (B, H, W, 2), (B, 1, H, W)
+
+
 def _sample_source(
     src: torch.Tensor, depth_tgt: torch.Tensor, T_src_tgt: torch.Tensor, K: torch.Tensor, padding_mode: str
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -90,11 +110,7 @@ def _sample_source(
     T_src_tgt = T_src_tgt.to(dtype)
     K = K.to(dtype)
 
-    points_tgt = backproject(depth_tgt, K)  # (B, 3, H, W) in the target camera
-    R = T_src_tgt[:, :3, :3]
-    t = T_src_tgt[:, :3, 3:]
-    points_src = (R @ points_tgt.reshape(b, 3, h * w) + t).reshape(b, 3, h, w)
-    pix, z = project(points_src, K, eps=MIN_WARP_DEPTH)  # (B, H, W, 2), (B, 1, H, W)
+    pix, z = reproject(depth_tgt, T_src_tgt, K)
 
     # align_corners=True puts -1 and +1 at the centres of the first and last pixels,
     # matching pixel centres at integer coordinates 0 .. W-1.

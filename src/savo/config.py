@@ -128,6 +128,11 @@ class LossConfig:
     # monodepth2's auto-masking: pixels the unwarped source explains better than the warp
     # get the identity error (no gradient); false = the paper's plain masked loss.
     automask: bool = False
+    # monodepth2's per-pixel minimum reprojection: each target frame 1..L-2 is also
+    # synthesised from its successor (the backward warp, at every scale), and each pixel
+    # keeps the smaller of the two errors, so a pixel occluded in one source (the inward
+    # edges of near objects) is judged by the other; false = one source per target (paper).
+    min_reproj: bool = False
     # Weight of the appearance loss of the long-span pairs (i, i+span) of loss.tc_spans,
     # frame i warped into frame i+span with the composed consecutive poses (not in the
     # paper, which warps consecutive frames only: 0). A longer baseline shows the rotation

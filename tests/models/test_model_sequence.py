@@ -164,6 +164,23 @@ def test_back_warp_warps_each_next_frame_with_the_inverted_motion():
         assert torch.allclose(out["back_warped"][0][:, i], expected, atol=1e-4), i
 
 
+def test_successor_warps_are_the_inner_targets_backward_warps_at_every_scale():
+    torch.manual_seed(0)
+    cfg = tiny_config(seq_len=4)
+    model = SequenceModel.from_config(cfg).eval()
+    images, flows, K = clip(2, 4, 64, 64)
+    with torch.no_grad():
+        out = model(images, flows, K, successor_warp=True)
+    assert len(out["succ_warped"]) == len(out["warped"]) and "back_warped" not in out
+    for s, (w_s, v_s) in enumerate(zip(out["succ_warped"], out["succ_valid"])):
+        assert w_s.shape == (2, 2, 3, 64, 64) and v_s.shape == (2, 2, 1, 64, 64)
+        depth = torch.nn.functional.interpolate(out["disp"][s][:, 1:3].flatten(0, 1), size=(64, 64), mode="bilinear")
+        depth = (1.0 / depth).unflatten(0, (2, 2))
+        for t in (1, 2):  # frame t+1 warped into frame t with T_t_{t+1}^-1, frame t's depth
+            expected, _ = inverse_warp(images[:, t + 1], depth[:, t - 1], torch.linalg.inv(out["T"][:, t]), K)
+            assert torch.allclose(w_s[:, t - 1], expected, atol=1e-4), (s, t)
+
+
 def test_back_appearance_loss_adds_its_weighted_term_and_trains_the_pose():
     torch.manual_seed(0)
     cfg = tiny_config(seq_len=3, extra=["loss.lambda_ap_back=0.5"])

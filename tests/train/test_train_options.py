@@ -60,6 +60,17 @@ def test_long_span_and_backward_appearance_train_and_validate(tiny, tmp_path):
     assert recs[2]["total"] > 0.5 * (recs[2]["ap_span"] + recs[2]["ap_back"])
 
 
+@pytest.mark.parametrize("resolution", ["full", "native"])
+def test_min_reprojection_trains_and_validates(tiny, tmp_path, resolution):
+    # loss.min_reproj warps each inner target from its successor too, at every scale (native
+    # included); validation reports the one-source terms and must not ask for those warps.
+    out = tmp_path / "minrep"
+    train_run(out, tiny + ["loss.min_reproj=true", f"loss.warp_resolution={resolution}", "train.val_every=2"], 2)
+    recs = training_records(out)
+    assert all(math.isfinite(r["total"]) and r["ap"] > 0 and not r.get("skipped") for r in recs.values())
+    assert math.isfinite(recs[2]["val"]["ap"])
+
+
 def test_geometry_consistency_and_native_warps_train_and_validate(tiny, tmp_path):
     # loss.lambda_gc adds the consistency term to every step; loss.warp_resolution=native
     # warps the coarse scales at their own sizes, in training and in validation alike.

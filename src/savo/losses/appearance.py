@@ -131,6 +131,7 @@ def appearance_loss(
     ssim_window: int = 10,
     mask_reg_weight: float = 0.2,
     sources: torch.Tensor | None = None,
+    alternatives: tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor | None] | None = None,
 ) -> dict[str, torch.Tensor]:
     """L_ap averaged over scales.
 
@@ -145,6 +146,10 @@ def appearance_loss(
         mask_reg_weight: weight of L_reg.
         sources: (N, 3, H, W) the unwarped source frames: turns on auto-masking (module
             docstring); None for none.
+        alternatives: (warped, valid, sources) of a second source per target, shaped as
+            ``warped``, ``valid`` and ``sources`` (``sources`` needed only with auto-masking;
+            ``valid`` 0 where a target has no second source): per-pixel minimum over the two
+            (module docstring). None: one source per target.
     Returns:
         ``{"ap", "pho", "ssim", "mask_reg", "automask"}`` (scale averages; mask_reg is 0
         without masks; ``automask`` is the fraction of valid pixels the warp explains
@@ -157,6 +162,19 @@ def appearance_loss(
         )
     if sources is not None:
         check_shape("sources", sources, tuple(target.shape), "appearance_loss", context=" (the target's shape)")
+    alt_warped: list[torch.Tensor] = []
+    alt_valid: list[torch.Tensor] = []
+    if alternatives is not None:
+        alt_warped, alt_valid, alt_sources = alternatives
+        if len(alt_warped) != len(warped) or len(alt_valid) != len(warped):
+            raise ValueError(f"appearance_loss: need one alternative warped and valid per scale, got {len(alt_warped)}, {len(alt_valid)}")
+        for a_w, a_v, w_s in zip(alt_warped, alt_valid, warped):
+            check_shape("alternative warped", a_w, tuple(w_s.shape), "appearance_loss", context=" (the warped image's shape)")
+            check_shape("alternative valid", a_v, (w_s.shape[0], 1) + tuple(w_s.shape[-2:]), "appearance_loss")
+        if sources is not None:
+            if alt_sources is None:
+                raise ValueError("appearance_loss: auto-masking with alternatives needs the alternatives' sources")
+            check_shape("alternative sources", alt_sources, tuple(target.shape), "appearance_loss", context=" (the target's shape)")
     full_hw = tuple(target.shape[-2:])
     sizes = [tuple(w_s.shape[-2:]) for w_s in warped]
     targets = {size: _downsampled(target, size) for size in dict.fromkeys(sizes)}
@@ -168,12 +186,21 @@ def appearance_loss(
         with torch.no_grad():
             for size, target_s in targets.items():
                 id_l1, id_dssim = _pixel_errors(_downsampled(sources, size), target_s, windows[size])
-                identities[size] = (id_l1, id_dssim, (1.0 - alpha) * id_l1 + alpha * id_dssim)
+                id_err = (1.0 - alpha) * id_l1 + alpha * id_dssim
+                if alternatives is not None:
+                    alt_l1, alt_dssim = _pixel_errors(_downsampled(alt_sources, size), target_s, windows[size])
+                    alt_err = (1.0 - alpha) * alt_l1 + alpha * alt_dssim
+                    pick = alt_err < id_err
+                    id_l1, id_dssim = torch.where(pick, alt_l1, id_l1), torch.where(pick, alt_dssim, id_dssim)
+                    id_err = torch.minimum(id_err, alt_err)
+                identities[size] = (id_l1, id_dssim, id_err)
     # The warps of one size against their target in one call (the target's statistics once).
-    dssim_maps: list[torch.Tensor | None] = [None] * len(warped)
+    n_scales = len(warped)
+    candidates = list(warped) + list(alt_warped)
+    dssim_maps: list[torch.Tensor | None] = [None] * len(candidates)
     for size, target_s in targets.items():
-        group = [s for s, sz in enumerate(sizes) if sz == size]
-        for s, m in zip(group, ssim_many([warped[s] for s in group], target_s, windows[size])):
+        group = [s for s, c in enumerate(candidates) if tuple(c.shape[-2:]) == size]
+        for s, m in zip(group, ssim_many([candidates[s] for s in group], target_s, windows[size])):
             dssim_maps[s] = _dissimilarity(m)
     pho, dssim, kept = [], [], []
     for s, (w_s, v_s) in enumerate(zip(warped, valid)):
@@ -185,6 +212,13 @@ def appearance_loss(
                 m_s = torch.nn.functional.interpolate(m_s.float(), size=size, mode="bilinear", align_corners=False)
         l1, ds = _l1_map(w_s, targets[size]), dssim_maps[s]
         v_s = v_s.float()
+        if alternatives is not None:
+            a_l1, a_ds, a_v = _l1_map(alt_warped[s], targets[size]), dssim_maps[n_scales + s], alt_valid[s].float()
+            with torch.no_grad():
+                err, a_err = (1.0 - alpha) * l1 + alpha * ds, (1.0 - alpha) * a_l1 + alpha * a_ds
+                # The second source where it landed and either beats the first or the first did not land.
+                take = (a_v > 0) & ((v_s <= 0) | (a_err < err))
+            l1, ds, v_s = torch.where(take, a_l1, l1), torch.where(take, a_ds, ds), torch.maximum(v_s, a_v)
         if sources is not None:
             id_l1, id_dssim, id_err = identities[size]
             # Ties go to the warp (monodepth2 adds 1e-5 noise to the identity error for the

@@ -18,7 +18,8 @@ is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
 (:class:`savo.models.batch.ClipBatch`: ``images`` (B, L, 3, H, W), and ``flows`` and ``K``
 for the epipolar term).
 
-Targets are frames 1..L-1 (each warped from its predecessor); the smoothness term
+Targets are frames 1..L-1 (each warped from its predecessor, and with ``loss.min_reproj``
+also from its successor, the per-pixel smaller error kept); the smoothness term
 covers the disparities of all L frames; the GAN term uses the full-resolution warp
 (scale 0).
 """
@@ -133,6 +134,24 @@ def _unmasked_appearance(warped: list[torch.Tensor], valid: list[torch.Tensor], 
     )["ap"]
 
 
+def _successor_sources(
+    outputs: SequenceOutputs, images: torch.Tensor
+) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
+    """``loss.min_reproj``'s second source of the targets 1..L-1: frame t+1 warped into frame
+    t (the forward's successor warps, every scale), folded like the targets. The last frame
+    has no successor in the clip: its second warp is invalid everywhere and its second
+    identity source is its predecessor, so its error is the forward warp's alone."""
+    if "succ_warped" not in outputs:
+        raise ValueError("compute_generator_losses: loss.min_reproj needs the forward's successor_warp outputs")
+    warped, valid = [], []
+    for w_s, v_s in zip(outputs["succ_warped"], outputs["succ_valid"]):
+        warped.append(_fold(torch.cat([w_s, torch.zeros_like(w_s[:, :1])], 1)))
+        valid.append(_fold(torch.cat([v_s, torch.zeros_like(v_s[:, :1])], 1)))
+    n_frames = images.shape[1]
+    successors = list(range(2, n_frames)) + [n_frames - 2]
+    return warped, valid, _fold(images[:, successors])
+
+
 def compute_generator_losses(
     outputs: SequenceOutputs,
     batch: ClipBatch,
@@ -157,6 +176,7 @@ def compute_generator_losses(
     b, n_frames = images.shape[:2]
     targets = _fold(images[:, 1:])
     masks = [_fold(m) for m in outputs["mask"]] if (mc.use_mask and "mask" in outputs) else None
+    alternatives = _successor_sources(outputs, images) if lc.min_reproj else None
     terms = appearance_loss(
         [_fold(w) for w in outputs["warped"]],
         targets,
@@ -166,6 +186,7 @@ def compute_generator_losses(
         ssim_window=lc.ssim_window,
         mask_reg_weight=lc.mask_reg_weight,
         sources=_fold(images[:, :-1]) if lc.automask else None,
+        alternatives=alternatives,
     )
     zero = terms["ap"].new_zeros(())
     maps = outputs["disp"] if lc.smooth_on_disparity else outputs["depth"]

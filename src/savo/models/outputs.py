@@ -20,6 +20,9 @@ are absent:
   loss (``loss.lambda_ap_span``; forward's ``span_warp``);
 - ``back_warped``, ``back_valid``: one-item lists (scale 0) of (B, L-1, 3 or 1, H, W), frame
   i+1 warped into frame i (``loss.lambda_ap_back``; forward's ``back_warp``);
+- ``succ_warped``, ``succ_valid``: lists over scales of (B, L-2, 3 or 1, ...) shaped as
+  ``warped``, frame t+1 warped into frame t for t = 1..L-2 (``loss.min_reproj``; forward's
+  ``successor_warp``);
 - ``gc_computed``, ``gc_sampled``, ``gc_valid``: (B, L-1, 1, H, W) the two depths of each
   consecutive pair's target pixels in the source camera (``loss.lambda_gc``; forward's
   ``depth_consistency``; :func:`savo.geometry.warp_depth`).
@@ -61,6 +64,8 @@ class SequenceOutputs(_SequenceOutputsRequired, total=False):
     span_valid: list[torch.Tensor]
     back_warped: list[torch.Tensor]
     back_valid: list[torch.Tensor]
+    succ_warped: list[torch.Tensor]
+    succ_valid: list[torch.Tensor]
     gc_computed: torch.Tensor
     gc_sampled: torch.Tensor
     gc_valid: torch.Tensor

@@ -242,6 +242,7 @@ class SequenceModel(nn.Module):
         with_warp: bool = True,
         span_warp: SpanPose | None = None,
         back_warp: bool = False,
+        successor_warp: bool = False,
         depth_consistency: bool = False,
         warp_resolution: str = "full",
     ) -> SequenceOutputs:
@@ -260,6 +261,9 @@ class SequenceModel(nn.Module):
                 ``both``; None: no long-span warps. Needs ``with_warp``.
             back_warp: also warp frame i+1 into frame i with ``T_i_{i+1}^-1``
                 (``loss.lambda_ap_back``), finest scale. Needs ``with_warp``.
+            successor_warp: also warp frame t+1 into frame t for the targets t = 1..L-2 at
+                every scale, as ``warped`` is (``loss.min_reproj``'s second source). Needs
+                ``with_warp``.
             depth_consistency: also move frame i+1's depth into frame i's camera and read
                 frame i's depth there (``loss.lambda_gc``), finest scale. Needs ``with_warp``.
             warp_resolution: ``full`` (every scale's depth upsampled, full-resolution warps)
@@ -281,6 +285,8 @@ class SequenceModel(nn.Module):
             the same pairs again with the direct poses);
             with ``back_warp``: ``back_warped``, ``back_valid``: one-item lists (scale 0) of
             (B, L-1, 3 or 1, H, W), frame i+1 warped into frame i;
+            with ``successor_warp``: ``succ_warped``, ``succ_valid``: lists over s of
+            (B, L-2, 3 or 1, ...) shaped as ``warped``, frame t+1 warped into frame t, t = 1..L-2;
             with ``depth_consistency``: ``gc_computed``, ``gc_sampled``, ``gc_valid``
             (B, L-1, 1, H, W) of :func:`savo.geometry.warp_depth` for each consecutive pair
             (target i+1, source i).
@@ -358,6 +364,18 @@ class SequenceModel(nn.Module):
                 # its source frame (and frame 0's depth gets a photometric target).
                 out["back_warped"], out["back_valid"] = self._warp(
                     images, out["disp"][:1], invert_pose(T), K, tgt_idx[: n_frames - 1], src_idx[: n_frames - 1]
+                )
+            if successor_warp:
+                # Pair 0's backward warp (into frame 0) is not needed: frame 0 is no target.
+                inner = list(range(1, n_frames - 1))
+                out["succ_warped"], out["succ_valid"] = self._warp(
+                    images,
+                    out["disp"],
+                    invert_pose(T[:, 1:]),
+                    K,
+                    [t + 1 for t in inner],
+                    inner,
+                    native=warp_resolution == "native",
                 )
             if depth_consistency:
                 out["gc_computed"], out["gc_sampled"], out["gc_valid"] = self._depth_pairs(

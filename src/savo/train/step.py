@@ -163,6 +163,7 @@ class TrainStep:
                 batch["K"],
                 span_warp=self.cfg.loss.ap_span_pose if self.cfg.loss.lambda_ap_span > 0 else None,
                 back_warp=self.cfg.loss.lambda_ap_back > 0,
+                successor_warp=self.cfg.loss.min_reproj,
                 depth_consistency=self.cfg.loss.lambda_gc > 0,
                 warp_resolution=self.cfg.loss.warp_resolution,
             )

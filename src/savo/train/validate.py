@@ -90,7 +90,7 @@ def validate(
     val_cfg = dataclasses.replace(
         cfg,
         model=dataclasses.replace(cfg.model, use_gan=False, use_tc=False),
-        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0, lambda_ap_back=0.0, lambda_gc=0.0, lambda_accel=0.0),
+        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0, lambda_ap_back=0.0, lambda_gc=0.0, lambda_accel=0.0, min_reproj=False),
     )
     was_training = model.training
     model.eval()

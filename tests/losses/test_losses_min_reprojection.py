@@ -84,3 +84,14 @@ def test_min_reprojection_never_raises_the_appearance_loss_of_a_clip():
     assert float(two["ap"]) < float(one["ap"])
     with pytest.raises(ValueError, match="successor_warp"):
         compute_generator_losses(model(images, flows, K), {"images": images}, cfg_min)
+
+
+def test_auto_masking_uses_the_smaller_identity_error_of_the_two_sources():
+    # The successor shows the target unchanged (the camera stood still for that frame): every
+    # pixel is then masked, even though the predecessor differs from the target.
+    target, other = _scene(5), _scene(6)
+    ones = torch.ones(2, 1, 32, 48)
+    warped = target.roll(2, -1).requires_grad_(True)
+    alone = appearance_loss([warped], target, [ones], sources=other)
+    both = appearance_loss([warped], target, [ones], sources=other, alternatives=([warped.detach().roll(1, -2)], [ones], target))
+    assert float(alone["automask"]) > 0.5 and float(both["automask"]) < 0.05

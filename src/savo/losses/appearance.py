@@ -115,6 +115,28 @@ def _pixel_errors(a: torch.Tensor, b: torch.Tensor, window: int) -> tuple[torch.
     return _l1_map(a, b), _dssim_map(a, b, window)
 
 
+def _blend(l1: torch.Tensor, dssim: torch.Tensor, alpha: float) -> torch.Tensor:
+    """The per-pixel appearance error (1 - alpha) L1 + alpha (1 - SSIM)/2."""
+    return (1.0 - alpha) * l1 + alpha * dssim
+
+
+def _smaller(
+    first: tuple[torch.Tensor, torch.Tensor],
+    second: tuple[torch.Tensor, torch.Tensor],
+    alpha: float,
+    valid: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per pixel, the (L1, (1 - SSIM)/2) pair of the source with the smaller blended error
+    (ties: the first); with ``valid`` (the two sources' (N, 1, H, W) maps), only a source that
+    landed can be chosen, and the second wherever the first did not land. The choice carries
+    no gradient."""
+    with torch.no_grad():
+        pick = _blend(*second, alpha) < _blend(*first, alpha)
+        if valid is not None:
+            pick = (valid[1] > 0) & ((valid[0] <= 0) | pick)
+    return torch.where(pick, second[0], first[0]), torch.where(pick, second[1], first[1])
+
+
 def mask_regularization(masks: list[torch.Tensor]) -> torch.Tensor:
     """Mean over scales of the BCE of each mask against 1 (``-log M`` per pixel)."""
     if not masks:
@@ -186,14 +208,10 @@ def appearance_loss(
         with torch.no_grad():
             for size, target_s in targets.items():
                 id_l1, id_dssim = _pixel_errors(_downsampled(sources, size), target_s, windows[size])
-                id_err = (1.0 - alpha) * id_l1 + alpha * id_dssim
                 if alternatives is not None:
-                    alt_l1, alt_dssim = _pixel_errors(_downsampled(alt_sources, size), target_s, windows[size])
-                    alt_err = (1.0 - alpha) * alt_l1 + alpha * alt_dssim
-                    pick = alt_err < id_err
-                    id_l1, id_dssim = torch.where(pick, alt_l1, id_l1), torch.where(pick, alt_dssim, id_dssim)
-                    id_err = torch.minimum(id_err, alt_err)
-                identities[size] = (id_l1, id_dssim, id_err)
+                    alt_identity = _pixel_errors(_downsampled(alt_sources, size), target_s, windows[size])
+                    id_l1, id_dssim = _smaller((id_l1, id_dssim), alt_identity, alpha)
+                identities[size] = (id_l1, id_dssim, _blend(id_l1, id_dssim, alpha))
     # The warps of one size against their target in one call (the target's statistics once).
     n_scales = len(warped)
     candidates = list(warped) + list(alt_warped)
@@ -213,18 +231,15 @@ def appearance_loss(
         l1, ds = _l1_map(w_s, targets[size]), dssim_maps[s]
         v_s = v_s.float()
         if alternatives is not None:
-            a_l1, a_ds, a_v = _l1_map(alt_warped[s], targets[size]), dssim_maps[n_scales + s], alt_valid[s].float()
-            with torch.no_grad():
-                err, a_err = (1.0 - alpha) * l1 + alpha * ds, (1.0 - alpha) * a_l1 + alpha * a_ds
-                # The second source where it landed and either beats the first or the first did not land.
-                take = (a_v > 0) & ((v_s <= 0) | (a_err < err))
-            l1, ds, v_s = torch.where(take, a_l1, l1), torch.where(take, a_ds, ds), torch.maximum(v_s, a_v)
+            a_v = alt_valid[s].float()
+            l1, ds = _smaller((l1, ds), (_l1_map(alt_warped[s], targets[size]), dssim_maps[n_scales + s]), alpha, (v_s, a_v))
+            v_s = torch.maximum(v_s, a_v)
         if sources is not None:
             id_l1, id_dssim, id_err = identities[size]
             # Ties go to the warp (monodepth2 adds 1e-5 noise to the identity error for the
             # same reason): at initialisation the predicted motion is ~0, the warp equals
             # the source, and masking ties would leave no gradient to leave zero motion.
-            use = ((1.0 - alpha) * l1.detach() + alpha * ds.detach()) <= id_err + AUTOMASK_TIE
+            use = _blend(l1.detach(), ds.detach(), alpha) <= id_err + AUTOMASK_TIE
             l1, ds = torch.where(use, l1, id_l1), torch.where(use, ds, id_dssim)
             kept.append((use.float() * v_s).sum() / v_s.sum().clamp_min(1.0))
         pho.append(_weighted_mean(l1, v_s, m_s))

@@ -10,7 +10,9 @@ Reports, per method (``farneback`` and ``dis`` as ``data.flow_method`` computes 
 ``dis-finest0``: DIS's medium preset refined down to the full resolution, which savo does not
 offer; the medium preset stops at half of it): the
 mean, median and 90th-percentile end-point error in pixels, the mean on the pixels that move
-more than 5 px (the near surfaces), and the median time per pair on one OpenCV thread.
+more than 5 px (the near surfaces) and the median ratio of the estimated to the exact
+flow's length there (below 1: the method falls short of the large motions), and the median
+time per pair on one OpenCV thread.
 
 The world: ``--world DIR`` (a folder written by ``savo synth`` or a demo's ``DIR/data/synth-*``),
 else the demo's seed-0 world rendered into ``--cache`` (about a minute on 2 cores).
@@ -82,7 +84,7 @@ def main() -> None:
     args = ap.parse_args()
     cv2.setNumThreads(1)
     root = args.world or _demo_world(args.cache)
-    errors: dict[str, dict[str, list]] = {m: {"all": [], "big": [], "ms": []} for m in args.methods}
+    errors: dict[str, dict[str, list]] = {m: {"all": [], "big": [], "ratio": [], "ms": []} for m in args.methods}
     size = None
     for seq in args.sequences:
         folder = root / "sequences" / seq
@@ -103,9 +105,10 @@ def main() -> None:
                 epe = np.linalg.norm(est - flow, axis=-1)
                 errors[m]["all"].append(epe[valid])
                 errors[m]["big"].append(epe[big])
+                errors[m]["ratio"].append(np.linalg.norm(est[big], axis=-1) / np.linalg.norm(flow[big], axis=-1))
     results = {}
     print(f"world {root}, sequences {' '.join(args.sequences)}, {size[0]}x{size[1]}, every {args.every}th pair of the first {args.frames}")
-    print(f"{'method':10s} {'EPE mean':>9s} {'median':>7s} {'p90':>6s} {'>5px mean':>10s} {'share >5px':>11s} {'ms/pair':>8s}")
+    print(f"{'method':10s} {'EPE mean':>9s} {'median':>7s} {'p90':>6s} {'>5px mean':>10s} {'>5px length':>12s} {'share >5px':>11s} {'ms/pair':>8s}")
     for m, e in errors.items():
         all_, big = np.concatenate(e["all"]), np.concatenate(e["big"])
         results[m] = {
@@ -113,12 +116,13 @@ def main() -> None:
             "epe_median": float(np.median(all_)),
             "epe_p90": float(np.percentile(all_, 90)),
             "epe_big_mean": float(big.mean()),
+            "length_ratio_big": float(np.median(np.concatenate(e["ratio"]))),
             "big_share": float(big.size / all_.size),
             "ms_per_pair": float(np.median(e["ms"])),
         }
         r = results[m]
         print(f"{m:10s} {r['epe_mean']:9.2f} {r['epe_median']:7.2f} {r['epe_p90']:6.2f} {r['epe_big_mean']:10.2f} "
-              f"{100 * r['big_share']:10.0f}% {r['ms_per_pair']:8.1f}")
+              f"{r['length_ratio_big']:11.2f}x {100 * r['big_share']:10.0f}% {r['ms_per_pair']:8.1f}")
     if args.json:
         args.json.write_text(json.dumps({"world": str(root), "sequences": args.sequences, "results": results}, indent=1))
 

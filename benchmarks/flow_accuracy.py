@@ -10,9 +10,9 @@ Reports, per method (``farneback`` and ``dis`` as ``data.flow_method`` computes 
 ``dis-finest0``: DIS's medium preset refined down to the full resolution, which savo does not
 offer; the medium preset stops at half of it): the
 mean, median and 90th-percentile end-point error in pixels, the mean on the pixels that move
-more than 5 px (the near surfaces) and the median ratio of the estimated to the exact
-flow's length there (below 1: the method falls short of the large motions), and the median
-time per pair on one OpenCV thread.
+more than 5 px (the near surfaces), the median ratio of the estimated to the exact flow's
+length there (below 1: the method falls short of the large motions), and the median time
+per pair on one OpenCV thread.
 
 The world: ``--world DIR`` (a folder written by ``savo synth`` or a demo's ``DIR/data/synth-*``),
 else the demo's seed-0 world rendered into ``--cache`` (about a minute on 2 cores).
@@ -95,7 +95,8 @@ def main() -> None:
         for i in range(0, last, args.every):
             depth = read_depth_png(folder / "depth" / images[i].name)
             flow, valid = exact_flow(depth, K, np.linalg.inv(poses[i + 1]) @ poses[i])
-            big = valid & (np.linalg.norm(flow, axis=-1) > BIG_MOTION_PX)
+            length = np.linalg.norm(flow, axis=-1)
+            big = valid & (length > BIG_MOTION_PX)
             a, b = to_grey(read_image(images[i])), to_grey(read_image(images[i + 1]))
             size = a.shape
             for m in args.methods:
@@ -105,7 +106,7 @@ def main() -> None:
                 epe = np.linalg.norm(est - flow, axis=-1)
                 errors[m]["all"].append(epe[valid])
                 errors[m]["big"].append(epe[big])
-                errors[m]["ratio"].append(np.linalg.norm(est[big], axis=-1) / np.linalg.norm(flow[big], axis=-1))
+                errors[m]["ratio"].append(np.linalg.norm(est[big], axis=-1) / length[big])
     results = {}
     print(f"world {root}, sequences {' '.join(args.sequences)}, {size[0]}x{size[1]}, every {args.every}th pair of the first {args.frames}")
     print(f"{'method':10s} {'EPE mean':>9s} {'median':>7s} {'p90':>6s} {'>5px mean':>10s} {'>5px length':>12s} {'share >5px':>11s} {'ms/pair':>8s}")

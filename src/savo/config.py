@@ -94,6 +94,9 @@ class ModelConfig:
     # The rotation outputs are scaled by pose_scale x pose_rotation_gain (1: one scale, the
     # paper's reading): a larger gain lets the rotation move faster than the translation.
     pose_rotation_gain: float = 1.0
+    # The forward step (translation z per frame, in the depth's units) an untrained
+    # PoseMaskNet predicts, through its output bias; 0: zero motion, the usual start.
+    pose_init_forward: float = 0.0
 
     @property
     def reads_flow(self) -> bool:
@@ -328,7 +331,7 @@ class Config:
     )
     # Real numbers that must be > 0, and those that must be >= 0.
     _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
-    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back", "loss.lambda_gc", "loss.lambda_accel")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back", "loss.lambda_gc", "loss.lambda_accel", "model.pose_init_forward")
 
     def _get(self, dotted: str) -> Any:
         node: Any = self

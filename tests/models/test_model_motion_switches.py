@@ -1,4 +1,4 @@
-"""The switches of the motion networks: normalisation, flow into PoseMaskNet and DepthNet, the rotation gain."""
+"""The switches of the motion networks: normalisation, flow into PoseMaskNet and DepthNet, the rotation gain, the forward start."""
 
 from __future__ import annotations
 
@@ -113,3 +113,27 @@ def test_rotation_gain_must_be_positive():
 
     with pytest.raises(ConfigError, match="model.pose_rotation_gain must be a positive number"):
         load_config("cpu", ["model.pose_rotation_gain=0"])
+
+
+def test_init_forward_starts_every_pair_moving_forward_by_that_step():
+    torch.manual_seed(0)
+    still = _model().eval()
+    torch.manual_seed(0)
+    moving = _model("model.pose_init_forward=0.02").eval()  # the same random weights
+    a, b = torch.rand(4, 3, 64, 96), torch.rand(4, 3, 64, 96)
+    d = torch.full((4, 1, 64, 96), 4.0)
+    codes = torch.randn(4, 16), torch.randn(4, 16)
+    flow = 0.01 * torch.randn(4, 2, 64, 96)
+    with torch.no_grad():
+        p0, _ = still.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
+        p1, _ = moving.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
+    # Only the forward translation (t_z of T_{t-1}_t: frame t ahead of frame t-1) moves, by the step.
+    torch.testing.assert_close(p1[:, :5], p0[:, :5])
+    torch.testing.assert_close(p1[:, 5], p0[:, 5] + 0.02)
+
+
+def test_init_forward_must_not_be_negative():
+    from savo.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="model.pose_init_forward must be a number >= 0"):
+        load_config("cpu", ["model.pose_init_forward=-0.01"])

@@ -189,6 +189,7 @@ class SequenceModel(nn.Module):
             rotation_gain=m.pose_rotation_gain,
             norm=m.pose_norm,
             use_flow=m.pose_uses_flow,
+            init_forward=m.pose_init_forward,
         )
         self.discriminator = Discriminator(channels) if m.use_gan else None
 

@@ -24,6 +24,16 @@ def _clip(b, n):
     return images, flows, K
 
 
+def _poses_of_one_pair(*models, b):
+    """Each model's PoseMaskNet pose (b, 6) for the same random pair, depths, codes and flow."""
+    img_a, img_b = torch.rand(b, 3, 64, 96), torch.rand(b, 3, 64, 96)
+    d = torch.full((b, 1, 64, 96), 4.0)
+    codes = torch.randn(b, 16), torch.randn(b, 16)
+    flow = 0.01 * torch.randn(b, 2, 64, 96)
+    with torch.no_grad():
+        return [m.pose_net(img_a, d, img_b, d, *codes, with_mask=False, flow=flow)[0] for m in models]
+
+
 def _count(module, kind):
     return sum(isinstance(m, kind) for m in module.modules())
 
@@ -97,13 +107,7 @@ def test_rotation_gain_scales_only_the_rotation_outputs():
     plain = _model("model.pose_rotation_gain=1").eval()
     gained = _model("model.pose_rotation_gain=5").eval()
     gained.load_state_dict(plain.state_dict())  # same weights: only the output scale differs
-    a, b = torch.rand(2, 3, 64, 96), torch.rand(2, 3, 64, 96)
-    d = torch.full((2, 1, 64, 96), 4.0)
-    codes = torch.randn(2, 16), torch.randn(2, 16)
-    flow = 0.01 * torch.randn(2, 2, 64, 96)
-    with torch.no_grad():
-        p1, _ = plain.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
-        p5, _ = gained.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
+    p1, p5 = _poses_of_one_pair(plain, gained, b=2)
     torch.testing.assert_close(p5[:, :3], 5 * p1[:, :3])
     torch.testing.assert_close(p5[:, 3:], p1[:, 3:])
 
@@ -120,13 +124,7 @@ def test_init_forward_starts_every_pair_moving_forward_by_that_step():
     still = _model().eval()
     torch.manual_seed(0)
     moving = _model("model.pose_init_forward=0.02").eval()  # the same random weights
-    a, b = torch.rand(4, 3, 64, 96), torch.rand(4, 3, 64, 96)
-    d = torch.full((4, 1, 64, 96), 4.0)
-    codes = torch.randn(4, 16), torch.randn(4, 16)
-    flow = 0.01 * torch.randn(4, 2, 64, 96)
-    with torch.no_grad():
-        p0, _ = still.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
-        p1, _ = moving.pose_net(a, d, b, d, *codes, with_mask=False, flow=flow)
+    p0, p1 = _poses_of_one_pair(still, moving, b=4)
     # Only the forward translation (t_z of T_{t-1}_t: frame t ahead of frame t-1) moves, by the step.
     torch.testing.assert_close(p1[:, :5], p0[:, :5])
     torch.testing.assert_close(p1[:, 5], p0[:, 5] + 0.02)

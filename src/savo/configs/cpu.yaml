@@ -7,7 +7,11 @@
 # - lambda_smo 1e-3 (paper 0.1): the smoothness term is on mean-normalised disparity
 #   (monodepth2's form, whose weight is 1e-3); at 0.1 it holds the depth flat for the
 #   first ~700 steps, at 1e-3 depth structure appears after ~200;
-# - clips of 5 frames with TC spans 2 and 4 over the whole clip (paper: 15, spans 2/4/8);
+# - clips of 3 frames with TC span 2 (paper: 15 frames, spans 2/4/8): in the same wall time
+#   they train 1.7x the steps of 5-frame clips with spans 2 and 4, and in side-by-side runs
+#   had the better depth on both seeds and the better snippet ATE in 3 of 4 cells
+#   (docs/deviations.md, "Fifteenth round"); part of the gain is that more runs now pass
+#   step 1000, where lr_step halves the rate (without it, optim.lr_step=3000, far worse);
 # - no GAN (model.use_gan=false; `model.use_gan=true` adds it back): within a 10-minute
 #   budget the runs without it had the better snippet ATE and depth on every seed measured,
 #   also at nearly equal steps (docs/deviations.md, "The GAN");
@@ -27,7 +31,7 @@
 #   could be predicted; the near cars and walls that pin the sideways translation were
 #   clamped, and the translation leant 1.5-2 degrees;
 # - the appearance loss also on the long pairs of the TC spans, frame i warped into frame
-#   i+2 and i+4 with the composed consecutive poses, at the finest scale
+#   i+2 (and i+4 with 5-frame clips) with the composed consecutive poses, at the finest scale
 #   (loss.lambda_ap_span=0.35): one frame's yaw moves the image by about 0.6 px at 64x192,
 #   four frames' by four times that; 0.35 had a better snippet ATE and depth than 0.75
 #   in all four same-hour pairs measured (seeds 0-3).
@@ -51,8 +55,8 @@ model:
   depth_init: 0.2
 loss:
   lambda_smo: 0.001
-  tc_spans: [2, 4]
-  tc_window: 4
+  tc_spans: [2]
+  tc_window: 2
   tc_warmup_steps: 300
   lambda_ap_span: 0.35
 data:
@@ -60,7 +64,7 @@ data:
   flow_method: dis
   height: 64
   width: 192
-  seq_len: 5
+  seq_len: 3
   num_workers: 1
 optim:
   batch_size: 2

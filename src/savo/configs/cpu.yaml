@@ -12,6 +12,11 @@
 #   had the better depth on both seeds and the better snippet ATE in 3 of 4 cells
 #   (docs/deviations.md, "Fifteenth round"); part of the gain is that more runs now pass
 #   step 1000, where lr_step halves the rate (without it, optim.lr_step=3000, far worse);
+# - an SSIM window of 5 (loss.ssim_window; paper 10 at 128x416, which at 64x192 covers what
+#   21x21 would at the paper's size) and a smooth-motion prior (loss.lambda_accel=0.05,
+#   ramped in over 300 steps): beside the 3-frame preset, on seeds 0 and 1 at 3000 steps,
+#   each had the better snippet ATE on sequence 06 on both seeds, and the two together
+#   the best depth and step spread (docs/deviations.md, "Sixteenth round");
 # - no GAN (model.use_gan=false; `model.use_gan=true` adds it back): within a 10-minute
 #   budget the runs without it had the better snippet ATE and depth on every seed measured,
 #   also at nearly equal steps (docs/deviations.md, "The GAN");
@@ -59,6 +64,8 @@ loss:
   tc_window: 2
   tc_warmup_steps: 300
   lambda_ap_span: 0.35
+  ssim_window: 5
+  lambda_accel: 0.05
 data:
   kind: synthetic
   flow_method: dis

@@ -8,7 +8,14 @@ import json
 import pytest
 import yaml
 
-from savo.demo.ablate import ABLATION_PRESETS, AblateOptions, preset_switches, render_ablation, run_ablation
+from savo.demo.ablate import (
+    ABLATION_PRESETS,
+    AblateOptions,
+    component_pairs,
+    preset_switches,
+    render_ablation,
+    run_ablation,
+)
 from savo.demo.pipeline import DemoWorld
 from savo.errors import ArgumentError
 from test_demo_pipeline import TINY  # the same tiny networks as the demo test
@@ -69,6 +76,51 @@ def test_json_and_markdown_hold_every_row(ablation):
     assert "Baseline+code+GAN+LSTM+TC" in md and "| Baseline |" in md
     assert "Table 3 format" in md and "Table 4 format" in md
     assert md == render_ablation(data)
+
+
+def _fake_results(rows: dict[str, list[tuple[int, float, float, int]]]) -> dict:
+    """Ablation results of (seed, abs_rel, ATE of sequence 05 (06's is twice it), steps) runs."""
+    from savo.demo.ablate import ABLATION_LABELS, _mean_std
+
+    presets = {}
+    for name, runs in rows.items():
+        summaries = [
+            {"seed": seed, "steps": steps, "abs_rel_80": abs_rel,
+             "depth_80": {k: 0.0 for k in ("sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")},
+             "ate": {"05": ate, "06": ate * 2}, "re": {"05": 0.01, "06": 0.02}, "yaw_gain": {"05": 1.0, "06": 1.0}}
+            for seed, abs_rel, ate, steps in runs
+        ]
+        mean, std = _mean_std(summaries)
+        presets[name] = {"label": ABLATION_LABELS[name], "runs": summaries, "mean": mean, "std": std}
+    info = {"test_sequences": ["05", "06"], "seeds": 2, "minutes": 1.0, "config": "cpu", "overrides": []}
+    return {"presets": presets, "info": info}
+
+
+def test_component_pairs_compare_seed_against_seed():
+    # code is better than baseline on seed 0 only; seed 2 of code has no baseline partner.
+    results = _fake_results({
+        "baseline": [(0, 0.30, 0.10, 100), (1, 0.20, 0.05, 100)],
+        "code": [(1, 0.25, 0.07, 80), (0, 0.26, 0.08, 90), (2, 0.01, 0.01, 90)],
+    })
+    (pair,) = component_pairs(results)  # only the pair whose two rows ran
+    assert (pair["component"], pair["with"], pair["without"]) == ("code", "code", "baseline")
+    assert pair["seeds"] == [1, 0]
+    assert pair["abs_rel_80"] == pytest.approx(((0.25 - 0.20) + (0.26 - 0.30)) / 2)
+    assert pair["ate"]["05"] == pytest.approx(((0.07 - 0.05) + (0.08 - 0.10)) / 2)
+    assert pair["ate"]["06"] == pytest.approx(2 * pair["ate"]["05"])
+    assert pair["re"]["06"] == pytest.approx(0.0)
+    assert pair["better"] == {"abs_rel_80": 1, "ate": {"05": 1, "06": 1}}
+    assert pair["steps_ratio"] == pytest.approx((0.8 + 0.9) / 2)
+
+
+def test_markdown_has_the_pairs_table_only_when_a_pair_ran(ablation):
+    _, _, results = ablation  # baseline and full differ by every component: no pair
+    assert results["pairs"] == []
+    assert "same seed against same seed" not in render_ablation(results)
+    md = render_ablation(_fake_results({"baseline": [(0, 0.3, 0.1, 100)], "code": [(0, 0.2, 0.1, 120)]}))
+    assert "same seed against same seed" in md
+    assert "| code (Baseline+code − Baseline) | -0.100 |" in md
+    assert "| 1/1; 0/1, 0/1 | x1.20 |" in md  # an equal ATE is not better
 
 
 def test_the_shared_world_is_rendered_before_the_first_run(tmp_path, monkeypatch):

@@ -21,7 +21,8 @@ exists is not run again, so an interrupted ablation resumes where it stopped.
 
 with ``RUN = {"seed", "steps", "abs_rel_80", "depth_80": {...}, "ate": {SEQ: m},
 "re": {SEQ: rad}, "yaw_gain": {SEQ: g}}`` and ``mean``/``std`` over the seeds of the
-same scalar keys.
+same scalar keys, and ``"pairs"``: each component read from the two rows that differ by it
+alone, seed against seed (:func:`component_pairs`), also a table of ``ablation.md``.
 """
 
 from __future__ import annotations
@@ -38,7 +39,10 @@ import numpy as np
 from savo.demo.report import jsonable
 from savo.errors import ArgumentError, SavoError
 
-__all__ = ["ABLATION_PRESETS", "ABLATION_LABELS", "SWITCHES", "AblateOptions", "preset_switches", "run_ablation", "render_ablation"]
+__all__ = [
+    "ABLATION_PRESETS", "ABLATION_LABELS", "COMPONENT_PAIRS", "SWITCHES", "AblateOptions",
+    "component_pairs", "preset_switches", "run_ablation", "render_ablation",
+]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +58,16 @@ ABLATION_LABELS = {
 }
 #: The component switches an ablation preset sets.
 SWITCHES = ("use_code", "use_lstm", "use_gan", "use_tc")
+#: Each component read from two rows that differ by it alone: (component, row with it, row without).
+#: Seed spread is often as large as a row difference, so the rows are compared seed by seed.
+COMPONENT_PAIRS = (
+    ("code", "code", "baseline"),
+    ("LSTM", "code_lstm", "code"),
+    ("LSTM beside the GAN", "code_gan_lstm", "code_gan"),
+    ("GAN", "code_gan", "code"),
+    ("GAN beside the LSTM", "code_gan_lstm", "code_lstm"),
+    ("TC", "full", "code_gan_lstm"),
+)
 
 
 @dataclass
@@ -130,6 +144,48 @@ def _mean_std(runs: list[dict]) -> tuple[dict[str, float], dict[str, float]]:
     return mean, std
 
 
+def component_pairs(results: dict) -> list[dict[str, Any]]:
+    """Same-seed comparisons of :data:`COMPONENT_PAIRS` whose two rows are both in ``results``.
+
+    Per pair: ``component``, ``with``, ``without``, ``seeds`` (those both rows ran), the mean
+    over those seeds of the difference with − without of ``abs_rel_80``, ``ate`` and ``re``
+    (per sequence; negative is better), ``better`` (on how many seeds the row with the
+    component has the lower abs_rel_80 and ATE per sequence) and ``steps_ratio`` (mean
+    with / without)."""
+    presets = results["presets"]
+    seqs = results["info"].get("test_sequences", [])
+    pairs = []
+    for component, with_name, without_name in COMPONENT_PAIRS:
+        if with_name not in presets or without_name not in presets:
+            continue
+        by_seed = {r["seed"]: r for r in presets[without_name]["runs"]}
+        matched = [(r, by_seed[r["seed"]]) for r in presets[with_name]["runs"] if r["seed"] in by_seed]
+        if not matched:
+            continue
+
+        def mean_diff(get: Any) -> float:
+            return float(np.mean([get(a) - get(b) for a, b in matched]))
+
+        def wins(get: Any) -> int:
+            return int(sum(get(a) < get(b) for a, b in matched))
+
+        pairs.append({
+            "component": component,
+            "with": with_name,
+            "without": without_name,
+            "seeds": [a["seed"] for a, _ in matched],
+            "abs_rel_80": mean_diff(lambda r: r["abs_rel_80"]),
+            "ate": {q: mean_diff(lambda r, q=q: r["ate"][q]) for q in seqs},
+            "re": {q: mean_diff(lambda r, q=q: r["re"][q]) for q in seqs},
+            "better": {
+                "abs_rel_80": wins(lambda r: r["abs_rel_80"]),
+                "ate": {q: wins(lambda r, q=q: r["ate"][q]) for q in seqs},
+            },
+            "steps_ratio": float(np.mean([a["steps"] / max(b["steps"], 1) for a, b in matched])),
+        })
+    return pairs
+
+
 def run_ablation(opts: AblateOptions) -> dict:
     """Train and evaluate every (preset, seed); write ``ablation.json`` / ``ablation.md``."""
     from savo.demo.pipeline import DemoOptions, DemoWorld, ensure_demo_world, run_demo
@@ -191,6 +247,7 @@ def run_ablation(opts: AblateOptions) -> dict:
             "overrides": list(opts.overrides),
             "test_sequences": test_sequences,
         }
+        results["pairs"] = component_pairs(results)
         atomic_write_json(out / "ablation.json", jsonable(results))
         atomic_write_text(out / "ablation.md", render_ablation(results))
     return results
@@ -235,6 +292,23 @@ def render_ablation(results: dict) -> str:
         + [f"Yaw gain Seq.{q}" for q in seqs] + ["Steps"],
         rows=pose_rows,
     )
+    pair_rows = []
+    for p in component_pairs(results):
+        n = len(p["seeds"])
+        label = f"{p['component']} ({ABLATION_LABELS[p['with']]} − {ABLATION_LABELS[p['without']]})"
+        pair_rows.append(
+            [label, f"{p['abs_rel_80']:+.3f}"]
+            + [f"{p['ate'][q]:+.4f}" for q in seqs]
+            + [f"{math.degrees(p['re'][q]):+.3f}" for q in seqs]
+            + [f"{p['better']['abs_rel_80']}/{n}; " + ", ".join(f"{p['better']['ate'][q]}/{n}" for q in seqs)]
+            + [f"x{p['steps_ratio']:.2f}"]
+        )
+    pairs = Table(
+        title="Each component, same seed against same seed: mean difference (with − without; negative is better)",
+        headers=["Component (pair)", "Abs Rel"] + [f"ATE Seq.{q}" for q in seqs] + [f"RE Seq.{q} (°)" for q in seqs]
+        + ["Seeds better (Abs Rel; ATE " + ", ".join(seqs) + ")", "Steps"],
+        rows=pair_rows,
+    )
     seed_text = f"mean ± std over {seeds} training seeds" if seeds > 1 else "one training seed"
     lines = [
         "# savo ablate: the paper's Tables 3-4 on the synthetic world",
@@ -247,4 +321,6 @@ def render_ablation(results: dict) -> str:
         to_markdown(depth),
         to_markdown(pose),
     ]
+    if pair_rows:
+        lines.append(to_markdown(pairs))
     return "\n".join(lines) + "\n"

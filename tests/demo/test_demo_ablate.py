@@ -10,6 +10,7 @@ import yaml
 
 from savo.demo.ablate import (
     ABLATION_PRESETS,
+    COMPONENT_PAIRS,
     AblateOptions,
     component_pairs,
     preset_switches,
@@ -76,6 +77,16 @@ def test_json_and_markdown_hold_every_row(ablation):
     assert "Baseline+code+GAN+LSTM+TC" in md and "| Baseline |" in md
     assert "Table 3 format" in md and "Table 4 format" in md
     assert md == render_ablation(data)
+
+
+def test_each_component_pair_differs_by_that_component_alone():
+    # COMPONENT_PAIRS is written out as data; the presets' YAML switches must agree with it.
+    switch_of = {"code": "use_code", "LSTM": "use_lstm", "GAN": "use_gan", "TC": "use_tc"}
+    for component, with_name, without_name in COMPONENT_PAIRS:
+        with_it, without_it = preset_switches(with_name), preset_switches(without_name)
+        differing = {k for k in with_it if with_it[k] != without_it[k]}
+        assert differing == {switch_of[component.split()[0]]}, component
+        assert with_it[switch_of[component.split()[0]]] is True
 
 
 def _fake_results(rows: dict[str, list[tuple[int, float, float, int]]]) -> dict:

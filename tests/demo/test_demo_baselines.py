@@ -108,6 +108,29 @@ def test_split_keeps_the_last_two_sequences_for_testing():
         split_sequences(["00", "01", "02"])
 
 
+def test_extra_training_sequences_leave_the_held_out_ones_unchanged():
+    # Seven sequences and three more for training: validation and test stay 04 and 05-06,
+    # as in the world without the extra ones (sequence i does not depend on the count).
+    names = [f"{i:02d}" for i in range(10)]
+    assert split_sequences(names, extra_train=3) == (["00", "01", "02", "03", "07", "08", "09"], "04", ["05", "06"])
+    assert split_sequences(names[:7]) == (["00", "01", "02", "03"], "04", ["05", "06"])
+    with pytest.raises(Exception, match="besides its 7 extra"):
+        split_sequences(names, extra_train=7)
+
+
+def test_the_demo_world_counts_its_extra_sequences():
+    from savo.demo.pipeline import DemoOptions, DemoWorld, _demo_config, _world
+    from savo.errors import ConfigError
+
+    opts = DemoOptions(out="unused", minutes=10, extra_train=4)
+    world = _world(opts)
+    assert (world.sequences, world.extra_train) == (7, 4)
+    assert _demo_config(opts, "cpu", world).data.synth.sequences == 11
+    assert _world(DemoOptions(out="unused", minutes=10)).extra_train == 0
+    with pytest.raises(ConfigError, match="extra training"):
+        DemoWorld(extra_train=-1)
+
+
 def _results(trained_abs_rel: float, trained_ate: float, trained_re: float = 0.005, yaw_gain: float = 0.9) -> dict:
     depth = lambda v: {"80": {"abs_rel": v}, "50": {"abs_rel": v}}  # noqa: E731
 

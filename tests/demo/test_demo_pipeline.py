@@ -202,3 +202,5 @@ def test_a_foreign_folder_is_refused_and_bad_minutes_are_user_errors(tmp_path, c
     assert "was not written by savo demo" in capsys.readouterr().err
     assert main(["demo", "--out", str(tmp_path / "new"), "--minutes", "0"]) == 2
     assert "--minutes must be a positive number" in capsys.readouterr().err
+    assert main(["demo", "--out", str(tmp_path / "new"), "--extra-train", "-1"]) == 2
+    assert "extra training sequences must be 0 or more" in capsys.readouterr().err

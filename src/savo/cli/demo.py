@@ -18,6 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the rendered world and of training (default 0)")
     parser.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
     parser.add_argument("--config", default="cpu", help="training preset or YAML file (default: cpu)")
+    parser.add_argument(
+        "--extra-train", type=int, metavar="N",
+        help="render N more training sequences after the held-out ones (the validation and test sequences "
+        "stay the same; default: the world's own)",
+    )
     parser.add_argument("--max-steps", type=int, help="cap on the training steps (default: the config's optim.max_steps)")
     parser.add_argument(
         "--export-weights", metavar="FILE",
@@ -42,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
             config=args.config,
             overrides=list(args.overrides),
             max_steps=args.max_steps,
+            extra_train=args.extra_train,
             progress=not args.quiet,  # --quiet: no progress bars, no phase lines
         )
     )

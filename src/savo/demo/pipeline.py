@@ -85,14 +85,24 @@ _OWN_OUTPUTS = ("train", "trajectories", "report.md", "report.json", "untrained.
 
 @dataclass
 class DemoWorld:
-    """Size of the rendered world: ``sequences`` in all (training + 1 validation + 2 test)."""
+    """Size of the rendered world: ``sequences`` (training + 1 validation + 2 test), then
+    ``extra_train`` more training sequences.
+
+    The extra ones are rendered after the held-out ones (indices ``sequences`` and up), so
+    that adding training data leaves the validation and test sequences those of the
+    smaller world, and figures stay comparable (sequence ``i`` does not depend on how many
+    are rendered).
+    """
 
     sequences: int = 7
     frames: int = 200
+    extra_train: int = 0
 
     def __post_init__(self) -> None:
         if self.sequences < 4:
             raise ConfigError(f"the demo world needs at least 4 sequences (train, val, 2 test), got {self.sequences}")
+        if self.extra_train < 0:
+            raise ConfigError(f"the demo world's extra training sequences must be 0 or more, got {self.extra_train}")
         if self.frames < SNIPPET_LENGTH + 1:
             raise ConfigError(f"the demo world needs at least {SNIPPET_LENGTH + 1} frames a sequence, got {self.frames}")
 
@@ -132,6 +142,7 @@ class DemoOptions:
     checkpoint: str = "last"  # which checkpoint is evaluated: last | best (validation abs_rel)
     precision: Precision = "auto"  # inference precision of the evaluation (savo.infer.odometry.choose_precision)
     data_dir: str | Path | None = None  # where the world is rendered (None: OUT/data; may be shared)
+    extra_train: int | None = None  # the world's extra training sequences (None: the world's own)
 
 
 @dataclass
@@ -213,12 +224,19 @@ def _prepare_out(out: Path) -> None:
     (out / MARKER).write_text("written by savo demo; a rerun replaces everything here except data/\n")
 
 
-def split_sequences(names: list[str]) -> tuple[list[str], str, list[str]]:
-    """(train, val, test) of the world's sequence names: the last two test, the one before val."""
+def split_sequences(names: list[str], extra_train: int = 0) -> tuple[list[str], str, list[str]]:
+    """(train, val, test) of the world's sequence names.
+
+    The last ``extra_train`` names (in sorted order) train; of the others the last two
+    test, the one before validates and the rest train.
+    """
     names = sorted(names)
-    if len(names) < 4:
-        raise ArgumentError(f"the demo world needs at least 4 sequences, found {len(names)}: {names}")
-    return names[:-3], names[-3], names[-2:]
+    core = len(names) - int(extra_train)
+    if core < 4:
+        raise ArgumentError(
+            f"the demo world needs at least 4 sequences besides its {extra_train} extra training ones, "
+            f"found {len(names)}: {names}")
+    return names[:core - 3] + names[core:], names[core - 3], names[core - 2:core]
 
 
 def _copy_file(src: Path, dst: Path) -> None:
@@ -393,8 +411,10 @@ def _start(opts: DemoOptions) -> _DemoRun:
 
 
 def _world(opts: DemoOptions) -> DemoWorld:
-    """The world the options ask for, else the one sized for their budget."""
-    return opts.world or world_for_budget(opts.minutes)
+    """The world the options ask for, else the one sized for their budget (with
+    ``extra_train`` in place of the world's own where given)."""
+    world = opts.world or world_for_budget(opts.minutes)
+    return world if opts.extra_train is None else replace(world, extra_train=int(opts.extra_train))
 
 
 def _demo_config(opts: DemoOptions, device: str, world: DemoWorld) -> Config:
@@ -402,7 +422,7 @@ def _demo_config(opts: DemoOptions, device: str, world: DemoWorld) -> Config:
     from savo.config import load_config
 
     base = [
-        f"data.synth.sequences={world.sequences}",
+        f"data.synth.sequences={world.sequences + world.extra_train}",
         f"data.synth.frames={world.frames}",
         f"data.synth.seed={opts.seed if opts.world_seed is None else opts.world_seed}",
         "data.synth.val_sequences=1",
@@ -436,7 +456,7 @@ def _render(run: _DemoRun) -> None:
                     shutil.rmtree(old, ignore_errors=True)
     run.root = root
     names = sorted(p.name for p in (root / "sequences").iterdir() if p.is_dir())
-    run.train_names, run.val_name, run.test_names = split_sequences(names)
+    run.train_names, run.val_name, run.test_names = split_sequences(names, run.world.extra_train)
     cfg.data.root = str(root)
     cfg.data.train_sequences = run.train_names
     cfg.data.val_sequences = [run.val_name]

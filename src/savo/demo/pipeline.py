@@ -568,7 +568,7 @@ def _run_info(run: _DemoRun, mean_depth: float, mean_step: np.ndarray, n_train_f
         "device": run.device,
         "config": str(opts.config),
         "overrides": list(opts.overrides),
-        "world": {"root": str(run.root), "sequences": world.sequences, "frames": world.frames},
+        "world": {"root": str(run.root), "sequences": world.sequences, "frames": world.frames, "extra_train": world.extra_train},
         "train_sequences": run.train_names,
         "val_sequence": run.val_name,
         "test_sequences": run.test_names,

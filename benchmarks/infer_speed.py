@@ -19,6 +19,7 @@ Usage::
     python benchmarks/infer_speed.py --device cuda --frames 100
     python benchmarks/infer_speed.py --threads 1           # torch intra-op threads
     python benchmarks/infer_speed.py --onnx                # + the exported graph in onnxruntime
+    python benchmarks/infer_speed.py --onnx --onnx-int8    # + its int8 copy (static quantisation)
     python benchmarks/infer_speed.py --variants fp32-serial auto   # old path beside the default
 
 Variants (``--variants``, default ``fp32-serial auto``): ``fp32-serial`` is the landed
@@ -100,8 +101,36 @@ def time_preset(
     }
 
 
-def time_onnx_step(preset: str, size: tuple[int, int], frames: int, warmup: int) -> float:
-    """Median ms of the exported ONNX step graph (networks only) in onnxruntime on the CPU."""
+def _int8_copy(src: Path, dst: Path, feeds: dict[str, np.ndarray]) -> None:
+    """``src`` quantised to int8 by onnxruntime (static, QDQ, per-channel weights; u8
+    activations with ``reduce_range``, the form for CPUs without VNNI), calibrated on ``feeds``."""
+    import logging
+
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    class Feeds(CalibrationDataReader):
+        def __init__(self) -> None:
+            self.left = iter([feeds])
+
+        def get_next(self) -> dict[str, np.ndarray] | None:
+            return next(self.left, None)
+
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.ERROR)  # the quantiser warns about every shape tensor it skips
+    try:
+        pre = dst.with_suffix(".pre.onnx")
+        quant_pre_process(str(src), str(pre))
+        quantize_static(str(pre), str(dst), Feeds(), quant_format=QuantFormat.QDQ, per_channel=True, reduce_range=True,
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    finally:
+        root.setLevel(level)
+
+
+def time_onnx_step(preset: str, size: tuple[int, int], frames: int, warmup: int, int8: bool = False) -> dict[str, float]:
+    """Median ms of the exported ONNX step graph (networks only) in onnxruntime on the CPU:
+    ``{"fp32": ms}``, and ``"int8"`` (its statically quantised copy) with ``int8``."""
     import tempfile
     import time
 
@@ -113,22 +142,28 @@ def time_onnx_step(preset: str, size: tuple[int, int], frames: int, warmup: int)
     cfg = load_config(preset, [f"data.height={size[0]}", f"data.width={size[1]}"])
     torch.manual_seed(0)
     model = SequenceModel.from_config(cfg)
+    rng = np.random.default_rng(0)
+    out = {}
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = save_checkpoint(Path(tmp) / "m.pt", make_checkpoint(step=0, config=cfg, model=model))
         export_model(ckpt, Path(tmp) / "step.onnx", "onnx", verify=False)
-        session = ort.InferenceSession(str(Path(tmp) / "step.onnx"), providers=["CPUExecutionProvider"])
-    rng = np.random.default_rng(0)
-    feeds = {
-        i.name: rng.random([1 if d == "B" else d for d in i.shape]).astype(np.float32) for i in session.get_inputs()
-    }
-    feeds["prev_depth"] += 1.0
-    times = []
-    for k in range(warmup + frames):
-        t = time.perf_counter()
-        session.run(None, feeds)
-        if k >= warmup:
-            times.append(1000.0 * (time.perf_counter() - t))
-    return float(np.median(times))
+        graphs = {"fp32": Path(tmp) / "step.onnx"}
+        first = ort.InferenceSession(str(graphs["fp32"]), providers=["CPUExecutionProvider"])
+        feeds = {i.name: rng.random([1 if d == "B" else d for d in i.shape]).astype(np.float32) for i in first.get_inputs()}
+        feeds["prev_depth"] += 1.0
+        if int8:
+            graphs["int8"] = Path(tmp) / "step.int8.onnx"
+            _int8_copy(graphs["fp32"], graphs["int8"], feeds)
+        for name, path in graphs.items():
+            session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+            times = []
+            for k in range(warmup + frames):
+                t = time.perf_counter()
+                session.run(None, feeds)
+                if k >= warmup:
+                    times.append(1000.0 * (time.perf_counter() - t))
+            out[name] = float(np.median(times))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,12 +175,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--threads", type=int, help="torch.set_num_threads (default: torch's choice)")
     p.add_argument("--onnx", action="store_true", help="also time the exported ONNX step graph in onnxruntime (CPU)")
+    p.add_argument("--onnx-int8", action="store_true",
+                   help="with --onnx: also its int8 copy (onnxruntime static quantisation; speed only, random weights)")
     p.add_argument("--json", type=Path, help="also write the results here")
     p.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["fp32-serial", "auto"],
                    help="engine variants to time (see the module docstring)")
     args = p.parse_args(argv)
     if args.threads is not None and args.threads < 1:
         p.error(f"--threads must be at least 1, got {args.threads}")
+    if args.onnx_int8 and not args.onnx:
+        p.error("--onnx-int8 needs --onnx")
     if args.threads:
         torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.size.lower().split("x"))
@@ -154,7 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.onnx:
         for r in results:
             if r["variant"] == args.variants[0]:
-                r["onnx_net_ms"] = time_onnx_step(r["preset"], (h, w), args.frames, args.warmup)
+                onnx_ms = time_onnx_step(r["preset"], (h, w), args.frames, args.warmup, int8=args.onnx_int8)
+                r["onnx_net_ms"] = onnx_ms["fp32"]
+                if "int8" in onnx_ms:
+                    r["onnx_int8_net_ms"] = onnx_ms["int8"]
 
     dev = args.device
     if dev.startswith("cuda") and torch.cuda.is_available():
@@ -178,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         if "onnx_net_ms" in r:
             print(f"{r['preset']}: ONNX step graph in onnxruntime (networks only): {r['onnx_net_ms']:.2f} ms/frame")
+        if "onnx_int8_net_ms" in r:
+            print(f"{r['preset']}: the same graph quantised to int8: {r['onnx_int8_net_ms']:.2f} ms/frame")
     print("paper (Sec. 4.1): 18 ms/frame on one GTX 1080Ti")
     if args.json:
         from savo.utils.atomic import atomic_write_json

@@ -160,6 +160,11 @@ class LossConfig:
     # up linearly over accel_warmup_steps (0: full weight from step 0).
     lambda_accel: float = 0.0
     accel_warmup_steps: int = 300
+    # Weight of a no-sideslip prior for a camera on a car (savo.losses.no_slip; not in the
+    # paper: 0): each step's horizontal translation along the chord of its own turn. It
+    # ramps up linearly over slip_warmup_steps (0: full weight from step 0).
+    lambda_slip: float = 0.0
+    slip_warmup_steps: int = 300
 
 
 @dataclass
@@ -316,6 +321,7 @@ class Config:
         ("loss.tc_window", 1, ""),
         ("loss.tc_warmup_steps", 0, " (0: no warm-up)"),
         ("loss.accel_warmup_steps", 0, " (0: no warm-up)"),
+        ("loss.slip_warmup_steps", 0, " (0: no warm-up)"),
         ("loss.epi_start_step", 0, ""),
         ("loss.epi_ramp_steps", 0, " (0: no ramp)"),
         ("optim.batch_size", 1, ""),
@@ -331,7 +337,7 @@ class Config:
     )
     # Real numbers that must be > 0, and those that must be >= 0.
     _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
-    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back", "loss.lambda_gc", "loss.lambda_accel", "model.pose_init_forward")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back", "loss.lambda_gc", "loss.lambda_accel", "loss.lambda_slip", "model.pose_init_forward")
 
     def _get(self, dotted: str) -> Any:
         node: Any = self

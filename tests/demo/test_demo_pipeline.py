@@ -204,3 +204,19 @@ def test_a_foreign_folder_is_refused_and_bad_minutes_are_user_errors(tmp_path, c
     assert "--minutes must be a positive number" in capsys.readouterr().err
     assert main(["demo", "--out", str(tmp_path / "new"), "--extra-train", "-1"]) == 2
     assert "extra training sequences must be 0 or more" in capsys.readouterr().err
+
+
+def test_the_report_splits_the_snippets_by_turning(demo):
+    r = demo.report
+    md = (demo.out / "report.md").read_text()
+    assert "where the ground truth turns" in md and "Lean right (°)" in md
+    for seq in r["info"]["test_sequences"]:
+        for method in ("trained", "constant_velocity"):
+            snippet = r[method]["pose"][seq]["snippet"]
+            split = snippet["by_turning"]
+            n = split["turning"]["n"] + split["straight"]["n"]
+            assert n == snippet["n"]
+            parts = [split[k]["n"] * split[k]["ate_mean"] for k in ("turning", "straight") if split[k]["n"]]
+            assert sum(parts) / n == pytest.approx(snippet["ate_mean"], rel=1e-9)
+        motion = r["trained"]["pose"][seq]["motion"]
+        assert "lateral_lean_deg" in motion and "vertical_lean_deg" in motion

@@ -16,9 +16,11 @@ def _yaw(a: float) -> np.ndarray:
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def _trajectory(yaws, steps, tilt_deg: float = 0.0) -> np.ndarray:
-    """Camera-to-world poses of a camera that turns by yaws[i] and moves steps[i] forward."""
-    t_dir = np.array([0.0, math.sin(math.radians(tilt_deg)), math.cos(math.radians(tilt_deg))])
+def _trajectory(yaws, steps, tilt_deg: float = 0.0, lean_deg: float = 0.0) -> np.ndarray:
+    """Camera-to-world poses of a camera that turns by yaws[i] and moves steps[i] forward,
+    the step tilted down by ``tilt_deg`` and leaning right by ``lean_deg`` (y points down)."""
+    tilt, lean = math.radians(tilt_deg), math.radians(lean_deg)
+    t_dir = np.array([math.cos(tilt) * math.sin(lean), math.sin(tilt), math.cos(tilt) * math.cos(lean)])
     poses = [np.eye(4)]
     for a, d in zip(yaws, steps):
         rel = np.eye(4)
@@ -76,10 +78,29 @@ def test_direction_and_step_spread_are_scale_free(drive):
     assert constant["step_spread"] == pytest.approx(ratio.std() / ratio.mean(), rel=1e-9)
 
 
+def test_lean_is_signed_and_separates_a_bias_from_scatter(drive):
+    yaws, steps = drive
+    gt = _trajectory(yaws, steps)
+    left_down = motion_diagnostics(gt, _trajectory(yaws, steps, tilt_deg=0.3, lean_deg=-0.6))
+    assert left_down["lateral_lean_deg"] == pytest.approx(-0.6, abs=1e-3)
+    assert left_down["vertical_lean_deg"] == pytest.approx(-0.3, abs=1e-3)
+    assert left_down["direction_error_deg"] == pytest.approx(math.hypot(0.6, 0.3), abs=1e-2)
+    # Leaning 1 degree either way in turn: as large a direction error, no lean.
+    poses = [np.eye(4)]
+    for k, (a, d) in enumerate(zip(yaws, steps)):
+        poses.append(poses[-1] @ relative_motions(_trajectory([a], [d], lean_deg=(-1.0) ** k))[0])
+    alternating = motion_diagnostics(gt, np.stack(poses))
+    assert alternating["direction_error_deg"] == pytest.approx(1.0, abs=1e-3)
+    assert alternating["lateral_lean_deg"] == pytest.approx(0.0, abs=1e-3)
+    backwards = motion_diagnostics(gt, _trajectory(yaws, steps, lean_deg=179.0))
+    assert backwards["lateral_lean_deg"] == pytest.approx(179.0, abs=1e-3)
+
+
 def test_standing_still_ground_truth_has_no_translation_figures():
     gt = _trajectory(np.zeros(10), np.zeros(10))
     d = motion_diagnostics(gt, gt)
     assert d["yaw_gain"] is None and d["direction_error_deg"] is None and d["step_spread"] is None
+    assert d["lateral_lean_deg"] is None and d["vertical_lean_deg"] is None
     assert d["moving_frames"] == 0
 
 

@@ -100,3 +100,41 @@ def test_indexed_prediction_evaluates_only_runs_of_listed_frames(tmp_path):
 def test_prediction_frames_outside_the_ground_truth(tmp_path):
     with pytest.raises(DataError, match="pred.txt.*no ground truth"):
         snippet_errors(_straight(10), np.arange(10), _straight(12), np.arange(12), pred_name="pred.txt")
+
+
+def _turning_then_straight(n_turn: int, n_straight: int, yaw_deg: float) -> np.ndarray:
+    """A drive that turns by ``yaw_deg`` a frame for ``n_turn`` frames, then goes straight."""
+    poses = [np.eye(4)]
+    for k in range(n_turn + n_straight):
+        rel = np.eye(4)
+        rel[:3, :3] = _rot_y(np.radians(yaw_deg) if k < n_turn else 0.0)
+        rel[2, 3] = 1.0
+        poses.append(poses[-1] @ rel)
+    return np.stack(poses)
+
+
+def test_split_by_turning_separates_turns_from_straights():
+    from savo.eval.snippet import split_by_turning
+
+    gt = _turning_then_straight(20, 30, yaw_deg=1.5)
+    straight_prior = _straight(len(gt))  # constant velocity: exact on straights, blind to turns
+    r = snippet_errors(gt, np.arange(len(gt)), straight_prior, np.arange(len(gt)), details=True)
+    d = r["details"]
+    split = split_by_turning(gt, d["first_frame"], d["ate"])
+    # Snippets starting at 0..16 lie inside the turn (4 x 1.5 = 6 degrees); 17, 18, 19 turn 4.5, 3, 1.5.
+    assert split["turning"]["n"] == 19 and split["straight"]["n"] == r["n"] - 19
+    assert split["straight"]["ate_mean"] < 0.02 * split["turning"]["ate_mean"]
+    n = split["turning"]["n"] + split["straight"]["n"]
+    mean = (split["turning"]["n"] * split["turning"]["ate_mean"] + split["straight"]["n"] * split["straight"]["ate_mean"]) / n
+    assert mean == pytest.approx(r["ate_mean"])
+    never = split_by_turning(_straight(10), np.arange(6), np.ones(6))
+    assert never["turning"] == {"n": 0, "ate_mean": None} and never["straight"]["n"] == 6
+
+
+def test_split_by_turning_checks_its_inputs():
+    from savo.eval.snippet import split_by_turning
+
+    with pytest.raises(ValueError, match="same"):
+        split_by_turning(_straight(10), np.arange(6), np.ones(5))
+    with pytest.raises(ValueError, match="runs past"):
+        split_by_turning(_straight(10), np.arange(7), np.ones(7))

@@ -326,8 +326,8 @@ def test_generator_loss_reaches_every_generator_parameter_and_no_discriminator_p
     images, flows, K = clip(2, 3, 64, 64)
     out = model(images, flows, K)
     losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
-    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gc", "accel", "gan_g", "total"}
-    assert all(v > 0 for k, v in losses.items() if k not in ("epi", "ap_span", "ap_back", "gc", "accel"))
+    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gc", "accel", "slip", "gan_g", "total"}
+    assert all(v > 0 for k, v in losses.items() if k not in ("epi", "ap_span", "ap_back", "gc", "accel", "slip"))
     assert losses["epi"] == 0  # loss.lambda_epi is 0 in this config
     losses["total"].backward()
     for name, p in model.named_parameters():

@@ -7,7 +7,7 @@ or TUM files.
 
 Both protocols also print the rotation error in degrees and how the motion is off
 (:mod:`savo.eval.motion_diagnostics`: yaw gain and correlation against the ground truth,
-translation-direction error, step-size spread), computed over the frames both
+translation-direction error and its signed lean sideways and up, step-size spread), computed over the frames both
 trajectories have; ``--json`` stores them under ``"motion"``.
 """
 
@@ -69,9 +69,11 @@ def run(args: argparse.Namespace) -> int:
     m = result["motion"]
     print(to_text(Table(
         title=f"Frame-to-frame motion against the ground truth ({m['frames']} steps, {m['moving_frames']} moving)",
-        headers=["rot. err. (deg, median)", "yaw gain", "yaw corr.", "direction err. (deg, median)", "step-size spread"],
+        headers=["rot. err. (deg, median)", "yaw gain", "yaw corr.", "direction err. (deg, median)",
+                 "lean right (deg)", "lean up (deg)", "step-size spread"],
         rows=[[_fmt(m["rotation_error_deg"], 3), _fmt(m["yaw_gain"], 3), _fmt(m["yaw_corr"], 3),
-               _fmt(m["direction_error_deg"], 2), _fmt(m["step_spread"], 3)]],
+               _fmt(m["direction_error_deg"], 2), _fmt(m["lateral_lean_deg"], 2), _fmt(m["vertical_lean_deg"], 2),
+               _fmt(m["step_spread"], 3)]],
     )), end="")
     if args.protocol == "kitti" and result["t_err"] is None:
         print("note: the ground truth is shorter than 100 m, so there is no devkit segment (t_err, r_err)")

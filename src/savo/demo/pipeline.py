@@ -304,7 +304,9 @@ def pose_metrics(gt_poses: np.ndarray, pred_poses: np.ndarray) -> tuple[dict[str
 
     ``motion`` is the
     decomposition of :func:`savo.eval.motion_diagnostics.motion_diagnostics` (yaw gain and
-    correlation, translation-direction error, step-size spread).
+    correlation, translation-direction error and lean, step-size spread);
+    ``snippet["by_turning"]`` the snippet ATE over the turning and the straight snippets
+    (:func:`savo.eval.snippet.split_by_turning`).
 
     Positions are those of the KITTI protocol (relative to the first frame, the prediction
     scaled by least squares; all-zero predictions with scale 0, see the module docstring).
@@ -316,8 +318,11 @@ def pose_metrics(gt_poses: np.ndarray, pred_poses: np.ndarray) -> tuple[dict[str
     gt = Trajectory(np.asarray(gt_poses, dtype=np.float64), idx)
     pred = Trajectory(np.asarray(pred_poses, dtype=np.float64), idx)
     from savo.eval.motion_diagnostics import motion_diagnostics
+    from savo.eval.snippet import split_by_turning
 
-    snippet = evaluate_pose(gt, pred, "snippet", snippet_length=SNIPPET_LENGTH)
+    snippet = evaluate_pose(gt, pred, "snippet", snippet_length=SNIPPET_LENGTH, details=True)
+    per_snippet = snippet.pop("details")
+    snippet["by_turning"] = split_by_turning(gt.poses, per_snippet["first_frame"], per_snippet["ate"], SNIPPET_LENGTH)
     rel = np.linalg.inv(pred.poses[0]) @ pred.poses
     moves = bool(np.any(np.abs(rel[:, :3, 3]) > 0))
     kitti = evaluate_pose(gt, pred, "kitti", align="scale" if moves else "none", details=True)

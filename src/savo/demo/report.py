@@ -271,12 +271,38 @@ def motion_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("
             rows.append(
                 [LABELS.get(method, method), s, _fmt(sn.get("re_mean_deg"), 3), _fmt(m.get("rotation_error_deg"), 3),
                  _fmt(m.get("yaw_gain"), 2), _fmt(m.get("yaw_corr"), 2), _fmt(m.get("direction_error_deg"), 2),
-                 _fmt(m.get("step_spread"), 3)]
+                 _fmt(m.get("lateral_lean_deg"), 2), _fmt(m.get("vertical_lean_deg"), 2), _fmt(m.get("step_spread"), 3)]
             )
     table = Table(
         title="How the motion is off: rotation in degrees and the frame-to-frame decomposition against the ground truth",
         headers=["Method", "Seq", "Snippet RE (°)", "Frame rot. err. (°, median)", "Yaw gain", "Yaw corr.",
-                 "Transl. direction err. (°, median)", "Step-size spread"],
+                 "Transl. direction err. (°, median)", "Lean right (°)", "Lean up (°)", "Step-size spread"],
+        rows=rows,
+    )
+    return to_markdown(table)
+
+
+def turning_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "constant_velocity")) -> str:
+    """Snippet ATE over the turning and over the straight snippets (:func:`savo.eval.snippet.split_by_turning`)."""
+    from savo.eval.tables import Table, to_markdown
+
+    rows, turn_deg = [], None
+    for s in seqs:
+        for method in methods:
+            split = results[method]["pose"][s]["snippet"].get("by_turning")
+            if not split:
+                continue
+            turn_deg = split["turn_deg"]
+            rows.append(
+                [LABELS.get(method, method), s, f"{_fmt(split['turning']['ate_mean'], 4)} ({split['turning']['n']})",
+                 f"{_fmt(split['straight']['ate_mean'], 4)} ({split['straight']['n']})"]
+            )
+    if not rows:
+        return ""
+    table = Table(
+        title=f"Snippet ATE (m) where the ground truth turns (by more than {turn_deg:g}° over the snippet) and where it "
+        "goes straight (number of snippets)",
+        headers=["Method", "Seq", "Turning", "Straight"],
         rows=rows,
     )
     return to_markdown(table)
@@ -346,8 +372,13 @@ def render_markdown(report: dict) -> str:
         motion_table(report, seqs),
         "Yaw gain: least-squares slope of the predicted per-frame yaw on the ground truth's (1 = turns right, "
         "0 = turns missed); yaw corr.: their correlation; translation direction: median angle between the predicted "
-        "and true step directions; step-size spread: std/mean of the predicted/true step-length ratio (0 = the speed "
-        "profile is right up to one scale).",
+        "and true step directions; lean: the mean signed part of that angle, sideways and vertical (a lean that "
+        "stays on one side bends a straight drive); step-size spread: std/mean of the predicted/true step-length "
+        "ratio (0 = the speed profile is right up to one scale).",
+        "",
+        turning_table(report, seqs),
+        "Constant velocity has no turn in it: on straight road it is nearly exact, in turns it is off by the turn. "
+        "A model that follows the turns wins there and must keep its steps straight to win on the straights.",
         "",
         "Test sequences: "
         + ", ".join(

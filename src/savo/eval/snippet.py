@@ -15,6 +15,11 @@ frame with two neighbours on each side, so a sequence of N frames gives N - 4). 
    re-expressed poses, the first frame (always 0) included, as SfMLearner-PyTorch's
    ``compute_pose_error`` defines it (angle by ``atan2``, exact near 0).
 
+:func:`split_by_turning` divides the snippets into those whose ground truth turns and the
+straight ones: a model that follows the turns but leans on the straights, and a
+constant-velocity prior that is exact on the straights and blind to the turns, can have
+the same mean.
+
 Reported: mean and population standard deviation over snippets (``ate_mean, ate_std,
 re_mean, re_std``) and the number of snippets ``n``. Only snippets whose ``L`` frame
 indices are consecutive and all present in both trajectories are evaluated.
@@ -25,9 +30,14 @@ from __future__ import annotations
 import numpy as np
 
 from savo.errors import SavoError
+from savo.eval.motion_diagnostics import relative_motions, yaw_angles
 from savo.eval.trajectory_match import match_trajectories, rotation_angle_np
 
-__all__ = ["snippet_windows", "snippet_errors"]
+__all__ = ["TURN_DEG", "snippet_windows", "snippet_errors", "split_by_turning"]
+
+#: A snippet whose ground truth turns by more than this (degrees of yaw summed over its
+#: steps, either way) is a turning one in :func:`split_by_turning`.
+TURN_DEG = 2.0
 
 
 def snippet_windows(indices: np.ndarray, length: int) -> np.ndarray:
@@ -94,3 +104,36 @@ def snippet_errors(
     if details:
         result["details"] = {"ate": ate, "re": re, "first_frame": matched.indices[windows[:, 0]]}
     return result
+
+
+def split_by_turning(
+    gt_poses: np.ndarray, first_frames: np.ndarray, ate: np.ndarray, length: int = 5, turn_deg: float = TURN_DEG
+) -> dict:
+    """Mean snippet ATE over the turning and over the straight snippets.
+
+    Args:
+        gt_poses: (N, 4, 4) camera-to-world ground truth of frames ``0 .. N-1``.
+        first_frames, ate: (n,) each snippet's first frame index and its ATE
+            (``snippet_errors(..., details=True)["details"]``).
+        length: the snippets' length.
+        turn_deg: a snippet turns when the ground truth's ``|yaw|`` summed over its
+            ``length - 1`` steps exceeds this.
+    Returns:
+        ``{turn_deg, turning: {n, ate_mean}, straight: {n, ate_mean}}``; ``ate_mean`` is None
+        where ``n`` is 0.
+    """
+    first_frames = np.asarray(first_frames, dtype=np.int64)
+    ate = np.asarray(ate, dtype=np.float64)
+    if first_frames.shape != ate.shape or first_frames.ndim != 1:
+        raise ValueError(f"split_by_turning: first_frames {first_frames.shape} and ate {ate.shape} must be the same (n,)")
+    yaw = np.abs(np.degrees(yaw_angles(relative_motions(gt_poses))))
+    if len(first_frames) and (first_frames.min() < 0 or first_frames.max() + length - 1 > len(yaw)):
+        raise ValueError(f"split_by_turning: a snippet of {length} frames runs past the {len(gt_poses)} ground-truth poses")
+    turned = np.array([yaw[f : f + length - 1].sum() for f in first_frames], dtype=np.float64)
+    turning = turned > turn_deg
+
+    def group(sel: np.ndarray) -> dict:
+        n = int(sel.sum())
+        return {"n": n, "ate_mean": float(ate[sel].mean()) if n else None}
+
+    return {"turn_deg": float(turn_deg), "turning": group(turning), "straight": group(~turning)}

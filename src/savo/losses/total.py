@@ -7,10 +7,11 @@ into i+span with the composed or direct poses, ``loss.ap_span_pose``; ``ap_span`
 the inverted consecutive pose; ``ap_back``) and ``loss.lambda_gc`` times the geometry
 consistency of consecutive depths (:mod:`savo.losses.geometry_consistency`; ``gc``) and
 ``loss.lambda_accel`` times the smooth-motion prior (:mod:`savo.losses.motion_smoothness`;
-``accel``), all 0 in the paper preset.
+``accel``) and ``loss.lambda_slip`` times the no-sideslip prior (:mod:`savo.losses.no_slip`;
+``slip``), all 0 in the paper preset.
 
 :func:`compute_generator_losses` returns every term, always with the same keys
-(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, ap_back, gc, accel, gan_g, total``; ``automask`` is the
+(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, ap_back, gc, accel, slip, gan_g, total``; ``automask`` is the
 fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
 term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
 is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
@@ -38,6 +39,7 @@ from savo.losses.appearance import appearance_loss
 from savo.losses.epipolar import epipolar_loss
 from savo.losses.geometry_consistency import geometry_consistency_loss
 from savo.losses.motion_smoothness import acceleration_penalty
+from savo.losses.no_slip import sideslip_penalty
 from savo.losses.smoothness import multiscale_smoothness
 from savo.losses.trajectory_consistency import trajectory_consistency_loss
 from savo.models.batch import ClipBatch
@@ -45,7 +47,7 @@ from savo.models.outputs import SequenceOutputs
 
 __all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight", "epi_weight", "ramp_weight"]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gc", "accel", "gan_g", "total")
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gc", "accel", "slip", "gan_g", "total")
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -224,6 +226,8 @@ def compute_generator_losses(
         terms["gc"] = zero
     terms["accel"] = acceleration_penalty(outputs["T"]) if lc.lambda_accel > 0 else zero
     w_accel = lc.lambda_accel if step is None else ramp_weight(lc.lambda_accel, max(step, 0), 0, lc.accel_warmup_steps)
+    terms["slip"] = sideslip_penalty(outputs["T"]) if lc.lambda_slip > 0 else zero
+    w_slip = lc.lambda_slip if step is None else ramp_weight(lc.lambda_slip, max(step, 0), 0, lc.slip_warmup_steps)
     if mc.use_gan:
         if discriminator is None:
             raise ValueError("compute_generator_losses: model.use_gan is on but no discriminator was given")
@@ -242,6 +246,7 @@ def compute_generator_losses(
         + lc.lambda_ap_back * terms["ap_back"]
         + lc.lambda_gc * terms["gc"]
         + w_accel * terms["accel"]
+        + w_slip * terms["slip"]
         + lc.lambda_gan * terms["gan_g"]
     )
     return {k: terms[k] for k in GENERATOR_TERMS}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 from savo.cli.main import main
 from savo.config import load_config
@@ -21,7 +22,10 @@ def test_preset_is_the_cpu_preset_on_kitti_odometry():
     cfg, cpu = load_config("kitti_odometry_cpu"), load_config("cpu")
     assert cfg.data.kind == "kitti_odometry" and cfg.data.camera == "image_0"
     assert cfg.train.max_minutes == 10
-    assert cfg.model == cpu.model and cfg.loss == cpu.loss and cfg.optim == cpu.optim
+    assert cfg.model == cpu.model and cfg.optim == cpu.optim
+    # The same losses, without the no-sideslip prior (a car camera ahead of its axle breaks it in turns).
+    assert cpu.loss.lambda_slip > 0 and cfg.loss.lambda_slip == 0
+    assert replace(cfg.loss, lambda_slip=cpu.loss.lambda_slip) == cpu.loss
     assert (cfg.data.height, cfg.data.width, cfg.data.seq_len) == (cpu.data.height, cpu.data.width, cpu.data.seq_len)
 
 

@@ -1,10 +1,10 @@
 import pytest
 import torch
 
+from motion_loss_helpers import losses_of_motion
 from savo.config import load_config
 from savo.geometry import pose_vec_to_mat
 from savo.losses.motion_smoothness import acceleration_penalty
-from savo.losses.total import compute_generator_losses
 
 
 def _clip_motion(vecs):
@@ -27,16 +27,7 @@ def test_a_steady_motion_costs_nothing_and_a_jittering_step_length_costs_its_rel
 def test_the_weighted_term_ramps_up_and_pulls_the_steps_together():
     cfg = load_config("paper", ["loss.lambda_accel=0.5", "loss.accel_warmup_steps=100", "model.use_gan=false", "model.use_tc=false"])
     t = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0, 1.3]], requires_grad=True)
-    T = pose_vec_to_mat(t)[None]
-    images = torch.rand(1, 3, 3, 64, 64)
-    outputs = {
-        "T": T,
-        "warped": [images[:, 1:]],
-        "valid": [torch.ones(1, 2, 1, 64, 64)],
-        "disp": [torch.ones(1, 3, 1, 64, 64)],
-        "depth": [torch.ones(1, 3, 1, 64, 64)],
-    }
-    at = {s: compute_generator_losses(outputs, {"images": images}, cfg, step=s) for s in (0, 50, 200)}
+    at = losses_of_motion(pose_vec_to_mat(t)[None], cfg, (0, 50, 200))
     accel = at[200]["accel"]
     assert float(accel.detach()) == pytest.approx(0.3 / (1.15 + 1e-3), rel=1e-4)
     base = at[0]["total"]

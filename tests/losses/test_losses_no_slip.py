@@ -3,10 +3,10 @@ import math
 import pytest
 import torch
 
+from motion_loss_helpers import losses_of_motion
 from savo.config import load_config
 from savo.geometry import pose_vec_to_mat
 from savo.losses.no_slip import sideslip_penalty
-from savo.losses.total import compute_generator_losses
 
 
 def _clip_motion(vecs):
@@ -39,20 +39,12 @@ def test_a_lean_costs_its_sine_whatever_the_scale():
 def test_the_weighted_term_ramps_up_and_straightens_a_leaning_step():
     cfg = load_config("paper", ["loss.lambda_slip=0.2", "loss.slip_warmup_steps=100", "model.use_gan=false", "model.use_tc=false"])
     t = torch.tensor([[0.0, 0.0, 0.0, -0.02, 0.0, 1.0], [0.0, 0.0, 0.0, 0.03, 0.0, 1.0]], requires_grad=True)
-    images = torch.rand(1, 3, 3, 64, 64)
-    outputs = {
-        "T": pose_vec_to_mat(t)[None],
-        "warped": [images[:, 1:]],
-        "valid": [torch.ones(1, 2, 1, 64, 64)],
-        "disp": [torch.ones(1, 3, 1, 64, 64)],
-        "depth": [torch.ones(1, 3, 1, 64, 64)],
-    }
-    at = {s: compute_generator_losses(outputs, {"images": images}, cfg, step=s) for s in (0, 50, 200)}
+    at = losses_of_motion(pose_vec_to_mat(t)[None], cfg, (0, 50, 200))
     slip = at[200]["slip"]
     assert float(slip.detach()) > 0
     base = at[0]["total"]
     assert torch.allclose(at[50]["total"], base + 0.1 * slip) and torch.allclose(at[200]["total"], base + 0.2 * slip)
     slip.backward()
     assert t.grad[0, 3] < 0 < t.grad[1, 3]  # each step pulled back towards straight ahead
-    off = compute_generator_losses(outputs, {"images": images}, load_config("paper", ["model.use_gan=false"]), step=200)
-    assert float(off["slip"]) == 0.0
+    off = losses_of_motion(pose_vec_to_mat(t.detach())[None], load_config("paper", ["model.use_gan=false"]), (200,))
+    assert float(off[200]["slip"]) == 0.0

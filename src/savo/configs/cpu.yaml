@@ -45,6 +45,11 @@
 #   5-35 px motions of near pixels (end-point error 5.6 px on pixels moving over 5 px,
 #   DIS 2.2 px); with DIS the steps' length spread and the rotation error fell on both
 #   seeds measured, with fewer steps.
+# - a no-sideslip prior (loss.lambda_slip=0.1, savo.losses.no_slip): a car's step is the chord
+#   of its turn, which removes the 0.2-0.8 degree sideways lean of the steps on straight road;
+#   at 2000 steps on four worlds the snippet ATE was better in 7 of 8 cells and the depth level
+#   (docs/deviations.md, "Twenty-fifth round"); the whole-drive t_err was worse in 6 of 8.
+#   It assumes a camera on a car: set loss.lambda_slip=0 for a hand-held or drone camera.
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
@@ -66,6 +71,7 @@ loss:
   lambda_ap_span: 0.35
   ssim_window: 5
   lambda_accel: 0.05
+  lambda_slip: 0.1
 data:
   kind: synthetic
   flow_method: dis

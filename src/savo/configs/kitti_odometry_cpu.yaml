@@ -12,5 +12,10 @@ base: cpu.yaml
 data:
   kind: kitti_odometry
   camera: image_0
+loss:
+  # The CPU preset's no-sideslip prior is off here: it was measured on the synthetic world,
+  # whose camera follows its path's tangent; KITTI's camera sits ahead of the rear axle, so
+  # in turns its true steps lie a few degrees off the chord (savo.losses.no_slip).
+  lambda_slip: 0.0
 train:
   max_minutes: 10

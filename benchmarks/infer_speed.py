@@ -146,16 +146,18 @@ def time_onnx_step(preset: str, size: tuple[int, int], frames: int, warmup: int,
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = save_checkpoint(Path(tmp) / "m.pt", make_checkpoint(step=0, config=cfg, model=model))
-        export_model(ckpt, Path(tmp) / "step.onnx", "onnx", verify=False)
-        graphs = {"fp32": Path(tmp) / "step.onnx"}
-        first = ort.InferenceSession(str(graphs["fp32"]), providers=["CPUExecutionProvider"])
-        feeds = {i.name: rng.random([1 if d == "B" else d for d in i.shape]).astype(np.float32) for i in first.get_inputs()}
+        fp32, int8_path = Path(tmp) / "step.onnx", Path(tmp) / "step.int8.onnx"
+        export_model(ckpt, fp32, "onnx", verify=False)
+        sessions = {"fp32": ort.InferenceSession(str(fp32), providers=["CPUExecutionProvider"])}
+        feeds = {
+            i.name: rng.random([1 if d == "B" else d for d in i.shape]).astype(np.float32)
+            for i in sessions["fp32"].get_inputs()
+        }
         feeds["prev_depth"] += 1.0
         if int8:
-            graphs["int8"] = Path(tmp) / "step.int8.onnx"
-            _int8_copy(graphs["fp32"], graphs["int8"], feeds)
-        for name, path in graphs.items():
-            session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+            _int8_copy(fp32, int8_path, feeds)
+            sessions["int8"] = ort.InferenceSession(str(int8_path), providers=["CPUExecutionProvider"])
+        for name, session in sessions.items():
             times = []
             for k in range(warmup + frames):
                 t = time.perf_counter()

@@ -283,7 +283,8 @@ def motion_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("
 
 
 def turning_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "constant_velocity")) -> str:
-    """Snippet ATE over the turning and over the straight snippets (:func:`savo.eval.snippet.split_by_turning`)."""
+    """Snippet ATE over the turning and over the straight snippets (:func:`savo.eval.snippet.split_by_turning`),
+    with a line on how to read it; "" for a report without the split."""
     from savo.eval.tables import Table, to_markdown
 
     rows, turn_deg = [], None
@@ -305,7 +306,10 @@ def turning_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = (
         headers=["Method", "Seq", "Turning", "Straight"],
         rows=rows,
     )
-    return to_markdown(table)
+    return to_markdown(table) + (
+        "\nConstant velocity has no turn in it: on straight road it is nearly exact, in turns it is off by the turn. "
+        "A model that follows the turns wins there and must keep its steps straight to win on the straights.\n"
+    )
 
 
 _COMPONENT_NAMES = {"code": "codes", "lstm": "LSTM", "gan": "GAN", "tc": "trajectory consistency"}
@@ -377,8 +381,6 @@ def render_markdown(report: dict) -> str:
         "ratio (0 = the speed profile is right up to one scale).",
         "",
         turning_table(report, seqs),
-        "Constant velocity has no turn in it: on straight road it is nearly exact, in turns it is off by the turn. "
-        "A model that follows the turns wins there and must keep its steps straight to win on the straights.",
         "",
         "Test sequences: "
         + ", ".join(

@@ -3,7 +3,9 @@
 One frame = resize to the network size + grey (``preprocess``), Farneback flow against the
 previous frame (``flow``), FlowEncoder (``encoder``), one CodeLSTM step and the pose glue
 (``lstm``), DepthNet (``depth``), PoseMaskNet pose head on (previous, new) RGBD
-(``pose``); ``total`` is the whole step, batch 1, under ``torch.inference_mode()``.
+(``pose``), the optional photometric refinement of the step's length (``refine``,
+:mod:`savo.infer.step_refine`, ``savo infer --refine``; only in the ``auto-refine``
+variant); ``total`` is the whole step, batch 1, under ``torch.inference_mode()``.
 The paper reports 18 ms per frame on a GTX 1080Ti (Sec. 4.1); it does not say whether
 its figure includes the optical flow.
 
@@ -26,7 +28,8 @@ Variants (``--variants``, default ``fp32-serial auto``): ``fp32-serial`` is the 
 path (fp32, Farneback then the networks), ``fp32`` adds the flow overlap (Farneback on a
 second thread beside DepthNet's encoder), ``bf16`` is bf16 autocast + channels-last with
 the overlap, ``auto`` is what ``savo infer`` does by default on this machine (its precision,
-the overlap, and BatchNorm folded into the convolutions: ``savo.models.layers.fold_batchnorm``).
+the overlap, and BatchNorm folded into the convolutions: ``savo.models.layers.fold_batchnorm``),
+``auto-refine`` is ``auto`` with the step-length refinement (``savo infer --refine``).
 """
 
 from __future__ import annotations
@@ -47,42 +50,49 @@ from savo.models.sequence_model import SequenceModel
 REPO = Path(__file__).resolve().parents[1]
 
 
-def load_frames(n: int) -> tuple[list[np.ndarray], str]:
-    root = Path(os.environ.get("SAVO_DATA", REPO.parent / "shared" / "data")) / "kitti_odometry/sequences/06/image_0"
-    files = sorted(root.glob("*.png")) if root.is_dir() else []
+def load_frames(n: int) -> tuple[list[np.ndarray], str, np.ndarray]:
+    """(frames, what they are, their (3, 3) intrinsics at the native size)."""
+    seq = Path(os.environ.get("SAVO_DATA", REPO.parent / "shared" / "data")) / "kitti_odometry/sequences/06"
+    files = sorted((seq / "image_0").glob("*.png")) if (seq / "image_0").is_dir() else []
     if files:
-        from savo.io.kitti import read_image
+        from savo.io.kitti import intrinsics_from_calib, read_image
 
         frames = [read_image(files[i % len(files)]) for i in range(min(n, len(files)))]
         while len(frames) < n:  # play back and forth so consecutive frames stay neighbours
             frames += frames[-2::-1][: n - len(frames)]
-        return frames, f"KITTI odometry 06 ({frames[0].shape[1]}x{frames[0].shape[0]})"
+        K = intrinsics_from_calib(seq / "calib.txt", "image_0")
+        return frames, f"KITTI odometry 06 ({frames[0].shape[1]}x{frames[0].shape[0]})", K
     import cv2
 
     rng = np.random.default_rng(0)
     h, w = 375, 1242
     big = cv2.GaussianBlur((rng.random((h, w + 4 * n, 3)) * 255).astype(np.uint8), (0, 0), 3.0)
-    return [np.ascontiguousarray(big[:, 4 * i : 4 * i + w]) for i in range(n)], f"synthetic ({w}x{h})"
+    K = np.array([[718.9, 0.0, (w - 1) / 2], [0.0, 718.9, (h - 1) / 2], [0.0, 0.0, 1.0]])  # KITTI-like
+    return [np.ascontiguousarray(big[:, 4 * i : 4 * i + w]) for i in range(n)], f"synthetic ({w}x{h})", K
 
 
-VARIANTS = {  # name: (precision, overlap_flow, fold_batchnorm)
-    "fp32-serial": ("fp32", False, False),
-    "fp32": ("fp32", True, False),
-    "bf16": ("bf16", True, False),
-    "auto": ("auto", True, True),
+VARIANTS = {  # name: (precision, overlap_flow, fold_batchnorm, step-length refinement)
+    "fp32-serial": ("fp32", False, False, False),
+    "fp32": ("fp32", True, False, False),
+    "bf16": ("bf16", True, False, False),
+    "auto": ("auto", True, True, False),
+    "auto-refine": ("auto", True, True, True),
 }
 
 
 def time_preset(
-    preset: str, size: tuple[int, int], device: str, frames: list[np.ndarray], warmup: int, variant: str = "auto"
+    preset: str, size: tuple[int, int], device: str, frames: list[np.ndarray], warmup: int, variant: str = "auto",
+    K: np.ndarray | None = None,
 ) -> dict:
     cfg = load_config(preset, [f"data.height={size[0]}", f"data.width={size[1]}"])
     torch.manual_seed(0)
     model = SequenceModel.from_config(cfg)
     model.discriminator = None  # never runs at inference
     params = sum(p.numel() for p in model.parameters())
-    precision, overlap, fold = VARIANTS[variant]
-    engine = Odometry(model, cfg, device=device, precision=precision, overlap_flow=overlap, fold_batchnorm=fold)
+    precision, overlap, fold, refine = VARIANTS[variant]
+    engine = Odometry(
+        model, cfg, device=device, precision=precision, overlap_flow=overlap, fold_batchnorm=fold, K=K, refine_steps=refine
+    )
     for f in frames:
         engine.step(f)
     engine.close()
@@ -98,6 +108,7 @@ def time_preset(
         "ms": ms,
         "fps": 1000.0 / ms["total"] if ms["total"] > 0 else None,
         "net_ms": sum(ms[k] for k in ("encoder", "lstm", "depth", "pose")),
+        "refines_steps": engine.refines_steps,
     }
 
 
@@ -190,8 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.size.lower().split("x"))
-    frames, what = load_frames(args.frames + args.warmup)
-    results = [time_preset(pr, (h, w), args.device, frames, args.warmup, v) for pr in args.presets for v in args.variants]
+    frames, what, K = load_frames(args.frames + args.warmup)
+    results = [time_preset(pr, (h, w), args.device, frames, args.warmup, v, K) for pr in args.presets for v in args.variants]
     if args.onnx:
         for r in results:
             if r["variant"] == args.variants[0]:

@@ -69,7 +69,28 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
     steps = np.diff(vo.trajectory[:, :3, 3], axis=0)
     assert summary["path_length"] == pytest.approx(np.linalg.norm(steps, axis=1).sum())
     assert summary["checkpoint"] == str(tiny_ckpt)
+    assert not summary["step_refinement"]["on"] and summary["step_refinement"]["steps_changed"] == 0
     assert not list(out.rglob(".*.tmp"))  # atomic writes leave no temporaries
+
+    # --refine: the engine's refined steps, with the same intrinsics (--fx 100: fy = fx,
+    # principal point at the centre of the 150x90 frames)
+    rc, _, err = _infer(
+        capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / "refined", "--fx", "100",
+        "--max-frames", "5", "--refine",
+    )
+    assert rc == 0, err
+    K = np.array([[100.0, 0.0, 74.5], [0.0, 100.0, 44.5], [0.0, 0.0, 1.0]])
+    ref = savo.Odometry.from_checkpoint(tiny_ckpt, K=K, refine_steps=True)
+    for name in names[:5]:
+        ref.step(read_image(folder / name))
+    refined = file_interface.read_kitti_poses_file(str(tmp_path / "refined" / "trajectory_kitti.txt"))
+    np.testing.assert_allclose(np.stack(refined.poses_se3), ref.trajectory, atol=1e-6)
+    np.testing.assert_allclose(ref.network_trajectory, vo.trajectory, atol=1e-6)
+    refinement = json.loads((tmp_path / "refined" / "summary.json").read_text())["step_refinement"]
+    assert refinement["on"] and "--refine" in refinement["why"] and refinement["steps_changed"] >= 1
+    # without intrinsics --refine cannot warp: a user error, before any work
+    rc, _, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / "x", "--refine")
+    assert rc != 0 and "--refine needs the camera intrinsics" in err and "Traceback" not in err
 
 
 def test_infer_video_uses_its_fps(tiny_ckpt, tmp_path, capsys):

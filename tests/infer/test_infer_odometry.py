@@ -117,9 +117,10 @@ def test_timings_by_stage(tiny_ckpt, frames):
     for f in frames[:3]:
         vo.step(f)
     ms = vo.median_timings()
-    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "total"}
+    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "refine", "total"}
     assert ms["encoder"] > 0 and ms["depth"] > 0 and ms["pose"] > 0 and ms["flow"] > 0
-    parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose"))
+    assert ms["refine"] == 0.0  # no intrinsics: the steps are the network's
+    parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "refine"))
     assert parts <= ms["total"] * 1.05 + 0.5
     assert len(vo.timings["total"]) == 3 and vo.timings["pose"][0] == 0.0  # no pose for frame 0
 
@@ -150,3 +151,32 @@ def test_read_only_frames_are_accepted_without_warnings(tiny_ckpt):
             ro = np.array(f)
             ro.flags.writeable = False
             np.testing.assert_array_equal(vo.step(ro)[0], want)
+
+
+def test_step_length_refinement_with_intrinsics(tiny_ckpt, frames):
+    """With refine_steps and K the step lengths are refined photometrically; the network's own steps stay available."""
+    K = np.array([[100.0, 0.0, 74.5], [0.0, 100.0, 44.5], [0.0, 0.0, 1.0]])
+    plain = savo.Odometry.from_checkpoint(tiny_ckpt)
+    refined = savo.Odometry.from_checkpoint(tiny_ckpt, K=K, refine_steps=True)
+    off = savo.Odometry.from_checkpoint(tiny_ckpt, K=K)  # off by default
+    assert not plain.refines_steps and refined.refines_steps and not off.refines_steps
+    factors = []
+    for f in frames[:4]:
+        for vo in (plain, refined, off):
+            vo.step(f)
+        r = refined.last
+        if r.index == 0:
+            assert r.step_factor == 1.0 and r.network_relative is None
+            continue
+        factors.append(r.step_factor)
+        assert 0.8 <= r.step_factor <= 1.2
+        np.testing.assert_allclose(r.relative[:3, :3], r.network_relative[:3, :3])
+        np.testing.assert_allclose(r.relative[:3, 3], r.network_relative[:3, 3] * r.step_factor)
+        assert off.last.step_factor == 1.0
+    # the network's chain is the unrefined engine's trajectory; the refined one composes the refined steps
+    np.testing.assert_allclose(refined.network_trajectory, plain.trajectory, atol=1e-6)
+    np.testing.assert_allclose(off.trajectory, plain.trajectory, atol=1e-6)
+    for t in range(1, 4):
+        np.testing.assert_allclose(refined.trajectory[t], refined.trajectory[t - 1] @ refined.relative_poses[t - 1], atol=1e-9)
+    assert any(abs(f - 1.0) > 1e-4 for f in factors)  # it did change something on a moving scene
+    assert refined.median_timings()["refine"] > 0

@@ -53,6 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plot", action="store_true", help="do not draw trajectory_top.png")
     parser.add_argument("--fps", type=float, help="frame rate for the TUM timestamps (default: the video's, 10 for folders)")
     parser.add_argument("--lstm-window", type=int, metavar="N", help="inference: reset the CodeLSTM state every N frames")
+    parser.add_argument(
+        "--refine", action="store_true",
+        help="inference: refine each step's length by the photometric error of its warp (see savo infer --help)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
             fps=args.fps,
             lstm_window=args.lstm_window,
             progress=not args.quiet,
+            refine_steps=args.refine,
         )
     )
     a = summary["adapt"]

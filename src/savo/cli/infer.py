@@ -37,6 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--lstm-window", type=int, metavar="N",
         help="reset the CodeLSTM state every N frames (default: carry it over the whole stream)",
     )
+    parser.add_argument(
+        "--refine", action="store_true",
+        help="refine each step's length by the photometric error of its warp (at most 20 %%; needs the intrinsics). "
+        "It helped on the synthetic world, not on real KITTI with the shipped weights: see docs/deviations.md",
+    )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument(
         "--precision", default="auto", choices=["auto", "fp32", "bf16"],
@@ -68,13 +73,14 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             camera_height=args.camera_height,
             precision=args.precision,
+            refine_steps=args.refine,
         )
     )
     ms = summary["ms_per_frame"]
     print(
         f"{summary['frames']} frames -> {args.out}: {ms['total']:.1f} ms/frame "
         f"(flow {ms['flow']:.1f}, encoder {ms['encoder']:.1f}, lstm {ms['lstm']:.1f}, depth {ms['depth']:.1f}, "
-        f"pose {ms['pose']:.1f}), path length {summary['path_length']:.2f} {_units(summary)}"
+        f"pose {ms['pose']:.1f}, refine {ms['refine']:.1f}), path length {summary['path_length']:.2f} {_units(summary)}"
     )
     return 0
 

@@ -76,8 +76,10 @@ __all__ = [
 DEPTH_CAPS = (80.0, 50.0)
 MIN_DEPTH = 1e-3
 SNIPPET_LENGTH = 5
-#: Rows of report.json: the trained model and its baselines.
-METHODS = ("trained", "untrained", "train_mean_depth", "zero_motion", "constant_velocity")
+#: Rows of report.json: the trained model and its baselines. ``trained_refined`` is the trained
+#: model's trajectory with the engine's optional step-length refinement (``savo infer
+#: --refine``; :mod:`savo.infer.step_refine`), pose only and outside the verdict.
+METHODS = ("trained", "trained_refined", "untrained", "train_mean_depth", "zero_motion", "constant_velocity")
 MARKER = ".savo-demo"  # marks a folder this command wrote (so a rerun may clear it)
 # Outputs of an earlier demo that a rerun removes (the rendered world in data/ is kept).
 _OWN_OUTPUTS = ("train", "trajectories", "report.md", "report.json", "untrained.pt", "config.yaml")
@@ -154,12 +156,13 @@ class DemoResult:
 
 @dataclass
 class TestSequence:
-    """One held-out sequence: frame images, exact depth (metres, 0 = sky), GT trajectory."""
+    """One held-out sequence: frame images, exact depth (metres, 0 = sky), GT trajectory, intrinsics."""
 
     name: str
     images: list[Path]
     depths: list[np.ndarray]
     poses: np.ndarray  # (N, 4, 4) camera-to-world, relative to the first frame
+    K: np.ndarray | None = None  # (3, 3) of the images at their size (the optional step refinement needs it)
 
     def __len__(self) -> int:
         return len(self.images)
@@ -268,6 +271,7 @@ def load_test_sequence(cfg, name: str) -> TestSequence:
         images=[Path(ds.image_path(name, f)) for f in frames],
         depths=[ds.load_depth(name, f) for f in frames],
         poses=poses,
+        K=np.asarray(ds.intrinsics(name), dtype=np.float64),
     )
 
 
@@ -335,15 +339,23 @@ def pose_metrics(gt_poses: np.ndarray, pred_poses: np.ndarray) -> tuple[dict[str
 # ---------------------------------------------------------------------------- phases
 def _predict(
     checkpoint: Path, tests: list[TestSequence], device: str, progress: bool, precision: Precision = "auto"
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Per test sequence: (disparities (N, h, w), trajectory (N, 4, 4)), online from frame 0,
-    through the same engine and default precision as ``savo infer``."""
+) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per test sequence: (disparities (N, h, w), the network's trajectory (N, 4, 4), the
+    trajectory with the step-length refinement (N, 4, 4)), online from frame 0, through the
+    same engine and defaults as ``savo infer`` (the second as ``savo infer --refine --calib``,
+    from the same pass)."""
     from savo.infer.odometry import Odometry
     from savo.infer.predict import predict_sequence
 
-    engine = Odometry.from_checkpoint(checkpoint, device=device, precision=precision)
+    engine = Odometry.from_checkpoint(checkpoint, device=device, precision=precision, refine_steps=True)
     try:
-        return {t.name: predict_sequence(engine, t.images, progress=progress) for t in tests}
+        out = {}
+        for t in tests:
+            if t.K is not None:
+                engine.set_intrinsics(t.K)
+            disps, refined = predict_sequence(engine, t.images, progress=progress)
+            out[t.name] = (disps, engine.network_trajectory, refined)
+        return out
     finally:
         engine.close()
 
@@ -382,12 +394,12 @@ class _DemoRun:
     config_path: Path | None = None
     tests: list[TestSequence] = field(default_factory=list)
     untrained_ckpt: Path | None = None
-    untrained_pred: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    untrained_pred: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
     train_s: float = 0.0  # the training loop's wall-clock limit
     train_result: Any = None  # savo.train.trainer.TrainResult
     trained_ckpt: Path | None = None
     selection: dict[str, Any] = field(default_factory=dict)  # which checkpoint, chosen how
-    trained_pred: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    trained_pred: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @property
     def train_dir(self) -> Path:
@@ -551,6 +563,7 @@ def _score_methods(
     for t in tests:
         trajectories[t.name] = {
             "trained": run.trained_pred[t.name][1],
+            "trained_refined": run.trained_pred[t.name][2],
             "untrained": run.untrained_pred[t.name][1],
             "constant_velocity": constant_velocity_trajectory(mean_step, len(t)),
             "zero_motion": zero_motion_trajectory(len(t)),

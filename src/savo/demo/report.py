@@ -5,6 +5,7 @@ verdict computed from the numbers), trajectory / depth / training-curve figures.
 
     {
       "trained" | "untrained": {"depth": {...}, "pose": {...}},
+      "trained_refined": {"pose": {...}},               # with the step-length refinement (--refine)
       "train_mean_depth": {"depth": {...}},             # depth only
       "zero_motion" | "constant_velocity": {"pose": {...}},   # pose only
       "verdict": {"learned": bool, "summary": str, "checks": [...]},
@@ -41,6 +42,7 @@ __all__ = ["LABELS", "MIN_RELATIVE_GAIN", "jsonable", "MAX_RE_RATIO", "YAW_GAIN_
 #: Row names of the tables.
 LABELS = {
     "trained": "Trained (ours)",
+    "trained_refined": "Trained + step-length refinement",
     "untrained": "Untrained network",
     "train_mean_depth": "Train set mean",
     "zero_motion": "Zero motion",
@@ -49,7 +51,7 @@ LABELS = {
 # The paper marks self-supervised rows "-"; the train-set mean uses the training GT depth.
 _SUPERVISION = {"trained": "-", "untrained": "-", "train_mean_depth": "Depth (train mean)"}
 _DEPTH_ROWS = ("train_mean_depth", "untrained", "trained")
-_POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained")
+_POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained", "trained_refined")
 
 
 # ---------------------------------------------------------------------------- verdict
@@ -155,7 +157,16 @@ def compute_verdict(
     extra = [c for c in checks if not c["required"]]
     beaten_cv = [c for c in extra if c["baseline"] == "constant_velocity" and c["passed"]]
     n_cv = sum(c["baseline"] == "constant_velocity" for c in extra)
-    summary += f" Against constant velocity (not required) it wins on {len(beaten_cv)} of {n_cv} test sequences."
+    summary += f" Against constant velocity (not required) it wins on {len(beaten_cv)} of {n_cv} test sequences"
+    refined = results.get("trained_refined", {}).get("pose")
+    if refined:
+        n_ref = sum(
+            _check("pose", "ate_mean", "", "constant_velocity", refined[seq]["snippet"]["ate_mean"],
+                   results["constant_velocity"]["pose"][seq]["snippet"]["ate_mean"], False)["passed"]
+            for seq in test_sequences
+        )
+        summary += f" ({n_ref} of {len(test_sequences)} with the optional step-length refinement, savo infer --refine)"
+    summary += "."
     return {"learned": learned, "summary": summary, "checks": checks}
 
 
@@ -221,11 +232,16 @@ def _depth_table(results: dict) -> str:
     return to_markdown(table)
 
 
+def _pose_rows(results: dict) -> list[str]:
+    """The pose rows this report has (an older report has no ``trained_refined``)."""
+    return [m for m in _POSE_ROWS if "pose" in results.get(m, {})]
+
+
 def _ate_table(results: dict, seqs: Sequence[str]) -> str:
     from savo.eval.tables import Table, to_markdown
 
     rows = []
-    for method in _POSE_ROWS:
+    for method in _pose_rows(results):
         cells = [LABELS[method]]
         for s in seqs:
             m = results[method]["pose"][s]["snippet"]
@@ -244,7 +260,7 @@ def _kitti_table(results: dict, seqs: Sequence[str]) -> str:
 
     rows = []
     for s in seqs:
-        for method in _POSE_ROWS:
+        for method in _pose_rows(results):
             k = results[method]["pose"][s]["kitti"]
             sn = results[method]["pose"][s]["snippet"]
             rows.append(
@@ -259,13 +275,16 @@ def _kitti_table(results: dict, seqs: Sequence[str]) -> str:
     return to_markdown(table)
 
 
-def motion_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "untrained")) -> str:
-    """Snippet RE in degrees and the motion decomposition (:mod:`savo.eval.motion_diagnostics`)."""
+def motion_table(
+    results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "trained_refined", "untrained")
+) -> str:
+    """Snippet RE in degrees and the motion decomposition (:mod:`savo.eval.motion_diagnostics`);
+    methods the results do not have are left out."""
     from savo.eval.tables import Table, to_markdown
 
     rows = []
     for s in seqs:
-        for method in methods:
+        for method in (m for m in methods if "pose" in results.get(m, {})):
             pose = results[method]["pose"][s]
             m, sn = pose.get("motion") or {}, pose["snippet"]
             rows.append(
@@ -282,14 +301,16 @@ def motion_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("
     return to_markdown(table)
 
 
-def turning_table(results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "constant_velocity")) -> str:
+def turning_table(
+    results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "trained_refined", "constant_velocity")
+) -> str:
     """Snippet ATE over the turning and over the straight snippets (:func:`savo.eval.snippet.split_by_turning`),
     with a line on how to read it; "" for a report without the split."""
     from savo.eval.tables import Table, to_markdown
 
     rows, turn_deg = [], None
     for s in seqs:
-        for method in methods:
+        for method in (m for m in methods if "pose" in results.get(m, {})):
             split = results[method]["pose"][s]["snippet"].get("by_turning")
             if not split:
                 continue
@@ -403,7 +424,10 @@ def render_markdown(report: dict) -> str:
         f"into it; step translation {np.round(np.asarray(info['constant_velocity_step'])[:3, 3], 3).tolist()} m.",
         "",
         "Online inference: each test sequence is processed frame by frame from its first frame with the LSTM state "
-        "carried along (`savo.infer.predict_sequence`).",
+        "carried along (`savo.infer.predict_sequence`), as `savo infer` does. The row *Trained + step-length "
+        "refinement* is the same pass with each step's length refined by the photometric error of its warp with the "
+        "network's depth (at most ±20 %; rotation and direction as the network gave them; `savo infer --refine`, "
+        "`savo.infer.step_refine`); it is not part of the verdict.",
         "",
         "## Figures",
         "",

@@ -88,6 +88,7 @@ class AdaptOptions:
     fps: float | None = None
     lstm_window: int | None = None
     progress: bool = True
+    refine_steps: bool = False  # inference: refine step lengths photometrically (--refine; savo.infer.step_refine)
 
 
 def check_adapt_arguments(opts: AdaptOptions) -> None:
@@ -273,6 +274,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             lstm_window=opts.lstm_window,
             progress=opts.progress,
             camera_height=opts.camera_height,
+            refine_steps=opts.refine_steps,
         )
     )
     summary["adapt"] = {

@@ -18,7 +18,15 @@ Per frame (:meth:`Odometry.step`):
 3. :meth:`savo.models.sequence_model.SequenceModel.step` runs the flow encoder, one
    CodeLSTM step (its state is carried between calls), DepthNet and the pose head of
    PoseMaskNet on (previous frame, new frame); no mask decoder, no discriminator;
-4. the trajectory accumulates as ``pose[t] = pose[t-1] @ T_{t-1}_t`` (float64).
+4. with ``refine_steps`` (off by default) and the intrinsics known, the length of the
+   step's translation is refined by the photometric error of warping the previous frame
+   into the new one with the new frame's depth (:mod:`savo.infer.step_refine`; at most
+   ±20 %, rotation and direction kept). It helps where the depth is good (the synthetic
+   world) and not on real KITTI with the project's models (``docs/deviations.md``,
+   "Twenty-sixth round"), hence off by default;
+5. the trajectory accumulates as ``pose[t] = pose[t-1] @ T_{t-1}_t`` (float64);
+   :attr:`Odometry.network_trajectory` is the same chain of the network's steps before
+   the refinement.
 
 Everything runs under ``torch.inference_mode()`` with the model in eval mode.
 
@@ -37,17 +45,18 @@ together during training). Over a stream the scale may also drift. Give ``depth_
 and the translations; the rotations are scale-free.
 
 **Intrinsics.** The networks take no camera intrinsics: depth and pose are predicted from
-the images alone. K is only needed to write calibrated outputs (``calib.txt`` of
-``savo infer``, back-projection of the depth into points); pass the intrinsics of the input
-images at their native size as ``K`` and :attr:`Odometry.intrinsics` gives them at the
-network size (:func:`savo.geometry.resize_intrinsics`). Without K everything else works.
+the images alone. K is needed by the optional step-length refinement (step 4), to write
+calibrated outputs (``calib.txt`` of ``savo infer``) and to back-project the depth into
+points; pass the intrinsics of the input images at their native size as ``K`` and
+:attr:`Odometry.intrinsics` gives them at the network size
+(:func:`savo.geometry.resize_intrinsics`). Without K everything else works.
 
 Stage timings (ms per frame; :attr:`Odometry.timings`): ``preprocess`` (resize, grey,
 tensor), ``flow`` (the optical flow; with ``overlap_flow``, its wall time on a second
 thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
 decoder only when the encoder overlapped the flow), ``pose``
 (PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
-pose-vector-to-matrix glue), ``total``. Network stages are measured with forward hooks on
+pose-vector-to-matrix glue), ``refine`` (the step-length refinement), ``total``. Network stages are measured with forward hooks on
 the model's components; on CUDA each boundary synchronises the device, so the stage times
 are the GPU's, not the launch times.
 """
@@ -69,6 +78,7 @@ from savo.data.augment import IDENTITY, plan_geometry, warp_image
 from savo.data.flow import dense_flow, flow_params_for, normalise_flow, to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
+from savo.infer.step_refine import refine_step_length
 from savo.models.layers import fold_batchnorm as fold_batchnorm_layers
 from savo.train.step import autocast_context
 from savo.utils.precision import bf16_is_fast
@@ -91,7 +101,7 @@ def choose_precision(requested: Precision, device: torch.device) -> tuple[Litera
 
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.
-STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "total")
+STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "refine", "total")
 
 
 @dataclass
@@ -109,6 +119,10 @@ class FrameResult:
         pose_vec: (6,) float32 raw ``[rx, ry, rz, tx, ty, tz]`` of ``T_{t-1}_t`` (unscaled),
             None for the first frame.
         code: (D,) float32 refined code c'_t of this frame, None without codes.
+        step_factor: the factor the step-length refinement applied to the network's
+            translation (1.0 where it did not run or found a flat error).
+        network_relative: (4, 4) float64 the network's own ``T_{t-1}_t`` before the
+            refinement (translation times ``depth_scale``), None for the first frame.
     """
 
     index: int
@@ -119,6 +133,8 @@ class FrameResult:
     relative: np.ndarray | None
     pose_vec: np.ndarray | None
     code: np.ndarray | None = None
+    step_factor: float = 1.0
+    network_relative: np.ndarray | None = None
 
 
 def _to_uint8_rgb(image: Any) -> np.ndarray:
@@ -213,6 +229,8 @@ class Odometry:
             (:func:`savo.models.layers.fold_batchnorm`; same outputs up to rounding, faster).
             It changes ``model`` in place, so it is off here by default and on in
             :meth:`from_checkpoint`, whose model is the engine's own.
+        refine_steps: refine each step's length by the photometric error (step 4 of the
+            module docstring) when the intrinsics are known; False (default): the network's steps.
     """
 
     def __init__(
@@ -229,6 +247,7 @@ class Odometry:
         precision: Precision = "auto",
         overlap_flow: bool = True,
         fold_batchnorm: bool = False,
+        refine_steps: bool = False,
     ):
         if lstm_window is not None and lstm_window < 1:
             raise ArgumentError(f"lstm_window must be at least 1 (or None), got {lstm_window}")
@@ -249,6 +268,10 @@ class Odometry:
         self.depth_scale = float(depth_scale)
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self.uses_flow = bool(getattr(model, "needs_flow", True))
+        self.refine_steps = bool(refine_steps)
+        # The refinement compares warps with the training's appearance error.
+        self._refine_alpha = float(cfg.loss.alpha_ssim)
+        self._refine_window = int(cfg.loss.ssim_window)
         self.flow_params = flow_params_for(cfg.data.flow_method)
         # The flow (OpenCV, releases the GIL) runs on a second thread while DepthNet's
         # encoder, which needs no flow (unless it reads it), runs here: on 2 cores the flow
@@ -283,6 +306,7 @@ class Odometry:
         precision: Precision = "auto",
         overlap_flow: bool = True,
         fold_batchnorm: bool = True,
+        refine_steps: bool = False,
     ) -> "Odometry":
         """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
 
@@ -292,7 +316,7 @@ class Odometry:
         return cls(
             model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
             lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
-            fold_batchnorm=fold_batchnorm,
+            fold_batchnorm=fold_batchnorm, refine_steps=refine_steps,
         )
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
@@ -315,8 +339,11 @@ class Odometry:
         """Start a new stream: clears the LSTM state, the previous frame and the trajectory."""
         self._state = None
         self._prev_grey: np.ndarray | None = None
+        self._prev_image: torch.Tensor | None = None  # the previous frame, for the step refinement
         self._poses: list[np.ndarray] = []
         self._relative: list[np.ndarray] = []
+        self._network_poses: list[np.ndarray] = []
+        self._factors: list[float] = []
         self.last: FrameResult | None = None
         self._native_hw: tuple[int, int] | None = None
 
@@ -346,6 +373,22 @@ class Odometry:
     def trajectory(self) -> np.ndarray:
         """(N, 4, 4) float64 camera-to-world poses of the frames so far (pose[0] = identity)."""
         return np.stack(self._poses) if self._poses else np.zeros((0, 4, 4))
+
+    @property
+    def network_trajectory(self) -> np.ndarray:
+        """(N, 4, 4) float64 the trajectory of the network's own steps, before the step-length
+        refinement (equal to :attr:`trajectory` where the refinement is off)."""
+        return np.stack(self._network_poses) if self._network_poses else np.zeros((0, 4, 4))
+
+    @property
+    def step_factors(self) -> list[float]:
+        """The step-length refinement's factor of every step so far (1.0 where it did not change it)."""
+        return list(self._factors)
+
+    @property
+    def refines_steps(self) -> bool:
+        """Whether the step-length refinement runs: asked for, and the intrinsics given."""
+        return self.refine_steps and self._K_native is not None
 
     @property
     def relative_poses(self) -> np.ndarray:
@@ -447,17 +490,33 @@ class Odometry:
             code = out.get("refined_code")
             code = None if code is None else code[0].float().cpu().numpy()
             t3 = self._clock.now()
-        stage_ms = self._clock.take()
+            stage_ms = self._clock.take()
+            factor, t4 = 1.0, t3
+            if T is not None and self._prev_image is not None and self.refines_steps and self._K_net is not None:
+                K_t = torch.as_tensor(self._K_net, dtype=torch.float32, device=self.device)[None]
+                fit = refine_step_length(
+                    self._prev_image.float(), image_t.float(), out["depth"].float(), out["T"].float(), K_t,
+                    alpha=self._refine_alpha, window=self._refine_window,
+                )
+                factor = float(fit.factor[0])
+                t4 = self._clock.now()
+            self._prev_image = image_t if self.refines_steps else None
 
+        network_relative = None
         if not self._poses:
             pose, relative = np.eye(4), None
+            self._network_poses.append(np.eye(4))
         else:
             if T is None:
                 raise RuntimeError("SequenceModel.step returned no pose for a frame with a predecessor")
-            relative = T.copy()
-            relative[:3, 3] *= self.depth_scale
+            network_relative = T.copy()
+            network_relative[:3, 3] *= self.depth_scale
+            relative = network_relative.copy()
+            relative[:3, 3] *= factor
             pose = self._poses[-1] @ relative
             self._relative.append(relative)
+            self._network_poses.append(self._network_poses[-1] @ network_relative)
+            self._factors.append(factor)
         if not np.all(np.isfinite(pose)) or not np.all(np.isfinite(depth_net)):
             raise DataError(
                 self.checkpoint, f"the network produced NaN or infinite values at frame {self.frames} (diverged weights?)"
@@ -472,6 +531,7 @@ class Odometry:
             "flow": 1000.0 * (t2 - t1),
             **named,
             "lstm": max(0.0, net_ms - sum(named.values())),
+            "refine": 1000.0 * (t4 - t3),
             "total": 1000.0 * (time.perf_counter() - t0),
         }
         for k in STAGES:
@@ -485,6 +545,8 @@ class Odometry:
             relative=relative,
             pose_vec=pose_vec,
             code=code,
+            step_factor=factor,
+            network_relative=network_relative,
         )
         return self.last
 

@@ -134,6 +134,7 @@ class InferOptions:
     progress: bool = True
     camera_height: float | None = None
     precision: Precision = "auto"  # auto | fp32 | bf16 (savo.infer.odometry.choose_precision)
+    refine_steps: bool = False  # refine step lengths photometrically (needs the intrinsics; --refine)
 
 
 def check_device(spec: str, flag: str = "--device") -> None:
@@ -161,6 +162,8 @@ def check_infer_arguments(opts: InferOptions) -> None:
     if opts.fps is not None and not (math.isfinite(opts.fps) and opts.fps > 0):
         raise ArgumentError(f"--fps must be a positive number, got {opts.fps}")
     check_camera_height(opts.camera_height, opts.calib, opts.fx, scale)
+    if opts.refine_steps and opts.calib is None and opts.fx is None:
+        raise ArgumentError("--refine needs the camera intrinsics (--calib FILE or --fx FX): the refinement warps the frames")
     check_device(opts.device)
 
 
@@ -230,7 +233,8 @@ def _load_engine(opts: InferOptions):
     if checkpoint is None:
         checkpoint = weights.default_checkpoint()
     engine = _engine(
-        checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision
+        checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision,
+        refine_steps=opts.refine_steps,
     )
     return checkpoint, engine
 
@@ -316,6 +320,23 @@ def _write_outputs(opts: InferOptions, out: Path, engine, poses: np.ndarray, fps
     return outputs
 
 
+def _refinement_summary(engine) -> dict[str, Any]:
+    """Whether the step lengths were refined (and why not), and by how much (:mod:`savo.infer.step_refine`)."""
+    factors = np.asarray(engine.step_factors, dtype=np.float64)
+    if engine.refines_steps:
+        why = "--refine: each step's length refined by the photometric error of its warp (at most 20 %)"
+    elif not engine.refine_steps:
+        why = "off (the default; --refine turns it on): the network's own steps"
+    else:
+        why = "off: --refine needs the intrinsics (--calib or --fx); the network's own steps"
+    return {
+        "on": engine.refines_steps,
+        "why": why,
+        "median_abs_change": float(np.median(np.abs(factors - 1.0))) if factors.size else None,
+        "steps_changed": int(np.count_nonzero(factors != 1.0)),
+    }
+
+
 def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, outputs: dict[str, str]) -> dict[str, Any]:
     """The summary of the run (``OUT/summary.json``): input, sizes, timings, scale, model, outputs."""
     poses, ground_fit, wall = stream.poses, stream.ground_fit, stream.wall_s
@@ -336,7 +357,7 @@ def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, ou
         "network_size": [engine.height, engine.width],
         "device": str(engine.device),
         "ms_per_frame": {k: round(v, 3) for k, v in stages.items()},
-        "ms_per_frame_note": "medians over frames after the first; 'total' is the engine step (preprocess..pose), "
+        "ms_per_frame_note": "medians over frames after the first; 'total' is the engine step (preprocess..refine), "
         "read/write are decoding the input and writing the outputs",
         "throughput_fps": round(len(poses) / wall, 3) if wall > 0 else None,
         "path_length": writers.path_length(poses),
@@ -345,6 +366,7 @@ def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, ou
         else "monocular: depth and translation share one unknown scale (model units x depth_scale)",
         "depth_scale": engine.depth_scale * ground_fit["scale"] if scaled else engine.depth_scale,
         "lstm_window": engine.lstm_window,
+        "step_refinement": _refinement_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),

@@ -37,6 +37,7 @@ __all__ = [
     "scaled_window",
     "photometric_l1",
     "ssim_dissimilarity",
+    "appearance_error_maps",
     "mask_regularization",
     "appearance_loss",
 ]
@@ -118,6 +119,28 @@ def _pixel_errors(a: torch.Tensor, b: torch.Tensor, window: int) -> tuple[torch.
 def _blend(l1: torch.Tensor, dssim: torch.Tensor, alpha: float) -> torch.Tensor:
     """The per-pixel appearance error (1 - alpha) L1 + alpha (1 - SSIM)/2."""
     return (1.0 - alpha) * l1 + alpha * dssim
+
+
+def appearance_error_maps(
+    candidates: list[torch.Tensor], target: torch.Tensor, alpha: float = 0.85, window: int = 10
+) -> list[torch.Tensor]:
+    """Per-pixel appearance error ``(1 - alpha) L1 + alpha (1 - SSIM)/2`` of each candidate.
+
+    The error the training loss averages, before masks and valid pixels: what test-time
+    refinement (:mod:`savo.infer.step_refine`) compares across candidate warps.
+
+    Args:
+        candidates: K tensors (N, C, H, W), images in [0, 1] (warped sources).
+        target: (N, C, H, W) the target images.
+        alpha: SSIM weight; window: SSIM window.
+    Returns:
+        K maps (N, 1, H, W), averaged over the colour channels.
+    """
+    dims = check_shape("target", target, ("N", "C", "H", "W"), "appearance_error_maps")
+    for k, c in enumerate(candidates):
+        check_shape(f"candidates[{k}]", c, ("N", "C", "H", "W"), "appearance_error_maps", dims, context=" (the target's shape)")
+    ssims = ssim_many(candidates, target, window)
+    return [_blend(_l1_map(c, target), _dissimilarity(m), alpha) for c, m in zip(candidates, ssims)]
 
 
 def _smaller(

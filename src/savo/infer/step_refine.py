@@ -3,9 +3,9 @@
 A monocular pose network regresses every step from one pair of frames, and the length of
 its translation jitters from frame to frame by a few per cent (the translation's scale is
 weakly seen by the network at 64x192), while the photometric error of the warp, with the
-network's own depth, has a clear minimum in that length: at 64x192 a step 5 % too long
-raises the error by 0.3-3 %, 20 % too long by 12-50 % (the trained demo models of
-``docs/deviations.md``, "Twenty-sixth round").
+network's own depth, has a clear minimum in that length: at 64x192, averaged over a
+sequence, it rises by 12-50 % for steps 20 % too long or too short (the trained demo
+models of ``docs/deviations.md``, "Twenty-sixth round").
 So each step's translation ``t`` is multiplied by the factor ``f`` in ``[1 - span, 1 + span]``
 that minimises the training's appearance error
 

@@ -56,9 +56,10 @@ tensor), ``flow`` (the optical flow; with ``overlap_flow``, its wall time on a s
 thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
 decoder only when the encoder overlapped the flow), ``pose``
 (PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
-pose-vector-to-matrix glue), ``refine`` (the step-length refinement), ``total``. Network stages are measured with forward hooks on
-the model's components; on CUDA each boundary synchronises the device, so the stage times
-are the GPU's, not the launch times.
+pose-vector-to-matrix glue), ``refine`` (the step-length refinement; 0 when it is off),
+``total``. Network stages are measured with forward hooks on the model's components; on
+CUDA each boundary synchronises the device, so the stage times are the GPU's, not the
+launch times.
 """
 
 from __future__ import annotations

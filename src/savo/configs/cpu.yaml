@@ -50,6 +50,10 @@
 #   at 2000 steps on four worlds the snippet ATE was better in 7 of 8 cells and the depth level
 #   (docs/deviations.md, "Twenty-fifth round"); the whole-drive t_err was worse in 6 of 8.
 #   It assumes a camera on a car: set loss.lambda_slip=0 for a hand-held or drone camera.
+# - the smooth-motion prior at 0.1 (0.05 before the no-sideslip prior): with the prior holding
+#   the steps' direction, at 2000 steps on four worlds 0.1 had the better snippet ATE in 6 of
+#   8 cells, was below constant velocity in all 8 (0.05: 6), with depth within 0.004 and the
+#   rotation level (docs/deviations.md, "Twenty-eighth round").
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:
@@ -70,7 +74,7 @@ loss:
   tc_warmup_steps: 300
   lambda_ap_span: 0.35
   ssim_window: 5
-  lambda_accel: 0.05
+  lambda_accel: 0.1
   lambda_slip: 0.1
 data:
   kind: synthetic

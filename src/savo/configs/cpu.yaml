@@ -13,7 +13,7 @@
 #   (docs/deviations.md, "Fifteenth round"); part of the gain is that more runs now pass
 #   step 1000, where lr_step halves the rate (without it, optim.lr_step=3000, far worse);
 # - an SSIM window of 5 (loss.ssim_window; paper 10 at 128x416, which at 64x192 covers what
-#   21x21 would at the paper's size) and a smooth-motion prior (loss.lambda_accel=0.05,
+#   21x21 would at the paper's size) and a smooth-motion prior (loss.lambda_accel=0.05, now 0.1,
 #   ramped in over 300 steps): beside the 3-frame preset, on seeds 0 and 1 at 3000 steps,
 #   each had the better snippet ATE on sequence 06 on both seeds, and the two together
 #   the best depth and step spread (docs/deviations.md, "Sixteenth round");

@@ -232,9 +232,9 @@ def _depth_table(results: dict) -> str:
     return to_markdown(table)
 
 
-def _pose_rows(results: dict) -> list[str]:
-    """The pose rows this report has (an older report has no ``trained_refined``)."""
-    return [m for m in _POSE_ROWS if "pose" in results.get(m, {})]
+def _pose_rows(results: dict, methods: Sequence[str] = _POSE_ROWS) -> list[str]:
+    """Those of ``methods`` that have pose results here (an older report has no ``trained_refined``)."""
+    return [m for m in methods if "pose" in results.get(m, {})]
 
 
 def _ate_table(results: dict, seqs: Sequence[str]) -> str:
@@ -284,7 +284,7 @@ def motion_table(
 
     rows = []
     for s in seqs:
-        for method in (m for m in methods if "pose" in results.get(m, {})):
+        for method in _pose_rows(results, methods):
             pose = results[method]["pose"][s]
             m, sn = pose.get("motion") or {}, pose["snippet"]
             rows.append(
@@ -310,7 +310,7 @@ def turning_table(
 
     rows, turn_deg = [], None
     for s in seqs:
-        for method in (m for m in methods if "pose" in results.get(m, {})):
+        for method in _pose_rows(results, methods):
             split = results[method]["pose"][s]["snippet"].get("by_turning")
             if not split:
                 continue

@@ -42,7 +42,7 @@ def _parse(argv: list[str]):
     return parse_args(build_parser(only=command), argv)
 
 
-@pytest.mark.parametrize("command", ["train", "demo"])
+@pytest.mark.parametrize("command", ["train", "demo", "ablate"])
 def test_overrides_may_stand_anywhere_on_the_command_line(command):
     args = _parse([command, "--config", "cpu", "data.kind=synthetic", "--out", "R", "data.root=W",
                    "--max-steps", "3", "optim.lr=1e-4", "data.kind=folder"])

@@ -73,7 +73,9 @@ def test_json_and_markdown_hold_every_row(ablation):
         assert run["abs_rel_80"] > 0
         assert set(run["ate"]) == set(seqs) and set(run["re"]) == set(seqs)
         assert row["mean"]["abs_rel_80"] == pytest.approx(run["abs_rel_80"])
+    assert data["info"]["max_steps"] == 2
     md = (out / "ablation.md").read_text()
+    assert "the same cap of 2 training steps" in md  # a reader sees that the rows trained equal steps
     assert "Baseline+code+GAN+LSTM+TC" in md and "| Baseline |" in md
     assert "Table 3 format" in md and "Table 4 format" in md
     assert md == render_ablation(data)
@@ -168,7 +170,8 @@ def test_rerun_reuses_finished_runs(ablation):
 
 @pytest.mark.parametrize(
     "change, message",
-    [({"presets": ["nope"]}, "unknown preset"), ({"seeds": 0}, "--seeds"), ({"minutes": -1.0}, "--minutes")],
+    [({"presets": ["nope"]}, "unknown preset"), ({"seeds": 0}, "--seeds"), ({"minutes": -1.0}, "--minutes"),
+     ({"max_steps": 0}, "--max-steps")],
 )
 def test_bad_arguments_are_named(tmp_path, change, message):
     opts = AblateOptions(out=tmp_path / "o", **change)

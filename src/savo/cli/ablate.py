@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--presets", nargs="+", metavar="NAME", default=list(PRESETS),
                         help=f"ablation presets of configs/ablation/ (default: all six: {' '.join(PRESETS)})")
     parser.add_argument("--seeds", type=int, default=1, help="training seeds per preset (default 1)")
+    parser.add_argument("--max-steps", type=int,
+                        help="cap on each run's training steps, as savo demo's (default: the config's optim.max_steps); "
+                        "with a --minutes the runs do not reach, every row trains the same steps")
     parser.add_argument("--config", default="cpu", help="base config the presets' switches apply to (default: cpu)")
     parser.add_argument("--device", default="auto", help="auto (default), cpu, cuda or cuda:N")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides applied to every run")
@@ -36,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
             config=args.config,
             overrides=list(args.overrides),
             device=args.device,
+            max_steps=args.max_steps,
             progress=not getattr(args, "quiet", False),
         )
     )

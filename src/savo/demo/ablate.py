@@ -17,7 +17,7 @@ exists is not run again, so an interrupted ablation resumes where it stopped.
 
     {"presets": {NAME: {"label": str, "switches": {...}, "runs": [RUN, ...],
                         "mean": {...}, "std": {...}}},
-     "info": {"minutes", "seeds", "config", "overrides", "test_sequences"}}
+     "info": {"minutes", "max_steps", "seeds", "config", "overrides", "test_sequences"}}
 
 with ``RUN = {"seed", "steps", "abs_rel_80", "depth_80": {...}, "ate": {SEQ: m},
 "re": {SEQ: rad}, "yaw_gain": {SEQ: g}}`` and ``mean``/``std`` over the seeds of the
@@ -99,6 +99,8 @@ def _check(opts: AblateOptions) -> None:
         raise ArgumentError(f"--minutes must be a positive number, got {opts.minutes}")
     if opts.seeds < 1:
         raise ArgumentError(f"--seeds must be at least 1, got {opts.seeds}")
+    if opts.max_steps is not None and opts.max_steps < 1:
+        raise ArgumentError(f"--max-steps must be at least 1, got {opts.max_steps}")
     unknown = [p for p in opts.presets if p not in ABLATION_PRESETS]
     if unknown or not opts.presets:
         raise ArgumentError(
@@ -242,6 +244,7 @@ def run_ablation(opts: AblateOptions) -> dict:
         # Written after every preset, so a long ablation shows its progress.
         results["info"] = {
             "minutes": float(opts.minutes),
+            "max_steps": None if opts.max_steps is None else int(opts.max_steps),
             "seeds": int(opts.seeds),
             "config": str(opts.config),
             "overrides": list(opts.overrides),
@@ -310,10 +313,12 @@ def render_ablation(results: dict) -> str:
         rows=pair_rows,
     )
     seed_text = f"mean ± std over {seeds} training seeds" if seeds > 1 else "one training seed"
+    cap_text = f" and the same cap of {info['max_steps']} training steps" if info.get("max_steps") else ""
     lines = [
         "# savo ablate: the paper's Tables 3-4 on the synthetic world",
         "",
-        f"Every row trained with the same budget of {info.get('minutes', 0):g} min (whole run: training and evaluation) "
+        f"Every row trained with the same budget of {info.get('minutes', 0):g} min (whole run: training and evaluation)"
+        f"{cap_text} "
         f"from config `{info.get('config')}`{' with ' + ' '.join(info['overrides']) if info.get('overrides') else ''}, "
         f"on the same rendered world and split, and evaluated as `savo demo` does ({seed_text}). "
         "S = the synthetic world.",

@@ -124,6 +124,11 @@ class FrameResult:
             translation (1.0 where it did not run or found a flat error).
         network_relative: (4, 4) float64 the network's own ``T_{t-1}_t`` before the
             refinement (translation times ``depth_scale``), None for the first frame.
+        pose_source: where ``relative`` came from: ``first`` (frame 0), ``network``
+            (PoseMaskNet), ``geometric`` (essential matrix of the dense flow, scaled by the
+            learned depth), ``stationary`` (no parallax: identity), or ``fallback:REASON``
+            (the geometric stage declined the frame and the network's pose was used).
+        inliers: correspondences that supported the geometric pose (0 where it did not run).
     """
 
     index: int
@@ -136,6 +141,8 @@ class FrameResult:
     code: np.ndarray | None = None
     step_factor: float = 1.0
     network_relative: np.ndarray | None = None
+    pose_source: str = "network"
+    inliers: int = 0
 
 
 def _to_uint8_rgb(image: Any) -> np.ndarray:

@@ -84,7 +84,7 @@ def test_every_output_file_is_written(demo):
     assert tests == ["02", "03"] and report["info"]["train_sequences"] == ["00"] and report["info"]["val_sequence"] == "01"
     expected = ["report.md", "report.json", "depth_examples.png", "training_curve.png", "untrained.pt", "config.yaml"]
     expected += [f"trajectory_{s}.png" for s in tests]
-    methods = ("trained", "trained_refined", "untrained", "zero_motion", "constant_velocity")
+    methods = ("trained", "trained_geometric", "untrained", "zero_motion", "constant_velocity")
     expected += [f"trajectories/{m}_{s}.txt" for s in tests for m in methods]
     expected += ["train/checkpoints/last.pt", "train/metrics.jsonl", "train/config.yaml"]
     for name in expected:
@@ -125,7 +125,7 @@ def test_report_json_has_every_metric_as_a_finite_number(demo):
     for method in METHODS:
         entry = report[method]
         has_depth = method in ("trained", "untrained", "train_mean_depth")
-        has_pose = method in ("trained", "trained_refined", "untrained", "zero_motion", "constant_velocity")
+        has_pose = method in ("trained", "trained_geometric", "untrained", "zero_motion", "constant_velocity")
         assert ("depth" in entry) == has_depth and ("pose" in entry) == has_pose, method
         if has_depth:
             assert sorted(entry["depth"]) == ["50", "80"]
@@ -146,7 +146,7 @@ def test_baselines_are_measured_on_the_same_frames(demo):
     for cap in ("80", "50"):
         assert {r[m]["depth"][cap]["n"] for m in ("trained", "untrained", "train_mean_depth")} == {frames}
     for seq in r["info"]["test_sequences"]:
-        methods = ("trained", "trained_refined", "untrained", "zero_motion", "constant_velocity")
+        methods = ("trained", "trained_geometric", "untrained", "zero_motion", "constant_velocity")
         ns = {r[m]["pose"][seq]["snippet"]["n"] for m in methods}
         assert ns == {FRAMES - 4}
     # The zero-motion errors are the ground truth's own motion: its positions are all 0.
@@ -224,30 +224,17 @@ def test_the_report_splits_the_snippets_by_turning(demo):
         assert "lateral_lean_deg" in motion and "vertical_lean_deg" in motion
 
 
-def test_the_refined_row_is_the_networks_steps_with_refined_lengths(demo):
-    """Beside the network's steps (the verdict's), the demo reports the same pass with each
-    step's length refined (savo infer --refine): the same rotations, lengths within 20 %."""
+def test_the_geometric_row_is_savo_infers_default_pose(demo):
+    """Beside the network's steps (the verdict's), the demo reports the same pass through
+    savo infer's default geometric pose: one pose a frame, finite, starting at the identity,
+    and its own (the geometry, not the network's steps renamed)."""
     out = demo.out
     for seq in demo.report["info"]["test_sequences"]:
         network = np.loadtxt(out / "trajectories" / f"trained_{seq}.txt").reshape(-1, 3, 4)
-        refined = np.loadtxt(out / "trajectories" / f"trained_refined_{seq}.txt").reshape(-1, 3, 4)
-        assert refined.shape == network.shape
-        np.testing.assert_allclose(refined[:, :, :3], network[:, :, :3], atol=1e-6)  # rotations: the network's
-
-        def steps(traj):
-            T = np.tile(np.eye(4), (len(traj), 1, 1))
-            T[:, :3] = traj
-            return np.linalg.inv(T[:-1]) @ T[1:]
-
-        a, b = steps(refined), steps(network)
-        np.testing.assert_allclose(a[:, :3, :3], b[:, :3, :3], atol=1e-6)
-        length_a, length_b = np.linalg.norm(a[:, :3, 3], axis=1), np.linalg.norm(b[:, :3, 3], axis=1)
-        moving = length_b > 1e-6
-        factor = length_a[moving] / length_b[moving]
-        assert np.all((factor > 0.8 - 1e-4) & (factor < 1.2 + 1e-4))  # at most 20 % either way
-        # direction kept: the refined step is the network's scaled
-        cos = np.sum(a[moving, :3, 3] * b[moving, :3, 3], axis=1) / (length_a[moving] * length_b[moving])
-        assert np.all(cos > 1 - 1e-6)
+        geometric = np.loadtxt(out / "trajectories" / f"trained_geometric_{seq}.txt").reshape(-1, 3, 4)
+        assert geometric.shape == network.shape and np.all(np.isfinite(geometric))
+        np.testing.assert_allclose(geometric[0], np.eye(4)[:3], atol=1e-9)
+        assert not np.allclose(geometric, network, atol=1e-6)
     md = (out / "report.md").read_text()
-    assert "Trained + step-length refinement" in md
-    assert "with the optional step-length refinement" in demo.report["verdict"]["summary"]
+    assert "Trained, geometric pose" in md
+    assert "with savo infer's default geometric pose" in demo.report["verdict"]["summary"]

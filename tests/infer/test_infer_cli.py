@@ -35,8 +35,10 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
     assert rc == 0, err
     assert "5 frames" in stdout
 
-    # Same numbers as the engine run directly on the same frames.
-    vo = savo.Odometry.from_checkpoint(tiny_ckpt)
+    # Same numbers as the engine run directly on the same frames, with the same intrinsics
+    # (--fx 100: fy = fx, principal point at the centre of the 150x90 frames).
+    K = np.array([[100.0, 0.0, 74.5], [0.0, 100.0, 44.5], [0.0, 0.0, 1.0]])
+    vo = savo.Odometry.from_checkpoint(tiny_ckpt, K=K)
     ref_depths = []
     from savo.io.kitti import read_image
 
@@ -69,28 +71,28 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
     steps = np.diff(vo.trajectory[:, :3, 3], axis=0)
     assert summary["path_length"] == pytest.approx(np.linalg.norm(steps, axis=1).sum())
     assert summary["checkpoint"] == str(tiny_ckpt)
-    assert not summary["step_refinement"]["on"] and summary["step_refinement"]["steps_changed"] == 0
+    assert summary["pose"]["mode"] == "geometric" and summary["pose"]["geometric"]
+    assert sum(summary["pose"]["sources"].values()) == 4 and "network" not in summary["pose"]["sources"]
     assert not list(out.rglob(".*.tmp"))  # atomic writes leave no temporaries
 
-    # --refine: the engine's refined steps, with the same intrinsics (--fx 100: fy = fx,
-    # principal point at the centre of the 150x90 frames)
-    rc, _, err = _infer(
-        capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / "refined", "--fx", "100",
-        "--max-frames", "5", "--refine",
-    )
-    assert rc == 0, err
-    K = np.array([[100.0, 0.0, 74.5], [0.0, 100.0, 44.5], [0.0, 0.0, 1.0]])
-    ref = savo.Odometry.from_checkpoint(tiny_ckpt, K=K, refine_steps=True)
-    for name in names[:5]:
-        ref.step(read_image(folder / name))
-    refined = file_interface.read_kitti_poses_file(str(tmp_path / "refined" / "trajectory_kitti.txt"))
-    np.testing.assert_allclose(np.stack(refined.poses_se3), ref.trajectory, atol=1e-6)
-    np.testing.assert_allclose(ref.network_trajectory, vo.trajectory, atol=1e-6)
-    refinement = json.loads((tmp_path / "refined" / "summary.json").read_text())["step_refinement"]
-    assert refinement["on"] and "--refine" in refinement["why"] and refinement["steps_changed"] >= 1
-    # without intrinsics --refine cannot warp: a user error, before any work
-    rc, _, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / "x", "--refine")
-    assert rc != 0 and "--refine needs the camera intrinsics" in err and "Traceback" not in err
+    # no intrinsics: the default geometric pose cannot run, every step says so;
+    # --pose network: the network's steps
+    for pose, calib in (("geometric", []), ("network", ["--fx", "100"])):
+        rc, _, err = _infer(
+            capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / pose, *calib,
+            "--max-frames", "5", "--pose", pose,
+        )
+        assert rc == 0, err
+        ref = savo.Odometry.from_checkpoint(tiny_ckpt, K=K if calib else None, pose=pose)
+        for name in names[:5]:
+            ref.step(read_image(folder / name))
+        written = file_interface.read_kitti_poses_file(str(tmp_path / pose / "trajectory_kitti.txt"))
+        np.testing.assert_allclose(np.stack(written.poses_se3), ref.trajectory, atol=1e-6)
+        counts = json.loads((tmp_path / pose / "summary.json").read_text())["pose"]["sources"]
+        assert counts == ({"network": 4} if pose == "network" else {"fallback:no_intrinsics": 4})
+    with pytest.raises(SystemExit) as stop:  # argparse: one usage line naming the flag
+        _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / "x", "--pose", "magic")
+    assert stop.value.code == 2 and "argument --pose: invalid choice: 'magic'" in capsys.readouterr().err
 
 
 def test_infer_video_uses_its_fps(tiny_ckpt, tmp_path, capsys):

@@ -82,7 +82,7 @@ def _infer(capsys, *args) -> tuple[int, str, str]:
 
 def test_camera_height_scales_depth_and_trajectory(plane_engine, tiny_ckpt, tmp_path, capsys):
     folder = write_folder(tmp_path / "in", scene_frames(5, NATIVE_HW))
-    common = ["--checkpoint", tiny_ckpt, "--input", folder, "--fx", FX, "--save-npy"]
+    common = ["--checkpoint", tiny_ckpt, "--input", folder, "--fx", FX, "--save-npy", "--pose", "network"]
     rc, stdout, err = _infer(capsys, *common, "--out", tmp_path / "metric", "--camera-height", 1.65)
     assert rc == 0, err
     scale = 1.65 / MODEL_HEIGHT
@@ -139,7 +139,7 @@ def test_no_ground_in_view_warns_and_stays_in_model_units(monkeypatch, tiny_ckpt
     wall = np.full((cfg.data.height, cfg.data.width), 5.0)
     monkeypatch.setattr(predict, "_engine", lambda checkpoint, device, **kw: Odometry(PlaneModel(wall), cfg, **kw))
     folder = write_folder(tmp_path / "in", scene_frames(3, NATIVE_HW))
-    rc, stdout, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--fx", FX, "--out", tmp_path / "o", "--camera-height", 1.5)
+    rc, stdout, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--fx", FX, "--out", tmp_path / "o", "--camera-height", 1.5, "--pose", "network")
     assert rc == 0, err
     assert "savo: warning: --camera-height: no ground plane found in any of the 3 frames" in err
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())

@@ -117,10 +117,10 @@ def test_timings_by_stage(tiny_ckpt, frames):
     for f in frames[:3]:
         vo.step(f)
     ms = vo.median_timings()
-    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "refine", "total"}
+    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "total"}
     assert ms["encoder"] > 0 and ms["depth"] > 0 and ms["pose"] > 0 and ms["flow"] > 0
-    assert ms["refine"] == 0.0  # no intrinsics: the steps are the network's
-    parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "refine"))
+    assert ms["geometry"] == 0.0  # no intrinsics: the steps are the network's
+    parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "scale"))
     assert parts <= ms["total"] * 1.05 + 0.5
     assert len(vo.timings["total"]) == 3 and vo.timings["pose"][0] == 0.0  # no pose for frame 0
 
@@ -153,30 +153,27 @@ def test_read_only_frames_are_accepted_without_warnings(tiny_ckpt):
             np.testing.assert_array_equal(vo.step(ro)[0], want)
 
 
-def test_step_length_refinement_with_intrinsics(tiny_ckpt, frames):
-    """With refine_steps and K the step lengths are refined photometrically; the network's own steps stay available."""
+def test_geometric_pose_with_intrinsics_and_network_pose_one_flag_away(tiny_ckpt, frames):
+    """With K the steps come from the geometric stage (their source and inliers recorded); the
+    network's own chain stays available and is what pose="network" returns; without K the
+    geometric engine falls back to the network's pose and says so for every step."""
     K = np.array([[100.0, 0.0, 74.5], [0.0, 100.0, 44.5], [0.0, 0.0, 1.0]])
-    plain = savo.Odometry.from_checkpoint(tiny_ckpt)
-    refined = savo.Odometry.from_checkpoint(tiny_ckpt, K=K, refine_steps=True)
-    off = savo.Odometry.from_checkpoint(tiny_ckpt, K=K)  # off by default
-    assert not plain.refines_steps and refined.refines_steps and not off.refines_steps
-    factors = []
+    geometric = savo.Odometry.from_checkpoint(tiny_ckpt, K=K)
+    network = savo.Odometry.from_checkpoint(tiny_ckpt, K=K, pose="network")
+    no_K = savo.Odometry.from_checkpoint(tiny_ckpt)
+    assert geometric.uses_geometry and not network.uses_geometry and not no_K.uses_geometry
     for f in frames[:4]:
-        for vo in (plain, refined, off):
+        for vo in (geometric, network, no_K):
             vo.step(f)
-        r = refined.last
-        if r.index == 0:
-            assert r.step_factor == 1.0 and r.network_relative is None
-            continue
-        factors.append(r.step_factor)
-        assert 0.8 <= r.step_factor <= 1.2
-        np.testing.assert_allclose(r.relative[:3, :3], r.network_relative[:3, :3])
-        np.testing.assert_allclose(r.relative[:3, 3], r.network_relative[:3, 3] * r.step_factor)
-        assert off.last.step_factor == 1.0
-    # the network's chain is the unrefined engine's trajectory; the refined one composes the refined steps
-    np.testing.assert_allclose(refined.network_trajectory, plain.trajectory, atol=1e-6)
-    np.testing.assert_allclose(off.trajectory, plain.trajectory, atol=1e-6)
+    assert geometric.pose_sources[0] == "first"
+    assert all(s != "network" for s in geometric.pose_sources[1:])
+    assert network.pose_sources[1:] == ["network"] * 3
+    assert no_K.pose_sources[1:] == ["fallback:no_intrinsics"] * 3
+    np.testing.assert_allclose(geometric.network_trajectory, network.trajectory, atol=1e-6)
+    np.testing.assert_allclose(no_K.trajectory, network.trajectory, atol=1e-6)
     for t in range(1, 4):
-        np.testing.assert_allclose(refined.trajectory[t], refined.trajectory[t - 1] @ refined.relative_poses[t - 1], atol=1e-9)
-    assert any(abs(f - 1.0) > 1e-4 for f in factors)  # it did change something on a moving scene
-    assert refined.median_timings()["refine"] > 0
+        np.testing.assert_allclose(geometric.trajectory[t], geometric.trajectory[t - 1] @ geometric.relative_poses[t - 1], atol=1e-9)
+    assert geometric.last.pose_source == geometric.pose_sources[-1]
+    assert geometric.median_timings()["geometry"] > 0
+    with pytest.raises(SavoError, match="pose must be one of geometric, network"):
+        savo.Odometry.from_checkpoint(tiny_ckpt, pose="magic")

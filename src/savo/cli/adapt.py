@@ -54,8 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, help="frame rate for the TUM timestamps (default: the video's, 10 for folders)")
     parser.add_argument("--lstm-window", type=int, metavar="N", help="inference: reset the CodeLSTM state every N frames")
     parser.add_argument(
-        "--refine", action="store_true",
-        help="inference: refine each step's length by the photometric error of its warp (see savo infer --help)",
+        "--pose", default="geometric", choices=["geometric", "network"],
+        help="inference: where each step's pose comes from (see savo infer --help; default geometric)",
     )
 
 
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
             fps=args.fps,
             lstm_window=args.lstm_window,
             progress=not args.quiet,
-            refine_steps=args.refine,
+            pose=args.pose,
         )
     )
     a = summary["adapt"]

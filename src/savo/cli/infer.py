@@ -30,17 +30,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--camera-height", type=float, metavar="H",
-        help="camera height above the ground in metres (KITTI: 1.65): fit the ground plane in the predicted depth "
-        "and scale depth and trajectory to metres (needs the intrinsics; the scale and fit quality go to summary.json)",
+        help="camera height above the ground in metres (KITTI: 1.65): depth and trajectory in metres, from the height "
+        "of the road the two views triangulate (--pose network: the ground plane in the predicted depth); needs the "
+        "intrinsics; the scale and fit quality go to summary.json",
+    )
+    parser.add_argument(
+        "--pose", default="geometric", choices=["geometric", "network"],
+        help="geometric (default): rotation and direction from the essential matrix of a dense flow, length from the "
+        "learned depth, the network's pose where the geometry declines a frame (needs the intrinsics); "
+        "network: the paper's PoseMaskNet pose for every frame",
     )
     parser.add_argument(
         "--lstm-window", type=int, metavar="N",
         help="reset the CodeLSTM state every N frames (default: carry it over the whole stream)",
-    )
-    parser.add_argument(
-        "--refine", action="store_true",
-        help="refine each step's length by the photometric error of its warp (at most 20 %%; needs the intrinsics). "
-        "It helped on the synthetic world, not on real KITTI with the shipped weights: see docs/deviations.md",
     )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument(
@@ -73,16 +75,23 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             camera_height=args.camera_height,
             precision=args.precision,
-            refine_steps=args.refine,
+            pose=args.pose,
         )
     )
     ms = summary["ms_per_frame"]
     print(
         f"{summary['frames']} frames -> {args.out}: {ms['total']:.1f} ms/frame "
         f"(flow {ms['flow']:.1f}, encoder {ms['encoder']:.1f}, lstm {ms['lstm']:.1f}, depth {ms['depth']:.1f}, "
-        f"pose {ms['pose']:.1f}, refine {ms['refine']:.1f}), path length {summary['path_length']:.2f} {_units(summary)}"
+        f"pose {ms['pose']:.1f}, geometry {ms['geometry']:.1f} beside them), path length {summary['path_length']:.2f} "
+        f"{_units(summary)}; poses: {_sources(summary)}"
     )
     return 0
+
+
+def _sources(summary: dict) -> str:
+    """``geometric 158, stationary 2, fallback:low_inliers 1`` for the closing line."""
+    counts = summary["pose"]["sources"]
+    return ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) or "none"
 
 
 def _units(summary: dict) -> str:

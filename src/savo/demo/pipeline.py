@@ -76,10 +76,11 @@ __all__ = [
 DEPTH_CAPS = (80.0, 50.0)
 MIN_DEPTH = 1e-3
 SNIPPET_LENGTH = 5
-#: Rows of report.json: the trained model and its baselines. ``trained_refined`` is the trained
-#: model's trajectory with the engine's optional step-length refinement (``savo infer
-#: --refine``; :mod:`savo.infer.step_refine`), pose only and outside the verdict.
-METHODS = ("trained", "trained_refined", "untrained", "train_mean_depth", "zero_motion", "constant_velocity")
+#: Rows of report.json: the trained model and its baselines. ``trained`` is the network's own
+#: pose (PoseMaskNet: what the verdict judges, the learning); ``trained_geometric`` the same
+#: model through ``savo infer``'s default geometric pose (:mod:`savo.infer.geometric_pose`),
+#: pose only and outside the verdict.
+METHODS = ("trained", "trained_geometric", "untrained", "train_mean_depth", "zero_motion", "constant_velocity")
 MARKER = ".savo-demo"  # marks a folder this command wrote (so a rerun may clear it)
 # Outputs of an earlier demo that a rerun removes (the rendered world in data/ is kept).
 _OWN_OUTPUTS = ("train", "trajectories", "report.md", "report.json", "untrained.pt", "config.yaml")
@@ -162,7 +163,7 @@ class TestSequence:
     images: list[Path]
     depths: list[np.ndarray]
     poses: np.ndarray  # (N, 4, 4) camera-to-world, relative to the first frame
-    K: np.ndarray | None = None  # (3, 3) of the images at their size (the optional step refinement needs it)
+    K: np.ndarray | None = None  # (3, 3) of the images at their size (the geometric pose needs it)
 
     def __len__(self) -> int:
         return len(self.images)
@@ -341,20 +342,20 @@ def _predict(
     checkpoint: Path, tests: list[TestSequence], device: str, progress: bool, precision: Precision = "auto"
 ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per test sequence: (disparities (N, h, w), the network's trajectory (N, 4, 4), the
-    trajectory with the step-length refinement (N, 4, 4)), online from frame 0, through the
-    same engine and defaults as ``savo infer`` (the second as ``savo infer --refine --calib``,
-    from the same pass)."""
+    trajectory of the geometric pose (N, 4, 4)), online from frame 0, through the same engine
+    and defaults as ``savo infer`` (the second as ``savo infer --calib``, the first as
+    ``--pose network``, from the same pass)."""
     from savo.infer.odometry import Odometry
     from savo.infer.predict import predict_sequence
 
-    engine = Odometry.from_checkpoint(checkpoint, device=device, precision=precision, refine_steps=True)
+    engine = Odometry.from_checkpoint(checkpoint, device=device, precision=precision, pose="geometric")
     try:
         out = {}
         for t in tests:
             if t.K is not None:
                 engine.set_intrinsics(t.K)
-            disps, refined = predict_sequence(engine, t.images, progress=progress)
-            out[t.name] = (disps, engine.network_trajectory, refined)
+            disps, geometric = predict_sequence(engine, t.images, progress=progress)
+            out[t.name] = (disps, engine.network_trajectory, geometric)
         return out
     finally:
         engine.close()
@@ -563,7 +564,7 @@ def _score_methods(
     for t in tests:
         trajectories[t.name] = {
             "trained": run.trained_pred[t.name][1],
-            "trained_refined": run.trained_pred[t.name][2],
+            "trained_geometric": run.trained_pred[t.name][2],
             "untrained": run.untrained_pred[t.name][1],
             "constant_velocity": constant_velocity_trajectory(mean_step, len(t)),
             "zero_motion": zero_motion_trajectory(len(t)),

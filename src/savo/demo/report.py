@@ -5,7 +5,7 @@ verdict computed from the numbers), trajectory / depth / training-curve figures.
 
     {
       "trained" | "untrained": {"depth": {...}, "pose": {...}},
-      "trained_refined": {"pose": {...}},               # with the step-length refinement (--refine)
+      "trained_geometric": {"pose": {...}},               # savo infer's default geometric pose
       "train_mean_depth": {"depth": {...}},             # depth only
       "zero_motion" | "constant_velocity": {"pose": {...}},   # pose only
       "verdict": {"learned": bool, "summary": str, "checks": [...]},
@@ -42,7 +42,7 @@ __all__ = ["LABELS", "MIN_RELATIVE_GAIN", "jsonable", "MAX_RE_RATIO", "YAW_GAIN_
 #: Row names of the tables.
 LABELS = {
     "trained": "Trained (ours)",
-    "trained_refined": "Trained + step-length refinement",
+    "trained_geometric": "Trained, geometric pose",
     "untrained": "Untrained network",
     "train_mean_depth": "Train set mean",
     "zero_motion": "Zero motion",
@@ -51,7 +51,7 @@ LABELS = {
 # The paper marks self-supervised rows "-"; the train-set mean uses the training GT depth.
 _SUPERVISION = {"trained": "-", "untrained": "-", "train_mean_depth": "Depth (train mean)"}
 _DEPTH_ROWS = ("train_mean_depth", "untrained", "trained")
-_POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained", "trained_refined")
+_POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained", "trained_geometric")
 
 
 # ---------------------------------------------------------------------------- verdict
@@ -158,14 +158,14 @@ def compute_verdict(
     beaten_cv = [c for c in extra if c["baseline"] == "constant_velocity" and c["passed"]]
     n_cv = sum(c["baseline"] == "constant_velocity" for c in extra)
     summary += f" Against constant velocity (not required) it wins on {len(beaten_cv)} of {n_cv} test sequences"
-    refined = results.get("trained_refined", {}).get("pose")
-    if refined:
-        n_ref = sum(
-            _check("pose", "ate_mean", "", "constant_velocity", refined[seq]["snippet"]["ate_mean"],
+    geometric = results.get("trained_geometric", {}).get("pose")
+    if geometric:
+        n_geo = sum(
+            _check("pose", "ate_mean", "", "constant_velocity", geometric[seq]["snippet"]["ate_mean"],
                    results["constant_velocity"]["pose"][seq]["snippet"]["ate_mean"], False)["passed"]
             for seq in test_sequences
         )
-        summary += f" ({n_ref} of {len(test_sequences)} with the optional step-length refinement, savo infer --refine)"
+        summary += f" ({n_geo} of {len(test_sequences)} with savo infer's default geometric pose)"
     summary += "."
     return {"learned": learned, "summary": summary, "checks": checks}
 
@@ -233,7 +233,7 @@ def _depth_table(results: dict) -> str:
 
 
 def _pose_rows(results: dict, methods: Sequence[str] = _POSE_ROWS) -> list[str]:
-    """Those of ``methods`` that have pose results here (an older report has no ``trained_refined``)."""
+    """Those of ``methods`` that have pose results here (an older report has no ``trained_geometric``)."""
     return [m for m in methods if "pose" in results.get(m, {})]
 
 
@@ -276,7 +276,7 @@ def _kitti_table(results: dict, seqs: Sequence[str]) -> str:
 
 
 def motion_table(
-    results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "trained_refined", "untrained")
+    results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "trained_geometric", "untrained")
 ) -> str:
     """Snippet RE in degrees and the motion decomposition (:mod:`savo.eval.motion_diagnostics`);
     methods the results do not have are left out."""
@@ -302,7 +302,7 @@ def motion_table(
 
 
 def turning_table(
-    results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "trained_refined", "constant_velocity")
+    results: dict, seqs: Sequence[str], methods: Sequence[str] = ("trained", "trained_geometric", "constant_velocity")
 ) -> str:
     """Snippet ATE over the turning and over the straight snippets (:func:`savo.eval.snippet.split_by_turning`),
     with a line on how to read it; "" for a report without the split."""
@@ -424,10 +424,10 @@ def render_markdown(report: dict) -> str:
         f"into it; step translation {np.round(np.asarray(info['constant_velocity_step'])[:3, 3], 3).tolist()} m.",
         "",
         "Online inference: each test sequence is processed frame by frame from its first frame with the LSTM state "
-        "carried along (`savo.infer.predict_sequence`), as `savo infer` does. The row *Trained + step-length "
-        "refinement* is the same pass with each step's length refined by the photometric error of its warp with the "
-        "network's depth (at most ±20 %; rotation and direction as the network gave them; `savo infer --refine`, "
-        "`savo.infer.step_refine`); it is not part of the verdict.",
+        "carried along (`savo.infer.predict_sequence`), as `savo infer` does. *Trained* is the network's own pose "
+        "(`savo infer --pose network`), which the verdict judges; *Trained, geometric pose* is the same pass with "
+        "`savo infer`'s default pose: rotation and direction from the essential matrix of a dense flow, each step's "
+        "length from the network's depth (`savo.infer.geometric_pose`); it is not part of the verdict.",
         "",
         "## Figures",
         "",

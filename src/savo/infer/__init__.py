@@ -8,8 +8,8 @@
 - :mod:`savo.infer.adapt`: ``adapt_to_folder`` (``savo adapt``: a few minutes of
   self-supervised training on one video, then inference over it);
 - :mod:`savo.infer.ground_scale`: metric scale from a known camera height (``--camera-height``);
-- :mod:`savo.infer.step_refine`: ``refine_step_length``, the photometric refinement of each
-  step's length that the engine runs when it knows the intrinsics;
+- :mod:`savo.infer.geometric_pose`: the engine's geometric pose stage (essential matrix of a
+  dense flow, step length from the learned depth, metric length from the road);
 - :mod:`savo.infer.video_source`, :mod:`savo.infer.writers`: input streams, output files.
 
 Names are imported lazily so that ``import savo.infer`` stays cheap.
@@ -30,7 +30,7 @@ _EXPORTS = {
     "AdaptOptions": "adapt",
     "adapt_to_folder": "adapt",
     "open_source": "video_source",
-    "refine_step_length": "step_refine",
+    "GeometricPoseSettings": "geometric_pose",
 }
 
 __all__ = sorted(_EXPORTS)

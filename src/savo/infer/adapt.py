@@ -88,7 +88,7 @@ class AdaptOptions:
     fps: float | None = None
     lstm_window: int | None = None
     progress: bool = True
-    refine_steps: bool = False  # inference: refine step lengths photometrically (--refine; savo.infer.step_refine)
+    pose: str = "geometric"  # inference: geometric | network (savo infer --pose)
 
 
 def check_adapt_arguments(opts: AdaptOptions) -> None:
@@ -274,7 +274,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             lstm_window=opts.lstm_window,
             progress=opts.progress,
             camera_height=opts.camera_height,
-            refine_steps=opts.refine_steps,
+            pose=opts.pose,
         )
     )
     summary["adapt"] = {

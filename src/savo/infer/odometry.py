@@ -18,15 +18,15 @@ Per frame (:meth:`Odometry.step`):
 3. :meth:`savo.models.sequence_model.SequenceModel.step` runs the flow encoder, one
    CodeLSTM step (its state is carried between calls), DepthNet and the pose head of
    PoseMaskNet on (previous frame, new frame); no mask decoder, no discriminator;
-4. with ``refine_steps`` (off by default) and the intrinsics known, the length of the
-   step's translation is refined by the photometric error of warping the previous frame
-   into the new one with the new frame's depth (:mod:`savo.infer.step_refine`; at most
-   ±20 %, rotation and direction kept). It helps where the depth is good (the synthetic
-   world) and not on real KITTI with the project's models (``docs/deviations.md``,
-   "Twenty-sixth round"), hence off by default;
+4. with ``pose="geometric"`` (the default) and the intrinsics known, the step's pose comes
+   from the geometric stage (:mod:`savo.infer.geometric_pose`): the essential matrix of a
+   dense flow at a finer resolution gives the rotation and the direction, the new frame's
+   predicted depth the length; it runs on a second thread beside the networks, and
+   declines a pair it cannot trust (``fallback:REASON``: the network's pose is used).
+   ``pose="network"`` is the paper's PoseMaskNet pose for every step;
 5. the trajectory accumulates as ``pose[t] = pose[t-1] @ T_{t-1}_t`` (float64);
-   :attr:`Odometry.network_trajectory` is the same chain of the network's steps before
-   the refinement.
+   :attr:`Odometry.network_trajectory` is the chain of the network's own steps (equal to
+   :attr:`Odometry.trajectory` with ``pose="network"``).
 
 Everything runs under ``torch.inference_mode()`` with the model in eval mode.
 
@@ -45,19 +45,20 @@ together during training). Over a stream the scale may also drift. Give ``depth_
 and the translations; the rotations are scale-free.
 
 **Intrinsics.** The networks take no camera intrinsics: depth and pose are predicted from
-the images alone. K is needed by the optional step-length refinement (step 4), to write
-calibrated outputs (``calib.txt`` of ``savo infer``) and to back-project the depth into
-points; pass the intrinsics of the input images at their native size as ``K`` and
-:attr:`Odometry.intrinsics` gives them at the network size
-(:func:`savo.geometry.resize_intrinsics`). Without K everything else works.
+the images alone. K is needed by the geometric pose (step 4: without it every step is
+``fallback:no_intrinsics``), to write calibrated outputs (``calib.txt`` of ``savo infer``)
+and to back-project the depth into points; pass the intrinsics of the input images at
+their native size as ``K`` and :attr:`Odometry.intrinsics` gives them at the network size
+(:func:`savo.geometry.resize_intrinsics`).
 
 Stage timings (ms per frame; :attr:`Odometry.timings`): ``preprocess`` (resize, grey,
 tensor), ``flow`` (the optical flow; with ``overlap_flow``, its wall time on a second
 thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
 decoder only when the encoder overlapped the flow), ``pose``
 (PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
-pose-vector-to-matrix glue), ``refine`` (the step-length refinement; 0 when it is off),
-``total``. Network stages are measured with forward hooks on the model's components; on
+pose-vector-to-matrix glue), ``geometry`` (the geometric stage's flow and essential matrix,
+on its own thread: wall time beside the networks; 0 with ``pose="network"``), ``scale``
+(the geometric step's length from the depth and its checks), ``total``. Network stages are measured with forward hooks on the model's components; on
 CUDA each boundary synchronises the device, so the stage times are the GPU's, not the
 launch times.
 """
@@ -65,6 +66,7 @@ launch times.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -79,12 +81,14 @@ from savo.data.augment import IDENTITY, plan_geometry, warp_image
 from savo.data.flow import dense_flow, flow_params_for, normalise_flow, to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
-from savo.infer.step_refine import refine_step_length
+from savo.infer.geometric_pose import POSE_MODES, GeometricPose, GeometricPoseSettings
 from savo.models.layers import fold_batchnorm as fold_batchnorm_layers
 from savo.train.step import autocast_context
 from savo.utils.precision import bf16_is_fast
 
-__all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision"]
+log = logging.getLogger(__name__)
+
+__all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision", "POSE_MODES"]
 
 #: Accepted ``precision`` values (the Literal type, and the tuple of its values).
 Precision = Literal["auto", "fp32", "bf16"]
@@ -102,7 +106,7 @@ def choose_precision(requested: Precision, device: torch.device) -> tuple[Litera
 
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.
-STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "refine", "total")
+STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "total")
 
 
 @dataclass
@@ -116,14 +120,12 @@ class FrameResult:
         disp: (h, w) float32 network disparity ``1 / network depth`` (no ``depth_scale``).
         pose: (4, 4) float64 camera-to-world pose of this frame (pose[0] = identity).
         relative: (4, 4) float64 ``T_{t-1}_t`` (points of this frame -> previous frame,
-            translation times ``depth_scale``), None for the first frame.
+            translation times ``depth_scale``) from ``pose_source``, None for the first frame.
         pose_vec: (6,) float32 raw ``[rx, ry, rz, tx, ty, tz]`` of ``T_{t-1}_t`` (unscaled),
             None for the first frame.
         code: (D,) float32 refined code c'_t of this frame, None without codes.
-        step_factor: the factor the step-length refinement applied to the network's
-            translation (1.0 where it did not run or found a flat error).
-        network_relative: (4, 4) float64 the network's own ``T_{t-1}_t`` before the
-            refinement (translation times ``depth_scale``), None for the first frame.
+        network_relative: (4, 4) float64 the network's own ``T_{t-1}_t`` (translation
+            times ``depth_scale``), None for the first frame.
         pose_source: where ``relative`` came from: ``first`` (frame 0), ``network``
             (PoseMaskNet), ``geometric`` (essential matrix of the dense flow, scaled by the
             learned depth), ``stationary`` (no parallax: identity), or ``fallback:REASON``
@@ -139,7 +141,6 @@ class FrameResult:
     relative: np.ndarray | None
     pose_vec: np.ndarray | None
     code: np.ndarray | None = None
-    step_factor: float = 1.0
     network_relative: np.ndarray | None = None
     pose_source: str = "network"
     inliers: int = 0
@@ -237,8 +238,8 @@ class Odometry:
             (:func:`savo.models.layers.fold_batchnorm`; same outputs up to rounding, faster).
             It changes ``model`` in place, so it is off here by default and on in
             :meth:`from_checkpoint`, whose model is the engine's own.
-        refine_steps: refine each step's length by the photometric error (step 4 of the
-            module docstring) when the intrinsics are known; False (default): the network's steps.
+        pose: ``geometric`` (default; step 4 of the module docstring) or ``network``.
+        geometry: settings of the geometric stage (None: its defaults).
     """
 
     def __init__(
@@ -255,8 +256,15 @@ class Odometry:
         precision: Precision = "auto",
         overlap_flow: bool = True,
         fold_batchnorm: bool = False,
-        refine_steps: bool = False,
+        pose: str = "geometric",
+        geometry: GeometricPoseSettings | None = None,
+        camera_height: float | None = None,
     ):
+        self.camera_height = camera_height
+        if pose not in POSE_MODES:
+            raise ArgumentError(f"pose must be one of {', '.join(POSE_MODES)}, got {pose!r}")
+        self.pose_mode = pose
+        self.geometry_settings = geometry or GeometricPoseSettings()
         if lstm_window is not None and lstm_window < 1:
             raise ArgumentError(f"lstm_window must be at least 1 (or None), got {lstm_window}")
         self.lstm_window = lstm_window
@@ -276,10 +284,6 @@ class Odometry:
         self.depth_scale = float(depth_scale)
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self.uses_flow = bool(getattr(model, "needs_flow", True))
-        self.refine_steps = bool(refine_steps)
-        # The refinement compares warps with the training's appearance error.
-        self._refine_alpha = float(cfg.loss.alpha_ssim)
-        self._refine_window = int(cfg.loss.ssim_window)
         self.flow_params = flow_params_for(cfg.data.flow_method)
         # The flow (OpenCV, releases the GIL) runs on a second thread while DepthNet's
         # encoder, which needs no flow (unless it reads it), runs here: on 2 cores the flow
@@ -291,6 +295,8 @@ class Odometry:
             and not getattr(model, "depth_uses_flow", False)
         )
         self._pool = None
+        self._geometry: GeometricPose | None = None
+        self._warned_no_K = False
         self._K_native: np.ndarray | None = None
         self._K_hw: tuple[int, int] | None = None
         self._K_net: np.ndarray | None = None
@@ -314,7 +320,9 @@ class Odometry:
         precision: Precision = "auto",
         overlap_flow: bool = True,
         fold_batchnorm: bool = True,
-        refine_steps: bool = False,
+        pose: str = "geometric",
+        geometry: GeometricPoseSettings | None = None,
+        camera_height: float | None = None,
     ) -> "Odometry":
         """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
 
@@ -324,7 +332,8 @@ class Odometry:
         return cls(
             model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
             lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
-            fold_batchnorm=fold_batchnorm, refine_steps=refine_steps,
+            fold_batchnorm=fold_batchnorm, pose=pose, geometry=geometry,
+            camera_height=camera_height,
         )
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
@@ -335,6 +344,7 @@ class Odometry:
         self._K_native = K
         self._K_hw = None if image_hw is None else (int(image_hw[0]), int(image_hw[1]))
         self._K_net = None
+        self._geometry = None
         if self._K_hw is not None:
             self._update_net_K(self._K_hw)
 
@@ -347,13 +357,15 @@ class Odometry:
         """Start a new stream: clears the LSTM state, the previous frame and the trajectory."""
         self._state = None
         self._prev_grey: np.ndarray | None = None
-        self._prev_image: torch.Tensor | None = None  # the previous frame, for the step refinement
         self._poses: list[np.ndarray] = []
         self._relative: list[np.ndarray] = []
         self._network_poses: list[np.ndarray] = []
-        self._factors: list[float] = []
+        self._sources: list[str] = []
+        self._lengths: list[str] = []
         self.last: FrameResult | None = None
         self._native_hw: tuple[int, int] | None = None
+        if getattr(self, "_geometry", None) is not None:
+            self._geometry.reset()
 
     def close(self) -> None:
         """Remove the timing hooks from the model (only needed when the model is reused)
@@ -389,14 +401,38 @@ class Odometry:
         return np.stack(self._network_poses) if self._network_poses else np.zeros((0, 4, 4))
 
     @property
-    def step_factors(self) -> list[float]:
-        """The step-length refinement's factor of every step so far (1.0 where it did not change it)."""
-        return list(self._factors)
+    def pose_sources(self) -> list[str]:
+        """:attr:`FrameResult.pose_source` of every frame so far (``first`` for frame 0)."""
+        return list(self._sources)
 
     @property
-    def refines_steps(self) -> bool:
-        """Whether the step-length refinement runs: asked for, and the intrinsics given."""
-        return self.refine_steps and self._K_native is not None
+    def length_sources(self) -> list[str]:
+        """Where each step's length came from (:attr:`GeometricStep.length_source`; ``network``
+        for the network's pose)."""
+        return list(self._lengths)
+
+    @property
+    def metric_factor(self) -> float | None:
+        """With ``camera_height``: metres per unit of the network's depth, from the road
+        triangulated by the geometric stage (its running median; None before the first road
+        fit, or without the stage). The steps of :attr:`trajectory` are already in metres."""
+        return None if self._geometry is None else self._geometry.metric_factor
+
+    @property
+    def uses_geometry(self) -> bool:
+        """Whether the geometric stage runs: ``pose="geometric"`` and the intrinsics given."""
+        return self.pose_mode == "geometric" and self._K_native is not None
+
+    def _geometric_stage(self, native_hw: tuple[int, int]) -> GeometricPose | None:
+        """The stream's geometric stage (made at its first frame), None where it does not run."""
+        if not self.uses_geometry:
+            return None
+        if self._geometry is None:
+            K = self._K_native
+            if self._K_hw is not None and self._K_hw != native_hw:
+                K = np.asarray(resize_intrinsics(K, self._K_hw, native_hw), dtype=np.float64)
+            self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height)
+        return self._geometry
 
     @property
     def relative_poses(self) -> np.ndarray:
@@ -452,6 +488,13 @@ class Odometry:
         result = self.process(image)
         return result.depth, result.pose
 
+    def _worker(self):
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-flow")
+        return self._pool
+
     def process(self, image: Any) -> FrameResult:
         """:meth:`step`, returning the whole :class:`FrameResult`."""
         t0 = time.perf_counter()
@@ -461,24 +504,27 @@ class Odometry:
             self._native_hw = native_hw
             if self._K_native is not None and (self._K_net is None or self._K_hw is None):
                 self._update_net_K(self._K_hw or native_hw)
+            if self.pose_mode == "geometric" and self._K_native is None and not self._warned_no_K:
+                log.info("geometric pose needs the camera intrinsics: without them every step is the network's")
+                self._warned_no_K = True
         elif native_hw != self._native_hw:
             raise DataError(
                 None,
                 f"frame {self.frames} is {native_hw[1]}x{native_hw[0]} but the stream started at "
                 f"{self._native_hw[1]}x{self._native_hw[0]}; call reset() to start a new stream",
             )
+        geometry = self._geometric_stage(native_hw)
+        # The geometric stage needs only the grey frames: it runs on the worker thread while
+        # the networks run here (OpenCV and torch both release the GIL).
+        observing = self._worker().submit(lambda: geometry.observe(to_grey(rgb))) if geometry is not None else None
         small = self.prepare(rgb)
         grey = to_grey(small) if self.uses_flow else None
         with torch.inference_mode():
             image_t = self.image_tensor(small)
             t1 = self._clock.now()
             features = None
-            if self.overlap_flow and self._prev_grey is not None:
-                if self._pool is None:
-                    from concurrent.futures import ThreadPoolExecutor
-
-                    self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-flow")
-                pending = self._pool.submit(self.flow_tensor, self._prev_grey, grey)
+            if self.overlap_flow and observing is None and self._prev_grey is not None:
+                pending = self._worker().submit(self.flow_tensor, self._prev_grey, grey)
                 with self._autocast():
                     features = self.model.depth_net.encode(image_t)
                 flow_t = pending.result()
@@ -499,37 +545,36 @@ class Odometry:
             code = None if code is None else code[0].float().cpu().numpy()
             t3 = self._clock.now()
             stage_ms = self._clock.take()
-            factor, t4 = 1.0, t3
-            if T is not None and self._prev_image is not None and self.refines_steps and self._K_net is not None:
-                K_t = torch.as_tensor(self._K_net, dtype=torch.float32, device=self.device)[None]
-                fit = refine_step_length(
-                    self._prev_image.float(), image_t.float(), out["depth"].float(), out["T"].float(), K_t,
-                    alpha=self._refine_alpha, window=self._refine_window,
-                )
-                factor = float(fit.factor[0])
-                t4 = self._clock.now()
-            self._prev_image = image_t if self.refines_steps else None
+        observation = None if observing is None else observing.result()
+        t4 = time.perf_counter()
 
         network_relative = None
+        source, inliers = "first", 0
         if not self._poses:
             pose, relative = np.eye(4), None
             self._network_poses.append(np.eye(4))
         else:
             if T is None:
                 raise RuntimeError("SequenceModel.step returned no pose for a frame with a predecessor")
+            if observation is not None:
+                step = geometry.decide(observation, depth_net, T)
+                relative, source, inliers = step.T_prev_new.copy(), step.source, step.inliers
+                self._lengths.append(step.length_source)
+            else:
+                relative, source = T.copy(), ("network" if self.pose_mode == "network" else "fallback:no_intrinsics")
+                self._lengths.append("network")
+            relative[:3, 3] *= self.depth_scale
             network_relative = T.copy()
             network_relative[:3, 3] *= self.depth_scale
-            relative = network_relative.copy()
-            relative[:3, 3] *= factor
             pose = self._poses[-1] @ relative
             self._relative.append(relative)
             self._network_poses.append(self._network_poses[-1] @ network_relative)
-            self._factors.append(factor)
         if not np.all(np.isfinite(pose)) or not np.all(np.isfinite(depth_net)):
             raise DataError(
                 self.checkpoint, f"the network produced NaN or infinite values at frame {self.frames} (diverged weights?)"
             )
         self._poses.append(pose)
+        self._sources.append(source)
         self._prev_grey = grey
 
         net_ms = 1000.0 * (t3 - t2)
@@ -539,7 +584,8 @@ class Odometry:
             "flow": 1000.0 * (t2 - t1),
             **named,
             "lstm": max(0.0, net_ms - sum(named.values())),
-            "refine": 1000.0 * (t4 - t3),
+            "geometry": 0.0 if observation is None else observation.ms,
+            "scale": 1000.0 * (time.perf_counter() - t4),
             "total": 1000.0 * (time.perf_counter() - t0),
         }
         for k in STAGES:
@@ -553,8 +599,9 @@ class Odometry:
             relative=relative,
             pose_vec=pose_vec,
             code=code,
-            step_factor=factor,
             network_relative=network_relative,
+            pose_source=source,
+            inliers=inliers,
         )
         return self.last
 

@@ -19,10 +19,11 @@ fresh clip, so the result does not depend on the order or the set of test images
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import time
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
@@ -40,6 +41,8 @@ from savo.io.kitti import read_image
 # imported where they are used: importing this module stays cheap.
 if TYPE_CHECKING:  # annotations only
     from savo.infer.odometry import Precision
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "InferOptions",
@@ -110,9 +113,12 @@ class InferOptions:
     """Arguments of :func:`infer_to_folder` (the ``savo infer`` flags).
 
     ``checkpoint`` None: the shipped default weights (:func:`savo.weights.default_checkpoint`).
-    ``camera_height`` (metres): scale depth and trajectory so that the ground plane fitted in
-    the predicted depth lies that far below the camera (:mod:`savo.infer.ground_scale`);
-    needs the intrinsics, excludes ``depth_scale``.
+    ``pose``: ``geometric`` (default: essential matrix of the dense flow, length from the
+    learned depth; :mod:`savo.infer.geometric_pose`) or ``network`` (PoseMaskNet).
+    ``camera_height`` (metres): depth and trajectory in metres. With the geometric pose each
+    step's length comes from the height of the road the two views triangulate; with the
+    network's, from the ground plane fitted in the predicted depth
+    (:mod:`savo.infer.ground_scale`). Needs the intrinsics, excludes ``depth_scale``.
     """
 
     checkpoint: str | Path | None
@@ -134,7 +140,7 @@ class InferOptions:
     progress: bool = True
     camera_height: float | None = None
     precision: Precision = "auto"  # auto | fp32 | bf16 (savo.infer.odometry.choose_precision)
-    refine_steps: bool = False  # refine step lengths photometrically (needs the intrinsics; --refine)
+    pose: str = "geometric"  # geometric | network (savo.infer.geometric_pose.POSE_MODES)
 
 
 def check_device(spec: str, flag: str = "--device") -> None:
@@ -162,9 +168,16 @@ def check_infer_arguments(opts: InferOptions) -> None:
     if opts.fps is not None and not (math.isfinite(opts.fps) and opts.fps > 0):
         raise ArgumentError(f"--fps must be a positive number, got {opts.fps}")
     check_camera_height(opts.camera_height, opts.calib, opts.fx, scale)
-    if opts.refine_steps and opts.calib is None and opts.fx is None:
-        raise ArgumentError("--refine needs the camera intrinsics (--calib FILE or --fx FX): the refinement warps the frames")
+    check_pose_mode(opts.pose)
     check_device(opts.device)
+
+
+def check_pose_mode(pose: str) -> None:
+    """ArgumentError for a ``--pose`` that is not one of :data:`savo.infer.geometric_pose.POSE_MODES`."""
+    from savo.infer.geometric_pose import POSE_MODES
+
+    if pose not in POSE_MODES:
+        raise ArgumentError(f"--pose must be one of {', '.join(POSE_MODES)}, got {pose!r}")
 
 
 def check_camera_height(height: float | None, calib, fx, depth_scale: float = 1.0) -> None:
@@ -234,7 +247,7 @@ def _load_engine(opts: InferOptions):
         checkpoint = weights.default_checkpoint()
     engine = _engine(
         checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision,
-        refine_steps=opts.refine_steps,
+        pose=opts.pose, camera_height=opts.camera_height if opts.pose == "geometric" else None,
     )
     return checkpoint, engine
 
@@ -242,11 +255,14 @@ def _load_engine(opts: InferOptions):
 def _run_stream(opts: InferOptions, out: Path, source, engine) -> _Stream:
     """Every frame through the engine; its depth map written at once, or (``camera_height``)
     kept in a temporary file until the ground plane of the whole stream gives the metric
-    scale, then written scaled, with the trajectory scaled too."""
+    scale, then written scaled (with the network's pose, the trajectory scaled too; the
+    geometric pose's steps are in metres already)."""
     ground = spill = None
+    road = opts.camera_height is not None and engine.camera_height is not None
     if opts.camera_height is not None:
         # Depth maps wait in a temporary file until the scale of the whole stream is known.
-        ground, spill = GroundScale(opts.camera_height), DepthSpill(out)
+        spill = DepthSpill(out)
+        ground = None if road else GroundScale(opts.camera_height)
 
     names: list[str] = []
     read_ms: list[float] = []
@@ -272,7 +288,8 @@ def _run_stream(opts: InferOptions, out: Path, source, engine) -> _Stream:
             if spill is None:
                 writers.write_depth_frame(out, result.index, result.depth, save_npy=opts.save_npy, colormap=opts.colormap)
             else:
-                ground.add(result.depth, engine.intrinsics)
+                if ground is not None:
+                    ground.add(result.depth, engine.intrinsics)
                 spill.write(result.depth)
             write_ms.append(1000.0 * (time.perf_counter() - t2))
             read_ms.append(1000.0 * (t1 - t0))
@@ -282,7 +299,12 @@ def _run_stream(opts: InferOptions, out: Path, source, engine) -> _Stream:
         ground_fit = None
         if ground is not None:
             ground_fit = ground.result()
-            poses, write_ms = _apply_ground_scale(opts, out, poses, spill, ground_fit["scale"] or 1.0)
+            poses = poses.copy()
+            poses[:, :3, 3] *= ground_fit["scale"] or 1.0
+            write_ms = _write_scaled_depths(opts, out, spill, ground_fit["scale"] or 1.0)
+        elif road:
+            ground_fit = _road_scale_summary(engine, opts.camera_height)
+            write_ms = _write_scaled_depths(opts, out, spill, ground_fit["scale"] or 1.0)
     finally:
         bar.close()
         if spill is not None:
@@ -290,17 +312,32 @@ def _run_stream(opts: InferOptions, out: Path, source, engine) -> _Stream:
     return _Stream(names, read_ms, write_ms, native_hw, poses, ground_fit, time.perf_counter() - start)
 
 
-def _apply_ground_scale(opts: InferOptions, out: Path, poses: np.ndarray, spill, metric: float) -> tuple[np.ndarray, list[float]]:
-    """(the trajectory scaled by ``metric``, the write times of the depth maps of ``spill``,
-    now written scaled by it)."""
-    poses = poses.copy()
-    poses[:, :3, 3] *= metric
+def _road_scale_summary(engine, camera_height: float) -> dict[str, Any]:
+    """The ``ground_plane`` record of a geometric-pose run: the metres per depth unit from the
+    road the two views triangulate, and how many steps took their length from it."""
+    sources = engine.length_sources
+    if engine.metric_factor is None:
+        log.warning(
+            "--camera-height: no road found in any of the %d steps; depth and trajectory stay in model units", len(sources)
+        )
+    return {
+        "method": "road triangulated by the geometric pose (savo.infer.geometric_pose)",
+        "camera_height_m": camera_height,
+        "scale": engine.metric_factor,
+        "frames": len(sources),
+        "frames_fitted": sum(1 for s in sources if s == "road"),
+        "step_lengths": dict(Counter(sources)),
+    }
+
+
+def _write_scaled_depths(opts: InferOptions, out: Path, spill, metric: float) -> list[float]:
+    """Write the depth maps of ``spill`` scaled by ``metric``; their write times (ms)."""
     write_ms = []
     for i, depth in enumerate(spill.frames()):
         t2 = time.perf_counter()
         writers.write_depth_frame(out, i, depth * np.float32(metric), save_npy=opts.save_npy, colormap=opts.colormap)
         write_ms.append(1000.0 * (time.perf_counter() - t2))
-    return poses, write_ms
+    return write_ms
 
 
 def _write_outputs(opts: InferOptions, out: Path, engine, poses: np.ndarray, fps: float) -> dict[str, str]:
@@ -320,20 +357,13 @@ def _write_outputs(opts: InferOptions, out: Path, engine, poses: np.ndarray, fps
     return outputs
 
 
-def _refinement_summary(engine) -> dict[str, Any]:
-    """Whether the step lengths were refined (and why not), and by how much (:mod:`savo.infer.step_refine`)."""
-    factors = np.asarray(engine.step_factors, dtype=np.float64)
-    if engine.refines_steps:
-        why = "--refine: each step's length refined by the photometric error of its warp (at most 20 %)"
-    elif not engine.refine_steps:
-        why = "off (the default; --refine turns it on): the network's own steps"
-    else:
-        why = "off: --refine needs the intrinsics (--calib or --fx); the network's own steps"
+def _pose_summary(engine) -> dict[str, Any]:
+    """Where the steps' poses came from: the mode asked for and a count per source."""
     return {
-        "on": engine.refines_steps,
-        "why": why,
-        "median_abs_change": float(np.median(np.abs(factors - 1.0))) if factors.size else None,
-        "steps_changed": int(np.count_nonzero(factors != 1.0)),
+        "mode": engine.pose_mode,
+        "geometric": engine.uses_geometry,
+        "sources": dict(Counter(engine.pose_sources[1:])),
+        "step_lengths": dict(Counter(engine.length_sources)),
     }
 
 
@@ -366,7 +396,7 @@ def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, ou
         else "monocular: depth and translation share one unknown scale (model units x depth_scale)",
         "depth_scale": engine.depth_scale * ground_fit["scale"] if scaled else engine.depth_scale,
         "lstm_window": engine.lstm_window,
-        "step_refinement": _refinement_summary(engine),
+        "pose": _pose_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),

@@ -1,0 +1,270 @@
+"""Two-view geometry of a calibrated camera: correspondences from dense flow, the essential
+matrix, triangulation.
+
+Pure numpy / OpenCV functions on one image pair. Frames follow :mod:`savo.geometry`: pixels
+``(u, v)`` with centres at integers, camera x right / y down / z forward, and the pose of the
+pair is ``T_prev_new`` (maps points of the new camera into the previous one, the networks'
+``T_{t-1}_t``), so a trajectory chains ``pose[t] = pose[t-1] @ T_prev_new``. OpenCV's
+``recoverPose`` returns the inverse, ``x_new = R x_prev + t``; :func:`essential_pose`
+converts.
+
+The translation of a monocular pair has unit length: its scale comes from elsewhere (the
+learned depth, :func:`triangulate_depth`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "TwoViewPose",
+    "flow_correspondences",
+    "essential_pose",
+    "triangulate_depth",
+    "derotated_parallax",
+    "rotation_angle_deg",
+    "backproject_points",
+    "fit_road_plane",
+]
+
+
+def _check_points(name: str, p: np.ndarray, n: int | None = None) -> np.ndarray:
+    p = np.asarray(p, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2 or (n is not None and p.shape[0] != n):
+        want = "(N, 2)" if n is None else f"({n}, 2)"
+        raise ValueError(f"{name} must be {want} pixel coordinates, got shape {p.shape}")
+    return p
+
+
+def _check_K(K: np.ndarray) -> np.ndarray:
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"K must be a finite 3x3 intrinsics matrix with fx, fy > 0, got {K.tolist()}")
+    return K
+
+
+def flow_correspondences(
+    flow_forward: np.ndarray, flow_backward: np.ndarray, *, step: int = 4, max_fb_error: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Grid points of the previous image and where the flow takes them, kept where the flow
+    is forward-backward consistent.
+
+    Args:
+        flow_forward: (H, W, 2) float flow ``F(prev, new)`` in pixels (``(du, dv)``).
+        flow_backward: (H, W, 2) float flow ``F(new, prev)``, same size.
+        step: grid spacing in pixels (points at ``step // 2 + k * step``).
+        max_fb_error: a point is kept where ``|F_fw(p) + F_bw(p + F_fw(p))| < max_fb_error`` px
+            and ``p + F_fw(p)`` lies inside the image.
+    Returns:
+        ``(p_prev, p_new)``: (N, 2) float64 pixel coordinates in the previous and the new image.
+    """
+    import cv2
+
+    f, b = np.asarray(flow_forward), np.asarray(flow_backward)
+    if f.ndim != 3 or f.shape[2] != 2 or b.shape != f.shape:
+        raise ValueError(f"flows must be two (H, W, 2) arrays of one size, got {f.shape} and {b.shape}")
+    if step < 1:
+        raise ValueError(f"step must be at least 1 pixel, got {step}")
+    h, w = f.shape[:2]
+    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    d = f[ys, xs].astype(np.float32)
+    x2, y2 = xs + d[..., 0], ys + d[..., 1]
+    back = cv2.remap(b.astype(np.float32, copy=False), x2.astype(np.float32), y2.astype(np.float32), cv2.INTER_LINEAR)
+    fb = np.hypot(d[..., 0] + back[..., 0], d[..., 1] + back[..., 1])
+    ok = (x2 >= 0) & (x2 <= w - 1) & (y2 >= 0) & (y2 <= h - 1) & (fb < max_fb_error)
+    p_prev = np.stack([xs[ok], ys[ok]], axis=1).astype(np.float64)
+    p_new = np.stack([x2[ok], y2[ok]], axis=1).astype(np.float64)
+    return p_prev, p_new
+
+
+@dataclass
+class TwoViewPose:
+    """The relative pose of an image pair from its essential matrix.
+
+    Attributes:
+        T_prev_new: (4, 4) float64, unit-length translation (points of the new camera -> previous).
+        inliers: (N,) bool, the correspondences consistent with the essential matrix.
+        n_inliers: ``inliers.sum()``.
+    """
+
+    T_prev_new: np.ndarray
+    inliers: np.ndarray
+    n_inliers: int
+
+
+def essential_pose(
+    p_prev: np.ndarray,
+    p_new: np.ndarray,
+    K: np.ndarray,
+    *,
+    threshold_px: float = 0.5,
+    confidence: float = 0.999,
+    max_cheirality_points: int = 500,
+) -> TwoViewPose | None:
+    """Robust essential matrix of the correspondences and the pose it implies.
+
+    OpenCV's USAC estimator (``cv2.USAC_DEFAULT``: 5-point minimal solver, local
+    optimisation on the inliers) with an epipolar threshold of ``threshold_px`` pixels; the
+    cheirality test of ``cv2.recoverPose`` (which of the four decompositions puts the points in
+    front of both cameras) runs on at most ``max_cheirality_points`` inliers spread evenly
+    over the list (it triangulates every point it gets, and a few hundred decide it as well
+    as thousands).
+
+    Args:
+        p_prev, p_new: (N, 2) pixel coordinates of matching points, N >= 5.
+        K: (3, 3) intrinsics of both images.
+    Returns:
+        A :class:`TwoViewPose`, or None where no essential matrix was found.
+    """
+    import cv2
+
+    p_prev = _check_points("p_prev", p_prev)
+    p_new = _check_points("p_new", p_new, len(p_prev))
+    K = _check_K(K)
+    if len(p_prev) < 5:
+        return None
+    E, mask = cv2.findEssentialMat(p_prev, p_new, K, cv2.USAC_DEFAULT, confidence, threshold_px)
+    if E is None or E.shape[0] < 3 or mask is None:
+        return None
+    E = E[:3]
+    inliers = mask.ravel().astype(bool)
+    idx = np.flatnonzero(inliers)
+    if len(idx) < 5:
+        return None
+    if len(idx) > max_cheirality_points:
+        idx = idx[np.linspace(0, len(idx) - 1, max_cheirality_points).astype(np.int64)]
+    n_front, R, t, _ = cv2.recoverPose(E, p_prev[idx], p_new[idx], K)
+    if n_front == 0 or not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+        return None
+    T_new_prev = np.eye(4)
+    T_new_prev[:3, :3], T_new_prev[:3, 3] = R, t[:, 0] / max(np.linalg.norm(t), 1e-12)
+    return TwoViewPose(np.linalg.inv(T_new_prev), inliers, int(inliers.sum()))
+
+
+def _rays(p: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N, 3) unit viewing rays of pixels ``p`` (camera frame)."""
+    ones = np.ones((len(p), 1))
+    rays = np.concatenate([p, ones], axis=1) @ np.linalg.inv(K).T
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+def triangulate_depth(
+    p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_prev_new: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Depth of each correspondence in the new camera, in units of ``T_prev_new``'s translation.
+
+    The midpoint of the two viewing rays, by least squares on ``z_new r_new = z_prev R r_prev + t``
+    with ``(R, t)`` of ``T_new_prev = inv(T_prev_new)``.
+
+    Returns:
+        ``(depth, parallax_deg)``: (N,) z coordinate in the new camera (NaN where the rays
+        are parallel or the point lies behind either camera) and (N,) angle between the two
+        rays in degrees (small angles triangulate badly).
+    """
+    p_prev = _check_points("p_prev", p_prev)
+    p_new = _check_points("p_new", p_new, len(p_prev))
+    K = _check_K(K)
+    T = np.linalg.inv(np.asarray(T_prev_new, dtype=np.float64))
+    R, t = T[:3, :3], T[:3, 3]
+    a = _rays(p_new, K)  # r_new
+    b = _rays(p_prev, K) @ R.T  # R r_prev, in the new camera
+    # Normal equations of [a, -b] [s, u]^T = t (s, u: distances along the unit rays).
+    ab = np.einsum("ij,ij->i", a, b)
+    at, bt = a @ t, b @ t
+    det = 1.0 - ab**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (at - ab * bt) / det
+        u = (ab * at - bt) / det
+    parallax = np.degrees(np.arccos(np.clip(ab, -1.0, 1.0)))
+    depth = s * a[:, 2]
+    bad = (det < 1e-12) | (s <= 0) | (u <= 0) | ~np.isfinite(depth)
+    depth = np.where(bad, np.nan, depth)
+    return depth, parallax
+
+
+def derotated_parallax(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_prev_new: np.ndarray) -> np.ndarray:
+    """(N,) pixels between ``p_new`` and where the rotation alone would take ``p_prev``.
+
+    What is left of the flow once the rotation is taken out comes from the translation: near
+    zero everywhere, the pair is a pure rotation (or a standstill) and its translation
+    direction is not observable.
+    """
+    p_prev = _check_points("p_prev", p_prev)
+    p_new = _check_points("p_new", p_new, len(p_prev))
+    K = _check_K(K)
+    R_new_prev = np.asarray(T_prev_new, dtype=np.float64)[:3, :3].T
+    H = K @ R_new_prev @ np.linalg.inv(K)  # the infinite homography prev -> new
+    q = np.concatenate([p_prev, np.ones((len(p_prev), 1))], axis=1) @ H.T
+    q = q[:, :2] / q[:, 2:3]
+    return np.linalg.norm(q - p_new, axis=1)
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """The angle of a (3, 3) rotation matrix in degrees."""
+    c = (np.trace(np.asarray(R, dtype=np.float64)[:3, :3]) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def backproject_points(p: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N, 3) camera points of pixels ``p`` (N, 2) at z-depths ``depth`` (N,)."""
+    p = _check_points("p", p)
+    K = _check_K(K)
+    rays = np.concatenate([p, np.ones((len(p), 1))], axis=1) @ np.linalg.inv(K).T
+    return rays * (np.asarray(depth, dtype=np.float64) / rays[:, 2])[:, None]
+
+
+def fit_road_plane(
+    points: np.ndarray,
+    *,
+    iterations: int = 200,
+    band: float = 0.02,
+    max_tilt_deg: float = 20.0,
+    min_points: int = 30,
+    seed: int = 0,
+) -> tuple[float, float] | None:
+    """The camera's height above the dominant near-horizontal plane below it.
+
+    RANSAC over 3-point planes whose normal lies within ``max_tilt_deg`` of the camera's
+    y axis (down), an inlier within ``band`` times the plane's distance from the camera,
+    then a least-squares refit on the inliers.
+
+    Args:
+        points: (N, 3) camera points (x right, y down, z forward), any unit.
+    Returns:
+        ``(height, inlier_share)``: the camera's distance to the plane in the points' unit and
+        the share of points on it; None where no plane with ``min_points`` inliers was found.
+    """
+    X = np.asarray(points, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != 3:
+        raise ValueError(f"points must be (N, 3), got shape {X.shape}")
+    X = X[np.all(np.isfinite(X), axis=1)]
+    if len(X) < max(3, min_points):
+        return None
+    rng = np.random.default_rng(seed)
+    tri = rng.integers(0, len(X), size=(iterations, 3))
+    a, b, c = X[tri[:, 0]], X[tri[:, 1]], X[tri[:, 2]]
+    n = np.cross(b - a, c - a)
+    norm = np.linalg.norm(n, axis=1)
+    valid = norm > 1e-12
+    n[valid] /= norm[valid, None]
+    n *= np.where(n[:, 1:2] < 0, -1.0, 1.0)  # normals point down (+y), towards the road
+    d = np.einsum("ij,ij->i", n, a)
+    valid &= (n[:, 1] >= np.cos(np.radians(max_tilt_deg))) & (d > 0)
+    if not valid.any():
+        return None
+    n, d = n[valid], d[valid]
+    counts = (np.abs(X @ n.T - d[None]) < band * d[None]).sum(axis=0)
+    best = int(np.argmax(counts))
+    inliers = np.abs(X @ n[best] - d[best]) < band * d[best]
+    if inliers.sum() < min_points:
+        return None
+    P = X[inliers]
+    centre = P.mean(axis=0)
+    normal = np.linalg.svd(P - centre, full_matrices=False)[2][2]
+    normal = normal if normal[1] > 0 else -normal
+    height = float(normal @ centre)
+    if not (np.isfinite(height) and height > 0):
+        return None
+    return height, float(inliers.mean())

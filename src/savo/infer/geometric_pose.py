@@ -1,0 +1,335 @@
+"""The geometric pose stage of the online engine: rotation and direction from the essential
+matrix of a dense optical flow, the step's length from the learned depth.
+
+Per frame pair (``prev``, ``new``), in two halves so that the first can run beside the
+networks (:class:`savo.infer.odometry.Odometry` puts it on a second thread):
+
+1. :meth:`GeometricPose.observe` (no depth needed): both grey frames at the geometry
+   resolution (``scale`` of the native size; the networks' 64x192 is too coarse, a 0.3 deg
+   yaw moves it about 0.6 px), DIS flow forward and backward, the grid points whose flow is
+   forward-backward consistent (:func:`savo.geometry.two_view.flow_correspondences`), and
+   the essential matrix with cheirality (:func:`savo.geometry.two_view.essential_pose`).
+2. :meth:`GeometricPose.decide` (with the new frame's predicted depth and the network's
+   pose): the inliers triangulated with a unit baseline give a depth per point; the median
+   ratio of the predicted depth to it is the step's length in the depth's units, so the
+   whole trajectory shares the learned depth's scale.
+
+**Metric scale** (``camera_height`` H metres): :meth:`observe` also triangulates the road in
+front of the car (a crop below the principal point, at the native resolution: at half
+resolution the road's flow is smoothed and its height comes out about 10 % high) with the
+pair's unit-length pose and fits its plane (:func:`savo.geometry.two_view.fit_road_plane`);
+its height ``h`` in units of the step gives the step's length in metres, ``H / h``. The
+ratio of that length to the depth's length is the metres per depth unit,
+:attr:`GeometricPose.metric_factor` (the running median over the stream); a step whose road
+fit fails or disagrees with the factor by more than :data:`ROAD_AGREEMENT` takes the depth's
+length times the factor (``length_source``: ``road`` or ``depth``).
+
+Each frame gets one source (:attr:`GeometricStep.source`):
+
+- ``stationary``: the median flow is below ``stationary_px``: identity (no translation, no drift);
+- ``rotation``: the flow left after taking out the estimated rotation is below
+  ``rotation_only_px``: the rotation with no translation (a pure rotation's direction is
+  not observable);
+- ``geometric``: the essential-matrix rotation and direction, the length from the depth
+  (``network`` length where too few points triangulate: :attr:`GeometricStep.length_source`);
+- ``fallback:REASON``: the geometry is not trusted for this pair and the network's pose
+  (PoseMaskNet) is used: ``few_points`` (too few consistent correspondences: a textureless
+  or blurred frame), ``no_essential`` (no model found), ``low_inliers`` (the essential
+  matrix explains too few of them: a scene dominated by a moving object), ``rotation_jump``
+  (the rotation differs from the last geometric step's by more than a vehicle or a hand
+  turns in one frame: a single-frame failure must not cost the drive), ``no_intrinsics``.
+
+Nothing here returns NaN: every non-finite intermediate is a fallback.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from savo.geometry import resize_intrinsics
+from savo.geometry.two_view import (
+    TwoViewPose,
+    backproject_points,
+    derotated_parallax,
+    essential_pose,
+    fit_road_plane,
+    flow_correspondences,
+    rotation_angle_deg,
+    triangulate_depth,
+)
+
+__all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "ROAD_AGREEMENT"]
+
+log = logging.getLogger(__name__)
+
+#: ``pose`` values of the engine: where each step's pose comes from.
+POSE_MODES = ("geometric", "network")
+#: A road-height step length within this factor of the depth's length times the running
+#: metric factor is accepted; further off, the fit is taken for a failure (a car in front).
+ROAD_AGREEMENT = 1.4
+
+_DIS_PRESETS = {"ultrafast": "DISOPTICAL_FLOW_PRESET_ULTRAFAST", "fast": "DISOPTICAL_FLOW_PRESET_FAST", "medium": "DISOPTICAL_FLOW_PRESET_MEDIUM"}
+
+
+@dataclass(frozen=True)
+class GeometricPoseSettings:
+    """Settings of the geometric stage (pixels are at the geometry resolution).
+
+    Attributes:
+        scale: geometry resolution as a fraction of the native frame (0.5: 613x185 for KITTI),
+            but never narrower than ``min_width`` pixels (nor wider than the frame).
+        min_width: the narrowest geometry image (a small frame is used at its own size).
+        forward_preset, backward_preset: OpenCV DIS presets of the two flows.
+        grid_step: spacing of the correspondence grid.
+        max_fb_error_px: forward-backward consistency bound of a correspondence.
+        threshold_px: epipolar inlier threshold of the essential matrix.
+        min_points: fewer consistent correspondences: ``fallback:few_points``.
+        min_inlier_ratio: a smaller share of inliers: ``fallback:low_inliers``.
+        stationary_px: median flow below this: ``stationary``.
+        rotation_only_px: median flow without the rotation below this: ``rotation``.
+        max_rotation_jump_deg: rotation further than this from the last geometric step's:
+            ``fallback:rotation_jump`` (10 Hz driving turns about 3 deg a frame at most).
+        min_parallax_deg: correspondences whose rays meet at a smaller angle do not vote on
+            the step's length (their triangulated depth is noise).
+        min_length_points: fewer voting points: the network's step length.
+        road_below_centre, road_half_width: the road crop of the metric scale, in fractions
+            of the native image: rows from ``cy + road_below_centre * h`` down, columns
+            within ``road_half_width * w`` of ``cx``.
+        road_grid_step: grid spacing of the road correspondences (native pixels).
+    """
+
+    scale: float = 0.5
+    min_width: int = 320
+    forward_preset: str = "medium"
+    backward_preset: str = "medium"
+    grid_step: int = 4
+    max_fb_error_px: float = 1.0
+    threshold_px: float = 0.5
+    min_points: int = 200
+    min_inlier_ratio: float = 0.5
+    stationary_px: float = 0.5
+    rotation_only_px: float = 0.3
+    max_rotation_jump_deg: float = 5.0
+    min_parallax_deg: float = 0.1
+    min_length_points: int = 30
+    road_below_centre: float = 0.12
+    road_half_width: float = 0.25
+    road_grid_step: int = 8
+
+    def __post_init__(self):
+        if not 0.05 <= self.scale <= 1.0:
+            raise ValueError(f"geometry scale must be in [0.05, 1], got {self.scale}")
+        for name in ("forward_preset", "backward_preset"):
+            if getattr(self, name) not in _DIS_PRESETS:
+                raise ValueError(f"{name} must be one of {', '.join(_DIS_PRESETS)}, got {getattr(self, name)!r}")
+
+
+@dataclass
+class TwoViewObservation:
+    """What :meth:`GeometricPose.observe` found in one pair (geometry-resolution pixels)."""
+
+    p_prev: np.ndarray  # (N, 2) consistent correspondences in the previous frame
+    p_new: np.ndarray  # (N, 2) and in the new frame
+    median_flow_px: float
+    pose: TwoViewPose | None  # None: no essential matrix (or too few points to try)
+    ms: float  # wall time of observe
+    road_step_m: float | None = None  # the step's metric length from the road's height (camera_height)
+
+
+@dataclass
+class GeometricStep:
+    """The stage's answer for one pair.
+
+    Attributes:
+        T_prev_new: (4, 4) float64 ``T_{t-1}_t``, translation in the depth's units.
+        source: ``geometric`` | ``stationary`` | ``rotation`` | ``fallback:REASON``.
+        inliers: inliers of the essential matrix (0 where none was found).
+        length_source: ``depth`` (triangulated against the learned depth), ``network``
+            (the network's step length), ``none`` (no translation).
+    """
+
+    T_prev_new: np.ndarray
+    source: str
+    inliers: int
+    length_source: str
+
+
+def _dis(preset: str):
+    import cv2
+
+    return cv2.DISOpticalFlow_create(getattr(cv2, _DIS_PRESETS[preset]))
+
+
+class GeometricPose:
+    """The stateful geometric stage of one stream (the previous frame, the last accepted step).
+
+    Args:
+        K_native: (3, 3) intrinsics of the native frames.
+        native_hw: (h, w) of the native frames.
+        settings: :class:`GeometricPoseSettings`.
+        camera_height: metres above the road: the steps come out in metres (None: in the
+            depth's units).
+    """
+
+    def __init__(
+        self,
+        K_native: np.ndarray,
+        native_hw: tuple[int, int],
+        settings: GeometricPoseSettings | None = None,
+        camera_height: float | None = None,
+    ):
+        self.settings = st = settings or GeometricPoseSettings()
+        if camera_height is not None and not (np.isfinite(camera_height) and camera_height > 0):
+            raise ValueError(f"camera_height must be a positive number of metres, got {camera_height}")
+        self.camera_height = camera_height
+        h0, w0 = int(native_hw[0]), int(native_hw[1])
+        scale = min(1.0, max(st.scale, st.min_width / w0))
+        self.geometry_hw = (max(8, round(h0 * scale)), max(8, round(w0 * scale)))
+        self.K_native = np.asarray(K_native, dtype=np.float64)
+        self.K = np.asarray(resize_intrinsics(self.K_native, (h0, w0), self.geometry_hw))
+        cx, cy = self.K_native[0, 2], self.K_native[1, 2]
+        top = int(np.clip(round(cy + st.road_below_centre * h0), 0, h0 - 16))
+        left = int(np.clip(round(cx - st.road_half_width * w0), 0, w0 - 16))
+        right = int(np.clip(round(cx + st.road_half_width * w0), left + 16, w0))
+        self.road_window = (top, h0, left, right)  # rows, columns of the native frame
+        # One DIS instance per direction: observe() runs on one thread at a time.
+        self._forward = _dis(st.forward_preset)
+        self._backward = _dis(st.backward_preset)
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev: np.ndarray | None = None
+        self._prev_road: np.ndarray | None = None
+        self._last_rotation: np.ndarray | None = None
+        self._factors: list[float] = []
+
+    @property
+    def metric_factor(self) -> float | None:
+        """Metres per depth unit (the median over the steps with a road fit), None before the
+        first such step or without ``camera_height``."""
+        return float(np.median(self._factors)) if self._factors else None
+
+    def _road_step(self, road_prev: np.ndarray, road_new: np.ndarray, T_prev_new: np.ndarray) -> float | None:
+        """The step's length in metres from the road plane triangulated in the crop, or None."""
+        st = self.settings
+        top, _, left, _ = self.road_window
+        forward = self._forward.calc(road_prev, road_new, None)
+        backward = self._backward.calc(road_new, road_prev, None)
+        p_prev, p_new = flow_correspondences(forward, backward, step=st.road_grid_step, max_fb_error=st.max_fb_error_px)
+        offset = np.array([left, top], dtype=np.float64)
+        p_prev, p_new = p_prev + offset, p_new + offset
+        z, parallax = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
+        good = np.isfinite(z) & (parallax >= st.min_parallax_deg)
+        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native))
+        return None if fit is None else self.camera_height / fit[0]
+
+    def shrink(self, grey_native: np.ndarray) -> np.ndarray:
+        """(h0, w0) uint8 grey -> the geometry resolution (area interpolation)."""
+        import cv2
+
+        h, w = self.geometry_hw
+        if grey_native.shape == (h, w):
+            return grey_native
+        return cv2.resize(grey_native, (w, h), interpolation=cv2.INTER_AREA)
+
+    def observe(self, grey_native: np.ndarray) -> TwoViewObservation | None:
+        """Flow and essential matrix of (previous frame, this frame); None for the first frame."""
+        t0 = time.perf_counter()
+        grey = self.shrink(grey_native)
+        prev, self._prev = self._prev, grey
+        road = road_prev = None
+        if self.camera_height is not None:
+            top, bottom, left, right = self.road_window
+            road = np.ascontiguousarray(grey_native[top:bottom, left:right])
+            road_prev, self._prev_road = self._prev_road, road
+        if prev is None:
+            return None
+        st = self.settings
+        forward = self._forward.calc(prev, grey, None)
+        backward = self._backward.calc(grey, prev, None)
+        p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
+        median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0
+        pose = None
+        if len(p_prev) >= st.min_points and median >= st.stationary_px:
+            pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
+        road_step = None
+        if road_prev is not None and pose is not None:
+            road_step = self._road_step(road_prev, road, pose.T_prev_new)
+        return TwoViewObservation(p_prev, p_new, median, pose, 1000.0 * (time.perf_counter() - t0), road_step)
+
+    def step_length(self, obs: TwoViewObservation, depth_new: np.ndarray) -> float | None:
+        """The step's length in the units of ``depth_new`` ((h, w) predicted depth of the new
+        frame at any resolution), or None where too few inliers triangulate."""
+        import cv2
+
+        st = self.settings
+        inl = obs.pose.inliers
+        z_tri, parallax = triangulate_depth(obs.p_prev[inl], obs.p_new[inl], self.K, obs.pose.T_prev_new)
+        good = np.isfinite(z_tri) & (parallax >= st.min_parallax_deg)
+        if good.sum() < st.min_length_points:
+            return None
+        # Geometry pixels -> depth-map pixels (same field of view, pixel centres at integers).
+        h, w = self.geometry_hw
+        dh, dw = depth_new.shape
+        uv = obs.p_new[inl][good]
+        u = ((uv[:, 0] + 0.5) * dw / w - 0.5).astype(np.float32)
+        v = ((uv[:, 1] + 0.5) * dh / h - 0.5).astype(np.float32)
+        z_pred = cv2.remap(np.ascontiguousarray(depth_new, dtype=np.float32), u[:, None], v[:, None], cv2.INTER_LINEAR)[:, 0]
+        ratio = z_pred / z_tri[good]
+        ratio = ratio[np.isfinite(ratio) & (ratio > 0)]
+        if len(ratio) < st.min_length_points:
+            return None
+        return float(np.median(ratio))
+
+    def decide(self, obs: TwoViewObservation, depth_new: np.ndarray, network_T: np.ndarray) -> GeometricStep:
+        """The pose of the pair from ``obs``, the new frame's predicted ``depth_new`` and the
+        network's ``network_T`` ((4, 4) ``T_{t-1}_t`` in the depth's units, the fallback)."""
+        st = self.settings
+
+        def fallback(reason: str, inliers: int = 0) -> GeometricStep:
+            return GeometricStep(np.array(network_T, dtype=np.float64), f"fallback:{reason}", inliers, "network")
+
+        if obs.median_flow_px < st.stationary_px and len(obs.p_prev) >= st.min_points:
+            return GeometricStep(np.eye(4), "stationary", 0, "none")
+        if len(obs.p_prev) < st.min_points:
+            return fallback("few_points")
+        if obs.pose is None:
+            return fallback("no_essential")
+        n = obs.pose.n_inliers
+        if n < st.min_inlier_ratio * len(obs.p_prev):
+            return fallback("low_inliers", n)
+        T = obs.pose.T_prev_new.copy()
+        if self._last_rotation is not None:
+            jump = rotation_angle_deg(T[:3, :3] @ self._last_rotation.T)
+            if jump > st.max_rotation_jump_deg:
+                return fallback("rotation_jump", n)
+        self._last_rotation = T[:3, :3].copy()
+        inl = obs.pose.inliers
+        if float(np.median(derotated_parallax(obs.p_prev[inl], obs.p_new[inl], self.K, T))) < st.rotation_only_px:
+            T[:3, 3] = 0.0
+            return GeometricStep(T, "rotation", n, "none")
+        length = self.step_length(obs, depth_new)
+        length_source = "depth"
+        if length is None:
+            length, length_source = float(np.linalg.norm(np.asarray(network_T)[:3, 3])), "network"
+        if self.camera_height is not None:
+            length, length_source = self._metric_length(length, length_source, obs.road_step_m)
+        T[:3, 3] *= length
+        if not np.all(np.isfinite(T)):
+            return fallback("no_essential", n)
+        return GeometricStep(T, "geometric", n, length_source)
+
+    def _metric_length(self, length: float, source: str, road_m: float | None) -> tuple[float, str]:
+        """(metres, ``road`` | ``depth`` | ``network``) of a step whose length in depth units is ``length``."""
+        factor = self.metric_factor
+        if road_m is not None and length > 0:
+            agrees = factor is None or 1.0 / ROAD_AGREEMENT <= road_m / (factor * length) <= ROAD_AGREEMENT
+            self._factors.append(road_m / length)
+            if agrees:
+                return road_m, "road"
+            factor = self.metric_factor
+        return (length * factor, source) if factor is not None else (length, source)

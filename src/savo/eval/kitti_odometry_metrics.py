@@ -108,6 +108,7 @@ def kitti_odometry_errors(
     align: AlignmentMode = "scale",
     pred_name: str | None = None,
     details: bool = False,
+    segment_lengths: tuple[float, ...] = SEGMENT_LENGTHS,
 ) -> dict:
     """KITTI odometry errors (steps in the module docstring).
 
@@ -116,6 +117,9 @@ def kitti_odometry_errors(
             the path length is measured over them).
         pred_poses: (M, 4, 4) prediction with frame indices ``pred_indices`` (a subset).
         align: ``none | scale | scale_7dof | 6dof | 7dof``.
+        segment_lengths: the segments' lengths in metres (the devkit's 100-800 m; a drive
+            shorter than 100 m needs shorter ones, and the figures are then not the
+            leaderboard's).
     Returns:
         ``{t_err (%), r_err (deg/100 m), ate (m), rpe_trans (m), rpe_rot (deg)}``; with
         ``details``: ``details = {segments (S, 5) as segment_errors, gt_positions (N, 3),
@@ -149,7 +153,7 @@ def kitti_odometry_errors(
     pred_on_rows[pred_rows] = pred
     has_pred = np.zeros(len(gt_all), dtype=bool)
     has_pred[pred_rows] = True
-    segments = segment_errors(gt_all, pred_on_rows, has_pred)
+    segments = segment_errors(gt_all, pred_on_rows, has_pred, lengths=segment_lengths)
     if len(segments):
         t_err = float(segments[:, 2].mean() * 100.0)
         r_err = float(segments[:, 1].mean() / np.pi * 180.0 * 100.0)

@@ -21,7 +21,7 @@ from savo.errors import SavoError
 from savo.models.sequence_model import SequenceModel
 from savo.version import __version__
 
-__all__ = ["FORMAT", "load_checkpoint", "checkpoint_config", "load_model", "inference_weights", "state_mismatch", "unwrap"]
+__all__ = ["FORMAT", "load_checkpoint", "checkpoint_config", "load_model", "state_mismatch", "unwrap"]
 
 FORMAT = "savo-checkpoint/1"
 
@@ -72,15 +72,7 @@ def load_checkpoint(path: str | Path, map_location: Any = "cpu") -> dict[str, An
             raise SavoError(f"{path}: savo checkpoint lacks its {key!r} entry")
     if not isinstance(ckpt["model"], dict) or not isinstance(ckpt["config"], dict):
         raise SavoError(f"{path}: savo checkpoint whose 'model' or 'config' entry is not a mapping")
-    if ckpt.get("model_ema") is not None and not isinstance(ckpt["model_ema"], dict):
-        raise SavoError(f"{path}: savo checkpoint whose 'model_ema' entry is not a mapping")
     return ckpt
-
-
-def inference_weights(ckpt: dict[str, Any]) -> dict[str, Any]:
-    """The generator weights to run: the weight average ``model_ema`` where the run kept one
-    (``optim.ema_decay``), else the training weights ``model``."""
-    return ckpt["model_ema"] if ckpt.get("model_ema") is not None else ckpt["model"]
 
 
 def _format_version(fmt: Any) -> int | None:
@@ -128,7 +120,9 @@ def state_mismatch(model: torch.nn.Module, state: dict[str, Any], limit: int = 3
 
 
 def checkpoint_config(ckpt: dict[str, Any], path: str | Path = "checkpoint") -> Config:
-    """The resolved Config stored in a checkpoint."""
+    """The resolved Config stored in a checkpoint. The options removed since it was written
+    (:data:`savo.config.RETIRED_OPTIONS`) are dropped where they are off; one that is on is a
+    ConfigError naming it."""
     return config_from_dict(ckpt["config"], where=f"{path} (stored config)")
 
 
@@ -146,7 +140,7 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[to
     cfg = checkpoint_config(ckpt, path)
     model = SequenceModel.from_config(cfg)
     model.discriminator = None  # training only; its weights stay in ckpt["discriminator"]
-    weights = inference_weights(ckpt)
+    weights = ckpt["model"]
     try:
         model.load_state_dict(weights, strict=True)
     except RuntimeError:

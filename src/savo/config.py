@@ -13,6 +13,7 @@ The resolved config is saved beside every checkpoint (``config.yaml``).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import types
 import typing
@@ -25,6 +26,34 @@ import yaml
 from savo.errors import ConfigError
 
 PRESET_DIR = Path(__file__).resolve().parent / "configs"
+
+log = logging.getLogger(__name__)
+
+#: The savo commit whose code last held the options of :data:`RETIRED_OPTIONS`.
+RETIRED_IN = "595d16d"
+
+_ANY = object()
+
+#: Options that were measured and not adopted and whose code was removed
+#: (docs/removed_options.md): dotted key -> its off value (``_ANY``: every value is off, a
+#: schedule of a removed weight). A stored config (a checkpoint of an older savo) or a preset
+#: that holds the off value loads as before, the key dropped; another value is a ConfigError
+#: naming the option and the commit where its code last lived.
+RETIRED_OPTIONS: dict[str, Any] = {
+    "model.depth_uses_flow": False,
+    "model.pose_init_forward": 0.0,
+    "loss.lambda_epi": 0.0,
+    "loss.epi_start_step": _ANY,
+    "loss.epi_ramp_steps": _ANY,
+    "loss.automask": False,
+    "loss.min_reproj": False,
+    "loss.lambda_ap_back": 0.0,
+    "loss.lambda_gc": 0.0,
+    "loss.warp_resolution": "full",
+    "loss.ap_span_pose": "composed",
+    "data.flip_prob": 0.0,
+    "optim.ema_decay": 0.0,
+}
 
 # The choices of the string fields, each a Literal type and the tuple of its values (for the
 # checks and messages at run time; the tuple is read off the Literal, so the two cannot drift).
@@ -39,18 +68,6 @@ AMP_MODES: tuple[AmpMode, ...] = typing.get_args(AmpMode)
 #: pose net). :mod:`savo.models.layers` re-exports both names.
 Norm = Literal["batch", "group", "none"]
 NORMS: tuple[Norm, ...] = typing.get_args(Norm)
-
-#: ``loss.ap_span_pose``: which motion warps the long-span pairs of ``loss.lambda_ap_span``:
-#: the ``composed`` consecutive poses, the pose net's ``direct`` long-span poses (those of
-#: trajectory consistency), or ``both`` (each pair warped twice).
-SpanPose = Literal["composed", "direct", "both"]
-SPAN_POSES: tuple[SpanPose, ...] = typing.get_args(SpanPose)
-
-#: ``loss.warp_resolution``: where the appearance loss of the coarser scales compares images:
-#: ``full`` (each scale's depth upsampled to the input size, full-resolution warps; monodepth2)
-#: or ``native`` (each scale warped and compared at its own size; SfMLearner).
-WarpResolution = Literal["full", "native"]
-WARP_RESOLUTIONS: tuple[WarpResolution, ...] = typing.get_args(WarpResolution)
 
 #: ``data.flow_method``: the classic optical flow of consecutive frames (:mod:`savo.data.flow`):
 #: OpenCV's Farneback (the paper's reading) or its DIS flow (Kroeger et al. 2016).
@@ -73,7 +90,6 @@ class ModelConfig:
     use_mask: bool = True  # explainability mask decoder of PoseMaskNet
     pose_uses_code: bool = True  # PoseMaskNet also sees (c'_a, c'_b) at its bottleneck
     pose_uses_flow: bool = False  # PoseMaskNet also sees the pair's Farneback flow (2 more input channels)
-    depth_uses_flow: bool = False  # DepthNet also sees the frame's incoming flow, on its own grid (2 more channels)
     # Normalisation layers (batch | group | none) of PoseMaskNet, FlowEncoder and DepthNet.
     pose_norm: Norm = "batch"
     flow_norm: Norm = "batch"
@@ -94,14 +110,11 @@ class ModelConfig:
     # The rotation outputs are scaled by pose_scale x pose_rotation_gain (1: one scale, the
     # paper's reading): a larger gain lets the rotation move faster than the translation.
     pose_rotation_gain: float = 1.0
-    # The forward step (translation z per frame, in the depth's units) an untrained
-    # PoseMaskNet predicts, through its output bias; 0: zero motion, the usual start.
-    pose_init_forward: float = 0.0
 
     @property
     def reads_flow(self) -> bool:
-        """Whether the networks read optical flow: the flow codes, or PoseMaskNet's or DepthNet's flow input."""
-        return self.use_code or self.pose_uses_flow or self.depth_uses_flow
+        """Whether the networks read optical flow: the flow codes, or PoseMaskNet's flow input."""
+        return self.use_code or self.pose_uses_flow
 
 
 @dataclass
@@ -121,40 +134,11 @@ class LossConfig:
     # lambda_tc grows linearly from 0 to its value over the first tc_warmup_steps steps
     # (0: full weight from step 0, the paper's literal form).
     tc_warmup_steps: int = 0
-    # Weight of the flow-epipolar loss on the consecutive poses (savo.losses.epipolar; not in
-    # the paper: 0). It needs the data's optical flow, which is then loaded for any model.
-    lambda_epi: float = 0.0
-    # The epipolar weight is 0 before epi_start_step, then ramps up linearly over
-    # epi_ramp_steps (it helps only once the motion points roughly forward).
-    epi_start_step: int = 150
-    epi_ramp_steps: int = 150
-    # monodepth2's auto-masking: pixels the unwarped source explains better than the warp
-    # get the identity error (no gradient); false = the paper's plain masked loss.
-    automask: bool = False
-    # monodepth2's per-pixel minimum reprojection: each target frame 1..L-2 is also
-    # synthesised from its successor (the backward warp, at every scale), and each pixel
-    # keeps the smaller of the two errors, so a pixel occluded in one source (the inward
-    # edges of near objects) is judged by the other; false = one source per target (paper).
-    min_reproj: bool = False
-    # Weight of the appearance loss of the long-span pairs (i, i+span) of loss.tc_spans,
-    # frame i warped into frame i+span with the composed consecutive poses (not in the
-    # paper, which warps consecutive frames only: 0). A longer baseline shows the rotation
-    # and the translation's direction several times larger than one frame's motion.
+    # Weight of the appearance loss of the long-span pairs (i, i+span) of loss.tc_spans, frame i
+    # warped into frame i+span with the composed consecutive poses, finest scale, no mask (not
+    # in the paper: 0): a longer baseline shows the rotation and the translation's direction
+    # several times larger than one frame's motion.
     lambda_ap_span: float = 0.0
-    ap_span_pose: SpanPose = "composed"  # composed | direct | both (direct needs model.use_tc)
-    # Weight of the appearance loss of the backward warps, frame i+1 warped into frame i with
-    # the inverse of the consecutive pose (finest scale, no mask; not in the paper, which warps
-    # each pair one way: 0). Each pose is then checked against the depths of both its frames.
-    lambda_ap_back: float = 0.0
-    # Weight of the geometry-consistency term (Bian et al. 2019; not in the paper: 0): each
-    # frame's depth, moved by the predicted motion into its predecessor's camera, must match
-    # the predecessor's own depth there (scale-free), so the depth scale cannot wander from
-    # frame to frame and take the step lengths with it.
-    lambda_gc: float = 0.0
-    # full | native (WARP_RESOLUTIONS): native warps each scale at its own size, so the
-    # coarse scales compare blurred images and still see a near pixel that moved further
-    # than a full-resolution window reaches (and cost a quarter, a sixteenth, ...).
-    warp_resolution: WarpResolution = "full"
     # Weight of a smooth-motion prior (savo.losses.motion_smoothness; not in the paper: 0):
     # the relative change of the translation between consecutive steps of a clip. It ramps
     # up linearly over accel_warmup_steps (0: full weight from step 0).
@@ -198,9 +182,6 @@ class DataConfig:
     rotation_deg: float = 5.0
     zoom_max: float = 1.15
     color_jitter: float = 0.2
-    # Probability of mirroring a training clip left-right (its intrinsics and GT poses
-    # mirrored with it); 0 = never, the paper's list of augmentations.
-    flip_prob: float = 0.0
     # farneback | dis (FLOW_METHODS): which classic flow feeds the FlowEncoder (and the pose
     # net's flow input); a checkpoint's inference uses the method it was trained with.
     flow_method: FlowMethod = "farneback"
@@ -230,9 +211,6 @@ class OptimConfig:
     # both learning rates fall along a half cosine to anneal_min x the scheduled value.
     anneal_fraction: float = 0.0
     anneal_min: float = 0.05
-    # Moving average of the generator's weights, used by inference (0: off, the paper's
-    # reading); savo.train.weight_average.
-    ema_decay: float = 0.0
 
 
 @dataclass
@@ -289,15 +267,6 @@ class Config:
             )
         if d.flow_method not in FLOW_METHODS:
             raise ConfigError(f"data.flow_method must be farneback or dis, got {d.flow_method!r}")
-        if self.loss.warp_resolution not in WARP_RESOLUTIONS:
-            raise ConfigError(f"loss.warp_resolution must be full or native, got {self.loss.warp_resolution!r}")
-        if self.loss.ap_span_pose not in SPAN_POSES:
-            raise ConfigError(f"loss.ap_span_pose must be composed, direct or both, got {self.loss.ap_span_pose!r}")
-        if self.loss.lambda_ap_span > 0 and self.loss.ap_span_pose != "composed" and not m.use_tc:
-            raise ConfigError(
-                f"loss.ap_span_pose={self.loss.ap_span_pose} warps with the direct long-span poses of trajectory "
-                "consistency, which model.use_tc=false does not predict (use loss.ap_span_pose=composed)"
-            )
         for key in ("pose_norm", "flow_norm", "depth_norm"):
             if getattr(m, key) not in NORMS:
                 raise ConfigError(f"model.{key} must be batch, group or none, got {getattr(m, key)!r}")
@@ -322,8 +291,6 @@ class Config:
         ("loss.tc_warmup_steps", 0, " (0: no warm-up)"),
         ("loss.accel_warmup_steps", 0, " (0: no warm-up)"),
         ("loss.slip_warmup_steps", 0, " (0: no warm-up)"),
-        ("loss.epi_start_step", 0, ""),
-        ("loss.epi_ramp_steps", 0, " (0: no ramp)"),
         ("optim.batch_size", 1, ""),
         ("optim.max_steps", 0, " (0: only the untrained checkpoint)"),
         ("optim.lr_step", 1, ""),
@@ -337,7 +304,7 @@ class Config:
     )
     # Real numbers that must be > 0, and those that must be >= 0.
     _POSITIVE = ("model.min_depth", "model.max_depth", "model.pose_scale", "model.pose_rotation_gain", "optim.lr", "optim.disc_lr", "optim.lr_gamma")
-    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_epi", "loss.lambda_ap_span", "loss.lambda_ap_back", "loss.lambda_gc", "loss.lambda_accel", "loss.lambda_slip", "model.pose_init_forward")
+    _NON_NEGATIVE = ("train.max_minutes", "optim.weight_decay", "data.rotation_deg", "data.color_jitter", "loss.lambda_ap_span", "loss.lambda_accel", "loss.lambda_slip")
 
     def _get(self, dotted: str) -> Any:
         node: Any = self
@@ -369,12 +336,8 @@ class Config:
                 f"model.depth_init must lie between model.min_depth and model.max_depth ({self.model.min_depth}, "
                 f"{self.model.max_depth}) or be null, got {d0}"
             )
-        if not 0.0 <= self.data.flip_prob <= 1.0:
-            raise ConfigError(f"data.flip_prob must be a probability in [0, 1], got {self.data.flip_prob}")
         if self.data.zoom_max < 1.0:
             raise ConfigError(f"data.zoom_max must be >= 1 (1: no zoom), got {self.data.zoom_max}")
-        if not (math.isfinite(self.optim.ema_decay) and 0.0 <= self.optim.ema_decay < 1.0):
-            raise ConfigError(f"optim.ema_decay must be a number in [0, 1) (0: off), got {self.optim.ema_decay}")
         for key in ("optim.anneal_fraction", "optim.anneal_min"):
             value = self._get(key)
             if not (math.isfinite(value) and 0.0 <= value <= 1.0):
@@ -524,8 +487,41 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return parts, parsed
 
 
+def _is_off(value: Any, off: Any) -> bool:
+    if off is _ANY:
+        return True
+    if isinstance(off, bool) or isinstance(value, bool):
+        return value is off
+    return value == off
+
+
+def drop_retired(values: dict[str, Any], where: str = "config") -> dict[str, Any]:
+    """``values`` without the :data:`RETIRED_OPTIONS` keys that hold their off value (logged
+    at debug level); a ConfigError for one that is on.
+
+    >>> drop_retired({"loss": {"automask": False, "lambda_ap": 0.5}})
+    {'loss': {'lambda_ap': 0.5}}
+    """
+    out = dict(values)
+    for dotted, off in RETIRED_OPTIONS.items():
+        section, key = dotted.split(".")
+        node = out.get(section)
+        if not isinstance(node, dict) or key not in node:
+            continue
+        value = node[key]
+        if not _is_off(value, off):
+            raise ConfigError(
+                f"{where}: {dotted}={value!r}: this option was measured, not adopted and removed from savo "
+                f"(its code last lived in commit {RETIRED_IN}; docs/removed_options.md). Leave it out "
+                f"(or at its off value {off!r}), or run that commit to use it"
+            )
+        log.debug("%s: %s=%r is a removed option at its off value; ignored", where, dotted, value)
+        out[section] = {k: v for k, v in node.items() if k != key}
+    return out
+
+
 def config_from_dict(values: dict[str, Any], where: str = "config") -> Config:
-    return _from_dict(Config, values, where).validate()
+    return _from_dict(Config, drop_retired(values, where), where).validate()
 
 
 def apply_overrides(values: dict[str, Any], overrides: list[str] | tuple[str, ...], where: str = "config") -> Config:

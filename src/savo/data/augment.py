@@ -23,16 +23,6 @@ stay a consistent video of one (virtual) camera:
   (contrast pivots on the clip's mean grey, not each frame's), so brightness constancy
   between frames - what the photometric loss relies on - is kept.
 
-- **horizontal flip** (with probability ``flip_prob``; the paper does not list it, so its
-  preset has 0): the whole clip is mirrored left-right after the steps above. A mirrored
-  clip is the video of the mirrored world (``x -> -x`` in every camera frame, ``S =
-  diag(-1, 1, 1)``): pixel ``u`` becomes ``W - 1 - u``, so ``K' = F K S`` with ``F`` that
-  pixel map (``cx' = W - 1 - cx``, the skew negated), depth is mirrored with the image and
-  camera-to-world poses become ``S pose S`` (:func:`mirror_poses`; a relative motion keeps
-  its forward part and negates its sideways translation, yaw and roll). It doubles the
-  views of a scene with a handedness (which side of the road the car keeps); on the
-  synthetic world it did not straighten the translation (docs/deviations.md).
-
 Depth GT follows the geometric part with nearest-neighbour sampling (0 = no depth).
 Everything is a deterministic function of :class:`AugmentParams`, which
 :func:`sample_augment_params` draws from a ``numpy.random.Generator``.
@@ -58,7 +48,6 @@ __all__ = [
     "colour_map",
     "apply_colour",
     "rotate_poses",
-    "mirror_poses",
 ]
 
 
@@ -74,11 +63,9 @@ class AugmentParams:
     contrast: float = 1.0
     saturation: float = 1.0
     hue: float = 0.0  # fraction of a full turn of the chroma plane
-    flip: bool = False  # mirror the clip left-right (last)
 
 
 IDENTITY = AugmentParams()
-_MIRROR = np.diag([-1.0, 1.0, 1.0])  # the mirror of camera frames, x -> -x
 
 
 def zoomed_size(out_hw: tuple[int, int], zoom: float) -> tuple[int, int]:
@@ -93,21 +80,17 @@ def sample_augment_params(
     rotation_deg: float,
     zoom_max: float,
     color_jitter: float,
-    flip_prob: float = 0.0,
 ) -> AugmentParams:
     """Draw one clip's parameters.
 
-    Always draws the same nine numbers in the same order, so changing one setting
-    (say ``rotation_deg``) does not change the other draws for a given seed (and the first
-    eight are those drawn before the flip existed).
+    Always draws the same eight numbers in the same order, so changing one setting
+    (say ``rotation_deg``) does not change the other draws for a given seed.
     """
     if zoom_max < 1.0:
         raise ValueError(f"zoom_max must be >= 1, got {zoom_max}")
     if rotation_deg < 0 or color_jitter < 0:
         raise ValueError(f"rotation_deg and color_jitter must be >= 0, got {rotation_deg}, {color_jitter}")
-    if not 0.0 <= flip_prob <= 1.0:
-        raise ValueError(f"flip_prob must be in [0, 1], got {flip_prob}")
-    u = rng.random(9)
+    u = rng.random(8)
     zoom = 1.0 + (zoom_max - 1.0) * u[0]
     zh, zw = zoomed_size(out_hw, zoom)
     crop_x = min(int(u[1] * (zw - out_hw[1] + 1)), zw - out_hw[1])
@@ -127,7 +110,6 @@ def sample_augment_params(
         contrast=factor(u[5]),
         saturation=factor(u[6]),
         hue=float(0.5 * j * (2.0 * u[7] - 1.0)),
-        flip=bool(u[8] < flip_prob),
     )
 
 
@@ -137,9 +119,8 @@ class GeometryPlan:
 
     ``resized_hw`` is the zoomed size; ``warp`` is None for a pure crop, else the (2, 3)
     affine map from output pixels to pixels of the resized frame (crop and rotation);
-    ``flip`` mirrors the result left-right. ``K`` is the output intrinsics (mirrored with
-    the frame); ``R_cam`` (3, 3) rotates points of the original camera frame into the
-    rotated camera's frame (identity without rotation; the mirror comes after it).
+    ``K`` is the output intrinsics; ``R_cam`` (3, 3) rotates points of the original camera
+    frame into the rotated camera's frame (identity without rotation).
     """
 
     native_hw: tuple[int, int]
@@ -149,7 +130,6 @@ class GeometryPlan:
     warp: np.ndarray | None
     K: np.ndarray
     R_cam: np.ndarray
-    flip: bool = False
 
 
 def plan_geometry(
@@ -177,19 +157,14 @@ def plan_geometry(
         # output q = c + A (u - c) with u = p - crop, so p = crop + c + A^-1 (q - c).
         offset = np.array([params.crop_x, params.crop_y], dtype=np.float64) + c - A_inv @ c
         warp = np.concatenate([A_inv, offset[:, None]], axis=1)
-    K_out = K
-    if params.flip:
-        pixel_mirror = np.array([[-1.0, 0.0, out_hw[1] - 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-        K_out = pixel_mirror @ K @ _MIRROR
     return GeometryPlan(
         native_hw=tuple(native_hw),
         out_hw=tuple(out_hw),
         resized_hw=resized_hw,
         crop_xy=(params.crop_x, params.crop_y),
         warp=warp,
-        K=K_out,
+        K=K,
         R_cam=R_cam,
-        flip=params.flip,
     )
 
 
@@ -210,11 +185,6 @@ def _resize(img: np.ndarray, dst_hw: tuple[int, int], nearest: bool) -> np.ndarr
 
 
 def _apply(img: np.ndarray, plan: GeometryPlan, nearest: bool) -> np.ndarray:
-    out = _apply_unmirrored(img, plan, nearest)
-    return np.ascontiguousarray(out[:, ::-1]) if plan.flip else out
-
-
-def _apply_unmirrored(img: np.ndarray, plan: GeometryPlan, nearest: bool) -> np.ndarray:
     import cv2
 
     if img.shape[:2] != tuple(plan.native_hw):
@@ -288,9 +258,3 @@ def rotate_poses(poses: np.ndarray, R_cam: np.ndarray) -> np.ndarray:
     T_inv[:3, :3] = np.asarray(R_cam, dtype=np.float64).T
     return np.asarray(poses, dtype=np.float64) @ T_inv
 
-
-def mirror_poses(poses: np.ndarray) -> np.ndarray:
-    """Camera-to-world poses (..., 4, 4) of the mirrored world seen by mirrored cameras:
-    ``S pose S`` with ``S = diag(-1, 1, 1, 1)`` (both frames mirrored in x)."""
-    S = np.diag([-1.0, 1.0, 1.0, 1.0])
-    return S @ np.asarray(poses, dtype=np.float64) @ S

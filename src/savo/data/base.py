@@ -49,7 +49,6 @@ from savo.data.augment import (
     IDENTITY,
     AugmentParams,
     apply_colour,
-    mirror_poses,
     plan_geometry,
     rotate_poses,
     sample_augment_params,
@@ -257,8 +256,7 @@ class SequenceDataset(Dataset):
             return IDENTITY
         c = self.cfg
         return sample_augment_params(
-            self.item_rng(index, epoch), (self.height, self.width), c.rotation_deg, c.zoom_max, c.color_jitter,
-            c.flip_prob,
+            self.item_rng(index, epoch), (self.height, self.width), c.rotation_deg, c.zoom_max, c.color_jitter
         )
 
     def __getitem__(self, key: int | tuple[int, int]) -> ClipItem:
@@ -310,8 +308,6 @@ class SequenceDataset(Dataset):
             P = poses[ids]
             if params.angle != 0.0:
                 P = rotate_poses(P, plan.R_cam)
-            if params.flip:
-                P = mirror_poses(P)
             item["poses_gt"] = torch.from_numpy(P.astype(np.float32))
         item["sequence"] = seq
         item["frame_ids"] = torch.tensor(ids, dtype=torch.int64)

@@ -42,7 +42,7 @@ def build_dataset(
 ) -> SequenceDataset:
     """The ``split`` (``train`` / ``val``) clips of the dataset ``cfg.data`` describes.
 
-    ``with_flow`` defaults to whether the model or a loss reads flow (``cfg.model.reads_flow`` or ``cfg.loss.lambda_epi > 0``); augmentation to ``cfg.data.augment``
+    ``with_flow`` defaults to whether the model reads flow (``cfg.model.reads_flow``); augmentation to ``cfg.data.augment``
     on the train split (never on val). Validation clips do not overlap (clip stride
     ``max(data.clip_stride, data.seq_len)``), so a few validation batches cover distinct
     frames. The item seed is ``cfg.train.seed``. Raises ConfigError for an unknown
@@ -57,7 +57,7 @@ def build_dataset(
     ds = cls(
         d,
         split,
-        with_flow=(cfg.model.reads_flow or cfg.loss.lambda_epi > 0) if with_flow is None else with_flow,
+        with_flow=cfg.model.reads_flow if with_flow is None else with_flow,
         augment=augment,
         seed=cfg.train.seed,
         clip_stride=stride,

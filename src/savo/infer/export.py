@@ -4,8 +4,7 @@ Graphs (``B`` is dynamic in ONNX; TorchScript traces are shape-generic in B as w
 ``H x W`` is the training size ``cfg.data.height x cfg.data.width`` and is fixed; ``D`` =
 ``model.code_dim``, ``NL`` = ``model.lstm_layers``, ``NH`` = ``model.lstm_hidden``).
 All tensors float32. Inputs/outputs in brackets exist only when the model has that part
-(``use_code``, ``use_lstm``, ``pose_uses_code``; ``flow`` also with ``pose_uses_flow`` or
-``depth_uses_flow``).
+(``use_code``, ``use_lstm``, ``pose_uses_code``; ``flow`` also with ``pose_uses_flow``).
 
 ``step`` (the default, one file): one whole online step with explicit state.
 
@@ -31,8 +30,7 @@ accumulate ``pose[t] = pose[t-1] @ T``.
 
 - ``name.flow_lstm.ext`` (only with codes): ``flow`` [, ``h_in``, ``c_in``] -> ``code``
   [, ``h_out``, ``c_out``] (FlowEncoder + one CodeLSTM step);
-- ``name.depth.ext``: ``image`` [, ``code``] [, ``flow``] -> ``disp``, ``depth`` (DepthNet;
-  ``flow`` = F(prev, new) / (W, H) with ``depth_uses_flow``);
+- ``name.depth.ext``: ``image`` [, ``code``] -> ``disp``, ``depth`` (DepthNet);
 - ``name.pose.ext``: ``image_a``, ``depth_a``, ``image_b``, ``depth_b`` [, ``code_a``,
   ``code_b``] [, ``flow``] -> ``pose_vec``, ``T`` of ``T_a_b`` (a = previous, b = new;
   PoseMaskNet pose head, no mask decoder; ``flow`` = F(a, b) / (W, H) with ``pose_uses_flow``).
@@ -112,9 +110,7 @@ class _Depth(nn.Module):
         self.depth_net = model.depth_net
 
     def forward(self, image: torch.Tensor, *extra: torch.Tensor):
-        extra_list = list(extra)
-        flow = extra_list.pop() if self.depth_net.use_flow else None
-        disps, depths = self.depth_net(image, extra_list[0] if extra_list else None, flow=flow)
+        disps, depths = self.depth_net(image, extra[0] if extra else None)
         return disps[0], depths[0]
 
 
@@ -207,8 +203,6 @@ def build_graphs(model: nn.Module, height: int, width: int, per_network: bool, b
     inputs = {"image": ex["image"]}
     if use_code:
         inputs["code"] = ex["code"]
-    if model.depth_uses_flow:
-        inputs["flow"] = ex["flow"]
     graphs.append(GraphSpec("depth", _Depth(model).eval(), inputs, ["disp", "depth"]))
     inputs = {"image_a": ex["prev_image"], "depth_a": ex["prev_depth"], "image_b": ex["image"], "depth_b": ex["prev_depth"].flip(-1)}
     if pose_code:
@@ -356,7 +350,7 @@ def export_model(
         "pose_vec = [rx, ry, rz, tx, ty, tz], R = Rz Ry Rx; depth and translation share one unknown monocular scale",
         "model": {
             k: getattr(cfg.model, k)
-            for k in ("use_code", "use_lstm", "pose_uses_code", "pose_uses_flow", "depth_uses_flow", "code_dim",
+            for k in ("use_code", "use_lstm", "pose_uses_code", "pose_uses_flow", "code_dim",
                       "lstm_hidden", "lstm_layers", "encoder_channels")
         },
         "graphs": described,

@@ -275,13 +275,12 @@ class Odometry:
         self._refine_window = int(cfg.loss.ssim_window)
         self.flow_params = flow_params_for(cfg.data.flow_method)
         # The flow (OpenCV, releases the GIL) runs on a second thread while DepthNet's
-        # encoder, which needs no flow (unless it reads it), runs here: on 2 cores the flow
+        # encoder, which needs no flow, runs here: on 2 cores the flow
         # costs no wall time.
         self.overlap_flow = (
             bool(overlap_flow)
             and self.uses_flow
             and hasattr(getattr(model, "depth_net", None), "encode")
-            and not getattr(model, "depth_uses_flow", False)
         )
         self._pool = None
         self._K_native: np.ndarray | None = None

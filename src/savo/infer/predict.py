@@ -375,7 +375,7 @@ def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, ou
         "model": {
             k: getattr(cfg.model, k)
             for k in ("use_code", "use_lstm", "use_gan", "use_tc", "use_mask", "pose_uses_code", "pose_uses_flow",
-                      "depth_uses_flow", "encoder_channels")
+                      "encoder_channels")
         },
         "train_seq_len": cfg.data.seq_len,
         "outputs": outputs,

@@ -1,28 +1,30 @@
-"""The training objective of Sec. 3.6:
-L_final = l_a L_ap + l_s L_smo + l_t L_TC + l_g L_GAN   (0.75, 0.1, 0.14, 0.01 in the paper),
-plus ``loss.lambda_epi`` times the flow-epipolar term (:mod:`savo.losses.epipolar`) and
-``loss.lambda_ap_span`` times the appearance loss of the long-span pairs (frame i warped
-into i+span with the composed or direct poses, ``loss.ap_span_pose``; ``ap_span``) and
-``loss.lambda_ap_back`` times that of the backward warps (frame i+1 warped into frame i with
-the inverted consecutive pose; ``ap_back``) and ``loss.lambda_gc`` times the geometry
-consistency of consecutive depths (:mod:`savo.losses.geometry_consistency`; ``gc``) and
-``loss.lambda_accel`` times the smooth-motion prior (:mod:`savo.losses.motion_smoothness`;
-``accel``) and ``loss.lambda_slip`` times the no-sideslip prior (:mod:`savo.losses.no_slip`;
-``slip``), all 0 in the paper preset.
+"""The training objective of Sec. 3.6 and the savo preset's three added terms:
+
+    L_final = l_ap L_ap + l_smo L_smo + l_tc L_TC                               (the paper ...)
+            + l_span L_ap_span + l_accel L_accel + l_slip L_slip             (0 in the paper)
+            + l_gan L_GAN                                                    (... the paper)
+
+with the paper's weights 0.75, 0.1, 0.14, 0.01 (``loss.lambda_*``). Each term reads what it
+needs from the forward's :class:`savo.models.outputs.SequenceOutputs` and the data batch
+(:class:`savo.models.batch.ClipBatch`: ``images`` (B, L, 3, H, W), ``K`` (B, 3, 3)):
+
+- ``ap``: :func:`savo.losses.appearance.appearance_loss` of the consecutive warps (targets
+  1..L-1, each warped from its predecessor, every scale, with the explainability masks);
+  ``pho``, ``ssim``, ``mask_reg`` are its parts;
+- ``smooth``: edge-aware smoothness of the disparities of all L frames
+  (:mod:`savo.losses.smoothness`);
+- ``tc``: trajectory consistency of the direct and composed long-span poses
+  (:mod:`savo.losses.trajectory_consistency`), with ``model.use_tc``;
+- ``gan_g``: the conditional GAN's generator term on the scale-0 warps, with ``model.use_gan``;
+- ``ap_span``: the appearance loss (finest scale, no mask) of frame i warped into frame
+  i+span with the composed consecutive poses, for the pairs of ``loss.tc_spans``
+  (:func:`span_appearance`);
+- ``accel``, ``slip``: the smooth-motion and no-sideslip priors on the consecutive poses
+  (:mod:`savo.losses.motion_smoothness`, :mod:`savo.losses.no_slip`).
 
 :func:`compute_generator_losses` returns every term, always with the same keys
-(``ap, pho, ssim, mask_reg, automask, smooth, tc, epi, ap_span, ap_back, gc, accel, slip, gan_g, total``; ``automask`` is the
-fraction of valid pixels the warp explains better than the unwarped source, a diagnostic); a switched-off component's
-term is a zero tensor and adds nothing to ``total``. :func:`compute_discriminator_loss`
-is the discriminator's step. Both take the dict of :meth:`SequenceModel.forward`
-(:class:`savo.models.outputs.SequenceOutputs`) and the data batch
-(:class:`savo.models.batch.ClipBatch`: ``images`` (B, L, 3, H, W), and ``flows`` and ``K``
-for the epipolar term).
-
-Targets are frames 1..L-1 (each warped from its predecessor, and with ``loss.min_reproj``
-also from its successor, the per-pixel smaller error kept); the smoothness term
-covers the disparities of all L frames; the GAN term uses the full-resolution warp
-(scale 0).
+(:data:`GENERATOR_TERMS`); a term that is off is a zero tensor and adds nothing to ``total``.
+:func:`compute_discriminator_loss` is the discriminator's step.
 """
 
 from __future__ import annotations
@@ -36,18 +38,19 @@ from torch import nn
 from savo.config import Config, LossConfig
 from savo.losses.adversarial import composite_fake, discriminator_bce, generator_bce
 from savo.losses.appearance import appearance_loss
-from savo.losses.epipolar import epipolar_loss
-from savo.losses.geometry_consistency import geometry_consistency_loss
 from savo.losses.motion_smoothness import acceleration_penalty
 from savo.losses.no_slip import sideslip_penalty
 from savo.losses.smoothness import multiscale_smoothness
 from savo.losses.trajectory_consistency import trajectory_consistency_loss
 from savo.models.batch import ClipBatch
 from savo.models.outputs import SequenceOutputs
+from savo.models.sequence_model import chain_poses, tc_pairs, warp_frames
 
-__all__ = ["compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "tc_weight", "epi_weight", "ramp_weight"]
+__all__ = [
+    "compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "span_appearance", "tc_weight", "ramp_weight",
+]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "automask", "smooth", "tc", "epi", "ap_span", "ap_back", "gc", "accel", "slip", "gan_g", "total")
+GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "smooth", "tc", "ap_span", "accel", "slip", "gan_g", "total")
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -75,7 +78,7 @@ def frozen(module: nn.Module) -> Iterator[nn.Module]:
 def gan_pair(outputs: SequenceOutputs, batch: ClipBatch) -> tuple[torch.Tensor, torch.Tensor]:
     """(real targets, fake synthesised targets), both (B*(L-1), 3, H, W), from scale 0."""
     targets = _fold(batch["images"][:, 1:])
-    fake = composite_fake(_fold(outputs["warped"][0]), _fold(outputs["valid"][0]), targets)
+    fake = composite_fake(_fold(outputs.warped[0]), _fold(outputs.valid[0]), targets)
     return targets, fake
 
 
@@ -114,44 +117,22 @@ def tc_weight(lambda_tc: float, warmup_steps: int, step: int) -> float:
     return ramp_weight(lambda_tc, max(step, 0), 0, warmup_steps)
 
 
-def epi_weight(lc: LossConfig, step: int | None) -> float:
-    """``loss.lambda_epi`` at iteration ``step`` (None: after the ramp).
-
-    The epipolar loss pins the direction of the translation only near the right one: from a
-    random initial direction (75 degrees off) its slope leads to sideways motion, whose
-    horizontal epipolar lines fit a street's wall flows (a local minimum 90 degrees off).
-    So it starts at ``loss.epi_start_step``, once the photometric loss has turned the
-    motion forward, and ramps up over ``loss.epi_ramp_steps``.
-    """
-    if step is None:
-        return lc.lambda_epi
-    return ramp_weight(lc.lambda_epi, step, lc.epi_start_step, lc.epi_ramp_steps)
-
-
-def _unmasked_appearance(warped: list[torch.Tensor], valid: list[torch.Tensor], targets: torch.Tensor, lc: LossConfig) -> torch.Tensor:
-    """Appearance loss (L1 + SSIM) of extra warps (B, n, C, H, W) against ``targets`` (B*n, 3, H, W),
-    without the explainability masks, which belong to the consecutive forward pairs."""
+def span_appearance(outputs: SequenceOutputs, batch: ClipBatch, lc: LossConfig) -> torch.Tensor:
+    """The appearance loss of the long-span pairs (i, i+span) of ``loss.tc_spans`` (the pairs
+    of :func:`savo.models.sequence_model.tc_pairs`): frame i warped into frame i+span with the
+    composed consecutive poses ``T_i_{i+1} ... T_{i+span-1}_{i+span}`` and frame i+span's
+    finest depth, no mask. The longer baseline shows the rotation and the translation's
+    direction several times larger than one frame's motion; the coarse scales are there for
+    the depth's holes, so the finest one alone."""
+    images = batch["images"]
+    pairs = [p for ps in tc_pairs(images.shape[1], lc.tc_spans, lc.tc_window).values() for p in ps]
+    if not pairs:
+        return images.new_zeros((), dtype=torch.float32)
+    src, tgt = [i for i, _ in pairs], [j for _, j in pairs]
+    warped, valid = warp_frames(images, outputs.disp[:1], chain_poses(outputs.T, src, tgt), batch["K"], src, tgt)
     return appearance_loss(
-        [_fold(w) for w in warped], targets, [_fold(v) for v in valid], None, alpha=lc.alpha_ssim, ssim_window=lc.ssim_window
+        [_fold(w) for w in warped], _fold(images[:, tgt]), [_fold(v) for v in valid], None, alpha=lc.alpha_ssim, ssim_window=lc.ssim_window
     )["ap"]
-
-
-def _successor_sources(
-    outputs: SequenceOutputs, images: torch.Tensor
-) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
-    """``loss.min_reproj``'s second source of the targets 1..L-1: frame t+1 warped into frame
-    t (the forward's successor warps, every scale), folded like the targets. The last frame
-    has no successor in the clip: its second warp is invalid everywhere and its second
-    identity source is its predecessor, so its error is the forward warp's alone."""
-    if "succ_warped" not in outputs:
-        raise ValueError("compute_generator_losses: loss.min_reproj needs the forward's successor_warp outputs")
-    warped, valid = [], []
-    for w_s, v_s in zip(outputs["succ_warped"], outputs["succ_valid"]):
-        warped.append(_fold(torch.cat([w_s, torch.zeros_like(w_s[:, :1])], 1)))
-        valid.append(_fold(torch.cat([v_s, torch.zeros_like(v_s[:, :1])], 1)))
-    n_frames = images.shape[1]
-    successors = list(range(2, n_frames)) + [n_frames - 2]
-    return warped, valid, _fold(images[:, successors])
 
 
 def compute_generator_losses(
@@ -164,70 +145,34 @@ def compute_generator_losses(
     """Every generator term and their weighted sum ``total`` (a scalar to backpropagate).
 
     Args:
-        outputs: :meth:`SequenceModel.forward` output (with warps).
-        batch: the data batch; ``images`` (B, L, 3, H, W).
+        outputs: :meth:`SequenceModel.forward` output (with warps: the forward got K).
+        batch: the data batch; ``images`` (B, L, 3, H, W), ``K`` (B, 3, 3).
         cfg: the config (``cfg.loss`` weights, ``cfg.model`` switches).
         discriminator: required when ``cfg.model.use_gan``; it is frozen while the GAN
             term is built, so the generator's backward gives its parameters no gradient.
-        step: the training iteration, for ``loss.tc_warmup_steps`` (None: after the warm-up).
+        step: the training iteration, for the warm-ups of ``lambda_tc``, ``lambda_accel``
+            and ``lambda_slip`` (None: after the warm-ups).
     """
     lc, mc = cfg.loss, cfg.model
     images = batch["images"]
-    if images.dim() != 5 or "warped" not in outputs:
+    if images.dim() != 5 or outputs.warped is None:
         raise ValueError("compute_generator_losses: need batch['images'] (B, L, 3, H, W) and outputs with warps")
-    b, n_frames = images.shape[:2]
-    targets = _fold(images[:, 1:])
-    masks = [_fold(m) for m in outputs["mask"]] if (mc.use_mask and "mask" in outputs) else None
-    alternatives = _successor_sources(outputs, images) if lc.min_reproj else None
     terms = appearance_loss(
-        [_fold(w) for w in outputs["warped"]],
-        targets,
-        [_fold(v) for v in outputs["valid"]],
-        masks,
+        [_fold(w) for w in outputs.warped],
+        _fold(images[:, 1:]),
+        [_fold(v) for v in outputs.valid],
+        [_fold(m) for m in outputs.mask] if (mc.use_mask and outputs.mask is not None) else None,
         alpha=lc.alpha_ssim,
         ssim_window=lc.ssim_window,
         mask_reg_weight=lc.mask_reg_weight,
-        sources=_fold(images[:, :-1]) if lc.automask else None,
-        alternatives=alternatives,
     )
     zero = terms["ap"].new_zeros(())
-    maps = outputs["disp"] if lc.smooth_on_disparity else outputs["depth"]
+    maps = outputs.disp if lc.smooth_on_disparity else outputs.depth
     terms["smooth"] = multiscale_smoothness([_fold(m) for m in maps], _fold(images))
-    terms["tc"] = (
-        trajectory_consistency_loss(outputs["tc_direct"], outputs["tc_composed"])
-        if mc.use_tc and outputs.get("tc_direct")
-        else zero
-    )
-    w_epi = epi_weight(lc, step)
-    if w_epi > 0:
-        if batch.get("flows") is None:
-            raise ValueError("compute_generator_losses: loss.lambda_epi > 0 needs batch['flows'] (the data's optical flow)")
-        terms["epi"] = epipolar_loss(batch["flows"], outputs["T"], batch["K"])
-    else:
-        terms["epi"] = zero
-    if lc.lambda_ap_span > 0:
-        if "span_warped" not in outputs:
-            raise ValueError("compute_generator_losses: loss.lambda_ap_span > 0 needs the forward's span_warp outputs")
-        span_targets = _fold(images[:, [j for _, j in outputs["span_pairs"]]])
-        terms["ap_span"] = _unmasked_appearance(outputs["span_warped"], outputs["span_valid"], span_targets, lc)
-    else:
-        terms["ap_span"] = zero
-    if lc.lambda_ap_back > 0:
-        if "back_warped" not in outputs:
-            raise ValueError("compute_generator_losses: loss.lambda_ap_back > 0 needs the forward's back_warp outputs")
-        terms["ap_back"] = _unmasked_appearance(outputs["back_warped"], outputs["back_valid"], _fold(images[:, :-1]), lc)
-    else:
-        terms["ap_back"] = zero
-    if lc.lambda_gc > 0:
-        if "gc_computed" not in outputs:
-            raise ValueError("compute_generator_losses: loss.lambda_gc > 0 needs the forward's depth_consistency outputs")
-        terms["gc"] = geometry_consistency_loss(_fold(outputs["gc_computed"]), _fold(outputs["gc_sampled"]), _fold(outputs["gc_valid"]))
-    else:
-        terms["gc"] = zero
-    terms["accel"] = acceleration_penalty(outputs["T"]) if lc.lambda_accel > 0 else zero
-    w_accel = lc.lambda_accel if step is None else ramp_weight(lc.lambda_accel, max(step, 0), 0, lc.accel_warmup_steps)
-    terms["slip"] = sideslip_penalty(outputs["T"]) if lc.lambda_slip > 0 else zero
-    w_slip = lc.lambda_slip if step is None else ramp_weight(lc.lambda_slip, max(step, 0), 0, lc.slip_warmup_steps)
+    terms["tc"] = trajectory_consistency_loss(outputs.tc_direct, outputs.tc_composed) if mc.use_tc and outputs.tc_direct else zero
+    terms["ap_span"] = span_appearance(outputs, batch, lc) if lc.lambda_ap_span > 0 else zero
+    terms["accel"] = acceleration_penalty(outputs.T) if lc.lambda_accel > 0 else zero
+    terms["slip"] = sideslip_penalty(outputs.T) if lc.lambda_slip > 0 else zero
     if mc.use_gan:
         if discriminator is None:
             raise ValueError("compute_generator_losses: model.use_gan is on but no discriminator was given")
@@ -237,16 +182,17 @@ def compute_generator_losses(
         terms["gan_g"] = generator_bce(fake_logits)
     else:
         terms["gan_g"] = zero
+
+    def warm(value: float, warmup_steps: int) -> float:
+        return value if step is None else ramp_weight(value, max(step, 0), 0, warmup_steps)
+
     terms["total"] = (
         lc.lambda_ap * terms["ap"]
         + lc.lambda_smo * terms["smooth"]
-        + (lc.lambda_tc if step is None else tc_weight(lc.lambda_tc, lc.tc_warmup_steps, step)) * terms["tc"]
-        + w_epi * terms["epi"]
+        + warm(lc.lambda_tc, lc.tc_warmup_steps) * terms["tc"]
         + lc.lambda_ap_span * terms["ap_span"]
-        + lc.lambda_ap_back * terms["ap_back"]
-        + lc.lambda_gc * terms["gc"]
-        + w_accel * terms["accel"]
-        + w_slip * terms["slip"]
+        + warm(lc.lambda_accel, lc.accel_warmup_steps) * terms["accel"]
+        + warm(lc.lambda_slip, lc.slip_warmup_steps) * terms["slip"]
         + lc.lambda_gan * terms["gan_g"]
     )
     return {k: terms[k] for k in GENERATOR_TERMS}

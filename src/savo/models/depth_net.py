@@ -12,10 +12,6 @@ start decides how much nearer than the typical scene the net can ever see: from 
 midpoint, only 2x (sigmoid 1); from ``init_depth = 20 * min_depth``, 20x.
 Without a code (``code_dim=None``) it is the single-view DepthNet of the baseline, with
 no code parameters.
-``use_flow`` (``model.depth_uses_flow``; not the paper's, which gives DepthNet the flow only
-through the 128-d code): the frame's incoming flow F(I_{t-1}, I_t), inverted onto frame t's
-grid (:func:`savo.geometry.invert_flow`), is 2 more input channels, so that each pixel's
-motion parallax reaches the depth where it is, not only pooled into the code.
 """
 
 from __future__ import annotations
@@ -26,8 +22,6 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from savo.geometry.flow import invert_flow
-from savo.models.flow_encoder import FLOW_INPUT_GAIN
 from savo.models.layers import ConvEncoder, Norm, SkipDecoder, tile_code
 from savo.utils.shapes import check_shape
 
@@ -57,7 +51,7 @@ def initial_logit(depth: float, min_depth: float, max_depth: float) -> float:
 
 
 class DepthNet(nn.Module):
-    """image (B, 3, H, W), code (B, D) or None [, flow (B, 2, H, W) with ``use_flow``] ->
+    """image (B, 3, H, W), code (B, D) or None ->
     (disps, depths), lists of num_scales tensors (B, 1, ceil(H/2^s), ceil(W/2^s)), finest first."""
 
     def __init__(
@@ -69,7 +63,6 @@ class DepthNet(nn.Module):
         max_depth: float = 100.0,
         norm: Norm = "batch",
         init_depth: float | None = None,
-        use_flow: bool = False,
     ):
         super().__init__()
         if not 0 < min_depth < max_depth:
@@ -80,8 +73,7 @@ class DepthNet(nn.Module):
         self.num_scales = num_scales
         self.min_depth = min_depth
         self.max_depth = max_depth
-        self.use_flow = use_flow
-        self.encoder = ConvEncoder(5 if use_flow else 3, channels, norm=norm)
+        self.encoder = ConvEncoder(3, channels, norm=norm)
         bottleneck = self.encoder.channels[-1] + (code_dim or 0)
         self.decoder = SkipDecoder(bottleneck, self.encoder.channels, num_scales, norm=norm)
         if init_depth is not None:
@@ -90,35 +82,26 @@ class DepthNet(nn.Module):
                 for out in self.decoder.outputs.values():
                     out.bias.fill_(logit)
 
-    def encode(self, image: torch.Tensor, flow: torch.Tensor | None = None) -> list[torch.Tensor]:
-        """The encoder half: image (B, 3, H, W) [, flow (B, 2, H, W): normalised F(I_{t-1}, I_t)
-        with ``use_flow``] -> the 6 feature maps (no code needed, so without ``use_flow`` an
+    def encode(self, image: torch.Tensor) -> list[torch.Tensor]:
+        """The encoder half: image (B, 3, H, W) -> the 6 feature maps (no code needed, so an
         online engine can run it while the flow of the frame is still being computed)."""
-        dims = check_shape("image", image, ("B", 3, "H", "W"), "DepthNet")
-        if (flow is None) == self.use_flow:
-            raise ValueError("DepthNet: " + ("this net takes the frame's flow" if self.use_flow else "this net was built without flow"))
-        x = (image - IMAGE_MEAN) / IMAGE_STD
-        if flow is not None:
-            check_shape("flow", flow, ("B", 2, "H", "W"), "DepthNet", dims)
-            x = torch.cat([x, FLOW_INPUT_GAIN * invert_flow(flow.float()).to(x.dtype)], 1)
-        return self.encoder(x)
+        check_shape("image", image, ("B", 3, "H", "W"), "DepthNet")
+        return self.encoder((image - IMAGE_MEAN) / IMAGE_STD)
 
     def forward(
         self,
         image: torch.Tensor,
         code: torch.Tensor | None = None,
         features: list[torch.Tensor] | None = None,
-        flow: torch.Tensor | None = None,
     ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """``features``: :meth:`encode` of this ``image`` (and ``flow``), if already computed;
-        ``flow``: normalised F(I_{t-1}, I_t), required iff built with ``use_flow``."""
+        """``features``: :meth:`encode` of this ``image``, if already computed."""
         dims = check_shape("image", image, ("B", 3, "H", "W"), "DepthNet")
         if (code is None) != (self.code_dim is None):
             raise ValueError(
                 "DepthNet: " + ("this net takes a code (B, D)" if code is None else "this net was built without a code")
             )
         if features is None:
-            features = self.encode(image, flow)
+            features = self.encode(image)
         bottleneck = features[-1]
         if code is not None:
             check_shape("code", code, ("B", self.code_dim), "DepthNet", dims)

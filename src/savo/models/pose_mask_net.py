@@ -59,8 +59,6 @@ class PoseMaskNet(nn.Module):
         norm: normalisation of the encoder, the pose conv and the mask decoder
             (``batch``, ``group`` or ``none``; :data:`savo.models.layers.NORMS`).
         use_flow: the pair's flow is 2 more input channels.
-        init_forward: the forward translation (z, in the depth's units) of the untrained
-            net, set through the translation head's bias; 0 starts at zero motion.
     """
 
     def __init__(
@@ -73,7 +71,6 @@ class PoseMaskNet(nn.Module):
         norm: Norm = "batch",
         rotation_gain: float = 1.0,
         use_flow: bool = False,
-        init_forward: float = 0.0,
     ):
         super().__init__()
         self.code_dim = code_dim
@@ -94,11 +91,6 @@ class PoseMaskNet(nn.Module):
             with torch.no_grad():
                 self.rotation.weight.div_(rotation_gain)
                 self.rotation.bias.div_(rotation_gain)
-        if init_forward:
-            # At zero translation the warp ignores the depth, so DepthNet gets no gradient
-            # until the pose has learnt to move; a forward start gives it one from step 0.
-            with torch.no_grad():
-                self.translation.bias[2] += init_forward / pose_scale
         self.mask_decoder = (
             SkipDecoder(top, self.encoder.channels, num_scales, width_divisor=2, norm=norm) if use_mask else None
         )

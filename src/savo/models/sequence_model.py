@@ -19,14 +19,11 @@ Frame conventions: for a clip of L frames, ``T[:, i] = T_{i}_{i+1}`` maps points
 frame i+1 into frame i (pose[i+1] = pose[i] @ T[:, i]), and view synthesis warps source
 frame i into target frame i+1 with the target's depth.
 
-Warping is done at full resolution for every scale: the scale-s disparity of the target
-is upsampled (bilinear) to the input size and inverted to depth, and the full-resolution
-source image is warped with the full-resolution K (monodepth2's choice: low-resolution
-warps compare blurred images and leave holes that the coarse scales learn to exploit).
-With ``warp_resolution="native"`` (``loss.warp_resolution``) each scale warps the source
-image area-downsampled to that scale's size with K resized to it (SfMLearner's form): the
-coarse comparisons see blurred images, whose photometric error still slopes towards the
-right depth when a near pixel moves further than a full-resolution window reaches.
+Warping is done at full resolution for every scale (:func:`warp_frames`): the scale-s
+disparity of the target is upsampled (bilinear) to the input size and inverted to depth, and
+the full-resolution source image is warped with the full-resolution K (monodepth2's choice:
+low-resolution warps compare blurred images and leave holes that the coarse scales learn to
+exploit).
 
 Trajectory consistency (``model.use_tc``): the clip's L-1 consecutive transforms are cut
 into windows of ``loss.tc_window`` transforms (frames w .. w+tc_window for
@@ -45,17 +42,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from savo.config import Config, ModelConfig, SpanPose
+from savo.config import Config, ModelConfig
 from savo.errors import ConfigError
-from savo.geometry import (
-    compose,
-    inverse_warp,
-    invert_pose,
-    mat_to_pose_vec,
-    pose_vec_to_mat,
-    resize_intrinsics,
-    warp_depth,
-)
+from savo.geometry import compose, inverse_warp, mat_to_pose_vec, pose_vec_to_mat
 from savo.models.code_lstm import CodeLSTM, LSTMState
 from savo.models.depth_net import DepthNet
 from savo.models.discriminator import Discriminator
@@ -65,7 +54,7 @@ from savo.models.outputs import SequenceOutputs, StreamOutputs
 from savo.models.pose_mask_net import PoseMaskNet
 from savo.utils.shapes import check_shape
 
-__all__ = ["SequenceModel", "StreamState", "tc_pairs"]
+__all__ = ["SequenceModel", "StreamState", "tc_pairs", "chain_poses", "warp_frames"]
 
 
 def tc_pairs(seq_len: int, spans: list[int] | tuple[int, ...], window: int) -> dict[int, list[tuple[int, int]]]:
@@ -110,7 +99,7 @@ class StreamState:
     code: torch.Tensor | None
 
 
-def _chain(T: torch.Tensor, src: list[int], tgt: list[int]) -> torch.Tensor:
+def chain_poses(T: torch.Tensor, src: list[int], tgt: list[int]) -> torch.Tensor:
     """``T_i_j = T_i_{i+1} @ ... @ T_{j-1}_j`` for each pair: T (B, L-1, 4, 4) -> (B, n, 4, 4)."""
     out: list[torch.Tensor | None] = [None] * len(src)
     by_span: dict[int, list[int]] = {}
@@ -140,6 +129,33 @@ def _pair_intrinsics(K: torch.Tensor, n_pairs: int) -> torch.Tensor:
     """(B, 3, 3) -> (B*n_pairs, 3, 3) float32, each clip's K for each of its pairs (the _fold order)."""
     b = K.shape[0]
     return K[:, None].expand(b, n_pairs, 3, 3).reshape(b * n_pairs, 3, 3).float()
+
+
+def warp_frames(
+    images: torch.Tensor, disps: list[torch.Tensor], T: torch.Tensor, K: torch.Tensor, src_idx: list[int], tgt_idx: list[int]
+) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Frames ``src_idx`` of ``images`` (B, L, 3, H, W) warped into frames ``tgt_idx`` with the
+    targets' disparities ``disps`` (a list over scales of (B, L, 1, h_s, w_s), each upsampled
+    to H x W) and ``T`` (B, n, 4, 4) ``T_src_tgt``; K (B, 3, 3) at H x W. Every scale in one
+    call. Returns (warped, valid): lists over the scales of (B, n, 3, H, W) and (B, n, 1, H, W)."""
+    b, _, _, h, w = images.shape
+    n_pairs = len(src_idx)
+    n = b * n_pairs
+    target_depths = []
+    for disp in disps:
+        d = _fold(disp[:, tgt_idx])
+        if tuple(d.shape[-2:]) != (h, w):
+            d = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
+        target_depths.append(1.0 / d.float())
+    s = len(disps)
+    src = _fold(images[:, src_idx]).repeat(s, 1, 1, 1)
+    warped, valid = inverse_warp(
+        src,
+        torch.cat(target_depths, 0),
+        _fold(T).repeat(s, 1, 1),
+        _pair_intrinsics(K, n_pairs).repeat(s, 1, 1),
+    )
+    return [_unfold(x, b) for x in warped.split(n, 0)], [_unfold(x, b) for x in valid.split(n, 0)]
 
 
 class SequenceModel(nn.Module):
@@ -178,7 +194,6 @@ class SequenceModel(nn.Module):
             m.max_depth,
             norm=m.depth_norm,
             init_depth=m.depth_init,
-            use_flow=m.depth_uses_flow,
         )
         self.pose_net = PoseMaskNet(
             channels,
@@ -189,7 +204,6 @@ class SequenceModel(nn.Module):
             rotation_gain=m.pose_rotation_gain,
             norm=m.pose_norm,
             use_flow=m.pose_uses_flow,
-            init_forward=m.pose_init_forward,
         )
         self.discriminator = Discriminator(channels) if m.use_gan else None
 
@@ -197,11 +211,6 @@ class SequenceModel(nn.Module):
     def needs_flow(self) -> bool:
         """Whether the model reads optical flow (:attr:`savo.config.ModelConfig.reads_flow`)."""
         return self.cfg.reads_flow
-
-    @property
-    def depth_uses_flow(self) -> bool:
-        """Whether DepthNet reads the frame's flow (``model.depth_uses_flow``)."""
-        return self.depth_net.use_flow
 
     @classmethod
     def from_config(cls, cfg: Config) -> "SequenceModel":
@@ -222,7 +231,7 @@ class SequenceModel(nn.Module):
         return [] if self.discriminator is None else list(self.discriminator.parameters())
 
     # ------------------------------------------------------------------ clip forward
-    def _check_inputs(self, images: torch.Tensor, flows: torch.Tensor | None, K: torch.Tensor | None, with_warp: bool) -> None:
+    def _check_inputs(self, images: torch.Tensor, flows: torch.Tensor | None, K: torch.Tensor | None) -> None:
         dims = check_shape("images", images, ("B", "L", 3, "H", "W"), "SequenceModel")
         if dims["L"] < 2:
             raise ValueError(f"SequenceModel: a clip needs at least 2 frames, got L={dims['L']}")
@@ -230,92 +239,72 @@ class SequenceModel(nn.Module):
             if flows is None:
                 raise ValueError("SequenceModel: this model uses optical flow; pass flows (B, L, 2, H, W)")
             check_shape("flows", flows, ("B", "L", 2, "H", "W"), "SequenceModel", dims)
-        if with_warp:
+        if K is not None:
             check_shape("K", K, ("B", 3, 3), "SequenceModel", dims)
 
-    def forward(
-        self,
-        images: torch.Tensor,
-        flows: torch.Tensor | None,
-        K: torch.Tensor | None,
-        *,
-        with_tc: bool = True,
-        with_warp: bool = True,
-        span_warp: SpanPose | None = None,
-        back_warp: bool = False,
-        successor_warp: bool = False,
-        depth_consistency: bool = False,
-        warp_resolution: str = "full",
-    ) -> SequenceOutputs:
+    def forward(self, images: torch.Tensor, flows: torch.Tensor | None, K: torch.Tensor | None = None) -> SequenceOutputs:
         """Run the generator over clips.
 
         Args:
             images: (B, L, 3, H, W) in [0, 1].
             flows: (B, L, 2, H, W) normalised flows (flows[:, t] = F(I_{t-1}, I_t)); may be
-                None when the model has no codes.
-            K: (B, 3, 3) intrinsics at the input resolution (may be None with with_warp=False).
-            with_tc: compute the long-span poses (only if the model uses TC).
-            with_warp: compute the warped images (off for depth-only validation).
-            span_warp: also warp frame i into frame i+span for the long-span pairs
-                (:func:`tc_pairs` of ``tc_spans``; ``loss.lambda_ap_span``), with the
-                ``composed`` consecutive poses, the ``direct`` long-span ones (needs TC) or
-                ``both``; None: no long-span warps. Needs ``with_warp``.
-            back_warp: also warp frame i+1 into frame i with ``T_i_{i+1}^-1``
-                (``loss.lambda_ap_back``), finest scale. Needs ``with_warp``.
-            successor_warp: also warp frame t+1 into frame t for the targets t = 1..L-2 at
-                every scale, as ``warped`` is (``loss.min_reproj``'s second source). Needs
-                ``with_warp``.
-            depth_consistency: also move frame i+1's depth into frame i's camera and read
-                frame i's depth there (``loss.lambda_gc``), finest scale. Needs ``with_warp``.
-            warp_resolution: ``full`` (every scale's depth upsampled, full-resolution warps)
-                or ``native`` (each scale warped at its own size; module docstring).
-        Returns a :class:`savo.models.outputs.SequenceOutputs` dict (missing keys belong to
-        switched-off components), s = 0..num_scales-1:
-            ``codes``, ``refined_codes``: (B, L, D) (with codes);
-            ``disp``, ``depth``: lists over s of (B, L, 1, H/2^s, W/2^s);
-            ``pose_vec``: (B, L-1, 6) and ``T``: (B, L-1, 4, 4), T[:, i] = T_{i}_{i+1};
-            ``mask``: list over s of (B, L-1, 1, H/2^s, W/2^s) for target frames 1..L-1;
-            ``warped``: list over s of (B, L-1, 3, H, W): frame i warped into frame i+1
-            with the scale-s depth upsampled to full resolution (``native``: (B, L-1, 3,
-            H/2^s, W/2^s), at the scale's size); ``valid``: same, 1 channel;
-            ``tc_pairs``: {span: [(i, i+span), ...]}, ``tc_direct`` and ``tc_composed``:
-            {span: (B, n_span, 6)} direct and composed pose vectors of ``T_i_{i+span}``;
-            with ``span_warp``: ``span_pairs`` [(i, j), ...] and ``span_warped``,
-            ``span_valid``: one-item lists (scale 0 only) of (B, n_pairs, 3 or 1, H, W),
-            frame i warped into frame j with ``T_i_j`` (``both``: the composed pairs, then
-            the same pairs again with the direct poses);
-            with ``back_warp``: ``back_warped``, ``back_valid``: one-item lists (scale 0) of
-            (B, L-1, 3 or 1, H, W), frame i+1 warped into frame i;
-            with ``successor_warp``: ``succ_warped``, ``succ_valid``: lists over s of
-            (B, L-2, 3 or 1, ...) shaped as ``warped``, frame t+1 warped into frame t, t = 1..L-2;
-            with ``depth_consistency``: ``gc_computed``, ``gc_sampled``, ``gc_valid``
-            (B, L-1, 1, H, W) of :func:`savo.geometry.warp_depth` for each consecutive pair
-            (target i+1, source i).
+                None when the model reads no flow.
+            K: (B, 3, 3) intrinsics at the input resolution; None: no view synthesis (depth
+                and pose only, ``warped`` and ``valid`` are None).
+        Returns the :class:`savo.models.outputs.SequenceOutputs` of the clips: depth at every
+        scale, the consecutive poses, the masks, the trajectory-consistency poses (with
+        ``model.use_tc``) and every scale's warp of frame i into frame i+1.
         """
-        self._check_inputs(images, flows, K, with_warp)
-        b, n_frames, _, h, w = images.shape
-        out: SequenceOutputs = {}  # type: ignore[typeddict-item]  # disp, depth, pose_vec, T are set below
+        self._check_inputs(images, flows, K)
+        b, n_frames = images.shape[:2]
 
-        refined = None
+        codes = refined = None
         if self.use_code:
             codes = _unfold(self.flow_encoder(_fold(flows)), b)
             refined = self.code_lstm(codes)[0] if self.code_lstm is not None else codes
-            out["codes"], out["refined_codes"] = codes, refined
 
-        disps, depths = self.depth_net(
-            _fold(images), None if refined is None else _fold(refined), flow=_fold(flows) if self.depth_uses_flow else None
-        )
-        out["disp"] = [_unfold(d, b) for d in disps]
-        out["depth"] = [_unfold(d, b) for d in depths]
-        depth0 = out["depth"][0]
+        disps, depths = self.depth_net(_fold(images), None if refined is None else _fold(refined))
+        disp = [_unfold(d, b) for d in disps]
+        depth = [_unfold(d, b) for d in depths]
 
         # Pose pairs: the L-1 consecutive ones first (they get masks), then the TC pairs.
         src_idx = list(range(n_frames - 1))
         tgt_idx = list(range(1, n_frames))
-        pairs = tc_pairs(n_frames, self.tc_spans, self.tc_window) if (self.use_tc and with_tc) else {}
+        pairs = tc_pairs(n_frames, self.tc_spans, self.tc_window) if self.use_tc else {}
         for span_pairs in pairs.values():
             src_idx += [i for i, _ in span_pairs]
             tgt_idx += [j for _, j in span_pairs]
+        pose_vec, masks = self._pair_poses(images, flows, depth[0], refined, src_idx, tgt_idx)
+        consecutive = pose_vec[:, : n_frames - 1]
+        T = pose_vec_to_mat(consecutive)
+        out = SequenceOutputs(disp=disp, depth=depth, pose_vec=consecutive, T=T, codes=codes, refined_codes=refined)
+        if masks is not None:
+            out.mask = [m.reshape((n_frames - 1, b) + tuple(m.shape[1:])).transpose(0, 1) for m in masks]
+
+        offset = n_frames - 1
+        for span, span_pairs in pairs.items():
+            n = len(span_pairs)
+            out.tc_pairs[span] = span_pairs
+            out.tc_direct[span] = pose_vec[:, offset : offset + n]
+            offset += n
+            out.tc_composed[span] = mat_to_pose_vec(chain_poses(T, [i for i, _ in span_pairs], [j for _, j in span_pairs]))
+
+        if K is not None:
+            out.warped, out.valid = warp_frames(images, disp, T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1])
+        return out
+
+    def _pair_poses(
+        self,
+        images: torch.Tensor,
+        flows: torch.Tensor | None,
+        depth0: torch.Tensor,
+        refined: torch.Tensor | None,
+        src_idx: list[int],
+        tgt_idx: list[int],
+    ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+        """PoseMaskNet over every pair in one batch: (pose vectors (B, n_pairs, 6) float32,
+        masks of the first L-1 (consecutive) pairs, pair-major, or None)."""
+        b, n_frames = images.shape[:2]
         n_pairs = len(src_idx)
         pose_codes = self.pose_net.code_dim is not None
 
@@ -323,9 +312,6 @@ class SequenceModel(nn.Module):
             # (B, L, ...) -> (n_pairs*B, ...) pair-major, so the consecutive pairs come first.
             return x[:, idx].transpose(0, 1).reshape((len(idx) * b,) + tuple(x.shape[2:]))
 
-        pair_flows = None
-        if self.pose_uses_flow:
-            pair_flows = self._pair_flows(flows, src_idx, tgt_idx)
         pose_vec, masks = self.pose_net(
             gather(images, src_idx),
             gather(depth0, src_idx),
@@ -335,77 +321,10 @@ class SequenceModel(nn.Module):
             gather(refined, tgt_idx) if pose_codes else None,
             with_mask=True,
             mask_items=(n_frames - 1) * b,
-            flow=pair_flows,
+            flow=self._pair_flows(flows, src_idx, tgt_idx) if self.pose_uses_flow else None,
         )
         # Geometry in float32 whatever the autocast dtype.
-        pose_vec = pose_vec.float().reshape(n_pairs, b, 6).transpose(0, 1)  # (B, n_pairs, 6)
-        consecutive = pose_vec[:, : n_frames - 1]
-        T = pose_vec_to_mat(consecutive)
-        out["pose_vec"], out["T"] = consecutive, T
-        if masks is not None:
-            out["mask"] = [m.reshape((n_frames - 1, b) + tuple(m.shape[1:])).transpose(0, 1) for m in masks]
-
-        if pairs:
-            out["tc_pairs"], out["tc_direct"], out["tc_composed"] = pairs, {}, {}
-            offset = n_frames - 1
-            for span, span_pairs in pairs.items():
-                n = len(span_pairs)
-                out["tc_direct"][span] = pose_vec[:, offset : offset + n]
-                offset += n
-                out["tc_composed"][span] = mat_to_pose_vec(_chain(T, [i for i, _ in span_pairs], [j for _, j in span_pairs]))
-
-        if with_warp:
-            if warp_resolution not in ("full", "native"):
-                raise ValueError(f"warp_resolution must be 'full' or 'native', got {warp_resolution!r}")
-            out["warped"], out["valid"] = self._warp(
-                images, out["disp"], T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1], native=warp_resolution == "native"
-            )
-            if back_warp:
-                # The same motion seen from its other end: the pose must also fit the depth of
-                # its source frame (and frame 0's depth gets a photometric target).
-                out["back_warped"], out["back_valid"] = self._warp(
-                    images, out["disp"][:1], invert_pose(T), K, tgt_idx[: n_frames - 1], src_idx[: n_frames - 1]
-                )
-            if successor_warp:
-                # Pair 0's backward warp (into frame 0) is not needed: frame 0 is no target.
-                inner = list(range(1, n_frames - 1))
-                out["succ_warped"], out["succ_valid"] = self._warp(
-                    images,
-                    out["disp"],
-                    invert_pose(T[:, 1:]),
-                    K,
-                    [t + 1 for t in inner],
-                    inner,
-                    native=warp_resolution == "native",
-                )
-            if depth_consistency:
-                out["gc_computed"], out["gc_sampled"], out["gc_valid"] = self._depth_pairs(
-                    out["depth"][0], T, K, src_idx[: n_frames - 1], tgt_idx[: n_frames - 1]
-                )
-            if span_warp is not None:
-                # The long baselines see rotation and the translation's direction several
-                # times larger than one frame's motion (docs/deviations.md, "Long-span view
-                # synthesis"); warping with the composed poses trains the consecutive ones,
-                # with the direct ones the pose net on larger motions.
-                # TC's pairs when it ran (the same spans and window), else computed here.
-                span_pairs = [p for ps in (pairs or tc_pairs(n_frames, self.tc_spans, self.tc_window)).values() for p in ps]
-                if span_warp != "composed" and not pairs:
-                    raise ConfigError("span_warp='direct' or 'both' needs the direct long-span poses of TC (model.use_tc)")
-                if span_pairs:
-                    src, tgt = [i for i, _ in span_pairs], [j for _, j in span_pairs]
-                    motions = []
-                    if span_warp in ("composed", "both"):
-                        motions.append(_chain(T, src, tgt))
-                    if span_warp in ("direct", "both"):
-                        motions.append(pose_vec_to_mat(torch.cat([out["tc_direct"][s] for s in pairs], 1)))
-                    reps = len(motions)
-                    out["span_pairs"] = span_pairs * reps
-                    # Finest scale only: the coarse scales are there for the depth's holes,
-                    # the long pairs are there for the motion (and cost a warp + SSIM each).
-                    out["span_warped"], out["span_valid"] = self._warp(
-                        images, out["disp"][:1], torch.cat(motions, 1), K, src * reps, tgt * reps
-                    )
-        return out
+        return pose_vec.float().reshape(n_pairs, b, 6).transpose(0, 1), masks
 
     @staticmethod
     def _pair_flows(flows: torch.Tensor, src_idx: list[int], tgt_idx: list[int]) -> torch.Tensor:
@@ -426,64 +345,6 @@ class SequenceModel(nn.Module):
         with torch.no_grad():  # flows are inputs: no gradient flows into them
             flows = flows.float()
             return torch.cat([flow_between(i, j) for i, j in zip(src_idx, tgt_idx)], 0)
-
-    def _warp(
-        self,
-        images: torch.Tensor,
-        disps: list[torch.Tensor],
-        T: torch.Tensor,
-        K: torch.Tensor,
-        src_idx: list[int],
-        tgt_idx: list[int],
-        native: bool = False,
-    ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """Frames ``src_idx`` warped into frames ``tgt_idx`` (T: (B, n, 4, 4), ``T_src_tgt``)
-        at full resolution, every scale in one call; ``native``: each scale at its own size,
-        the source frames area-downsampled to it and K resized (one call per scale)."""
-        b, _, _, h, w = images.shape
-        n_pairs = len(src_idx)
-        n = b * n_pairs
-        if native:
-            src_full, T_f, K_f = _fold(images[:, src_idx]), _fold(T), _pair_intrinsics(K, n_pairs)
-            warped, valid = [], []
-            for disp in disps:
-                d = _fold(disp[:, tgt_idx]).float()
-                size = tuple(d.shape[-2:])
-                src = src_full if size == (h, w) else F.interpolate(src_full, size=size, mode="area")
-                w_s, v_s = inverse_warp(src, 1.0 / d, T_f, resize_intrinsics(K_f, (h, w), size))
-                warped.append(_unfold(w_s, b))
-                valid.append(_unfold(v_s, b))
-            return warped, valid
-        target_depths = []
-        for disp in disps:
-            d = _fold(disp[:, tgt_idx])
-            if tuple(d.shape[-2:]) != (h, w):
-                d = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
-            target_depths.append(1.0 / d.float())
-        s = len(disps)
-        src = _fold(images[:, src_idx]).repeat(s, 1, 1, 1)
-        warped, valid = inverse_warp(
-            src,
-            torch.cat(target_depths, 0),
-            _fold(T).repeat(s, 1, 1),
-            _pair_intrinsics(K, n_pairs).repeat(s, 1, 1),
-        )
-        warped = [_unfold(x, b) for x in warped.split(n, 0)]
-        valid = [_unfold(x, b) for x in valid.split(n, 0)]
-        return warped, valid
-
-    @staticmethod
-    def _depth_pairs(
-        depth: torch.Tensor, T: torch.Tensor, K: torch.Tensor, src_idx: list[int], tgt_idx: list[int]
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """:func:`savo.geometry.warp_depth` of the pairs (``depth`` (B, L, 1, H, W) at the
-        input resolution), each output (B, n_pairs, 1, H, W)."""
-        b = depth.shape[0]
-        results = warp_depth(
-            _fold(depth[:, src_idx]).float(), _fold(depth[:, tgt_idx]).float(), _fold(T), _pair_intrinsics(K, len(src_idx))
-        )
-        computed, sampled, valid = (_unfold(x, b) for x in results)
-        return computed, sampled, valid
 
     # ------------------------------------------------------------------ streaming
     def encode_frame(
@@ -512,9 +373,7 @@ class SequenceModel(nn.Module):
             refined = self.flow_encoder(flow)
             if self.code_lstm is not None:
                 refined, lstm_state = self.code_lstm.step(refined, lstm_state)
-        disps, depths = self.depth_net(
-            image, refined, features=image_features, flow=flow if self.depth_uses_flow else None
-        )
+        disps, depths = self.depth_net(image, refined, features=image_features)
         return disps, depths, refined, lstm_state
 
     def relative_pose(

@@ -10,8 +10,6 @@ lists, numbers, strings and None. Format ``savo-checkpoint/1``::
       "step": int,                      # training iterations completed
       "config": dict,                   # the resolved Config (Config.to_dict())
       "model": state_dict,              # the generator: SequenceModel without discriminator
-      "model_ema": state_dict | None,   # its weight average (optim.ema_decay), for inference
-      "ema_updates": int,
       "discriminator": state_dict | None,
       "optimizers": {"generator": state_dict, "discriminator": state_dict | None},
       "schedulers": {"generator": state_dict, "discriminator": state_dict | None},
@@ -48,7 +46,6 @@ import torch
 from savo.checkpoint_io import (  # noqa: F401
     FORMAT,
     checkpoint_config,
-    inference_weights,
     load_checkpoint,
     load_model,
     state_mismatch,
@@ -91,8 +88,6 @@ def make_checkpoint(
     best_metric: str | None = None,
     world_size: int = 1,
     nonfinite_in_row: int = 0,
-    model_ema: dict[str, Any] | None = None,
-    ema_updates: int = 0,
 ) -> dict[str, Any]:
     """Assemble the checkpoint dict (see the module docstring) from live objects.
 
@@ -105,8 +100,6 @@ def make_checkpoint(
         "step": int(step),
         "config": config.to_dict(),
         "model": generator_state_dict(model),
-        "model_ema": model_ema,
-        "ema_updates": int(ema_updates),
         "discriminator": None if discriminator is None else unwrap(discriminator).state_dict(),
         "optimizers": {k: _sd(v) for k, v in (optimizers or {}).items()},
         "schedulers": {k: _sd(v) for k, v in (schedulers or {}).items()},
@@ -136,7 +129,7 @@ def export_weights(src: str | Path, dst: str | Path) -> Path:
     or data state (so it can start ``--init`` or ``savo adapt`` but not ``--resume``).
     This is how the shipped default weights (:mod:`savo.weights`) are made."""
     ckpt = load_checkpoint(src)
-    slim = {k: ckpt.get(k) for k in ("format", "savo_version", "step", "config", "model", "model_ema", "discriminator")}
+    slim = {k: ckpt.get(k) for k in ("format", "savo_version", "step", "config", "model", "discriminator")}
     slim.update(optimizers={}, schedulers={}, scalers={}, best_val=None, best_metric=None)
     return save_checkpoint(dst, slim)
 

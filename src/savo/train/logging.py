@@ -27,6 +27,7 @@ import torch
 
 from savo.errors import DataError
 from savo.eval.plots import colorize_depth
+from savo.models.outputs import SequenceOutputs
 from savo.utils.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -154,19 +155,20 @@ class TensorBoardLog:
             if math.isfinite(v):
                 self.writer.add_scalar(f"{prefix}/{name}", v, step)
 
-    def images(self, step: int, outputs: dict[str, Any], batch: dict[str, Any]) -> None:
+    def images(self, step: int, outputs: SequenceOutputs | None, batch: dict[str, Any]) -> None:
         """Depth of frame 1 of clip 0, frame 0 warped into frame 1 (finest scale), its mask,
         and the real frame 1 to compare with."""
         if self.writer is None:
             return
-        if "depth" in outputs:
-            self.writer.add_image("images/depth", disparity_colormap(outputs["depth"][0][0, 1]), step, dataformats="HWC")
-        if "warped" in outputs:
-            warped = outputs["warped"][0][0, 0].detach().float().clamp(0, 1).cpu()
+        if outputs is None:
+            return
+        self.writer.add_image("images/depth", disparity_colormap(outputs.depth[0][0, 1]), step, dataformats="HWC")
+        if outputs.warped is not None:
+            warped = outputs.warped[0][0, 0].detach().float().clamp(0, 1).cpu()
             self.writer.add_image("images/warped", warped, step, dataformats="CHW")
             self.writer.add_image("images/target", batch["images"][0, 1].detach().float().cpu(), step, dataformats="CHW")
-        if "mask" in outputs:
-            mask = outputs["mask"][0][0, 0].detach().float().clamp(0, 1).cpu()
+        if outputs.mask is not None:
+            mask = outputs.mask[0][0, 0].detach().float().clamp(0, 1).cpu()
             self.writer.add_image("images/mask", mask, step, dataformats="CHW")
 
     def flush(self) -> None:

@@ -40,7 +40,7 @@ class StepResult:
     metrics: dict[str, float]
     skipped: bool
     reason: str | None
-    outputs: SequenceOutputs = field(repr=False, default_factory=dict)  # type: ignore[assignment]
+    outputs: SequenceOutputs | None = field(repr=False, default=None)
 
 
 def autocast_context(amp: AmpMode, device: torch.device):
@@ -157,16 +157,7 @@ class TrainStep:
         metrics: dict[str, float] = {}
         reasons: list[str] = []
         with autocast_context(amp, self.device):
-            outputs = self.generator(
-                batch["images"],
-                batch.get("flows"),
-                batch["K"],
-                span_warp=self.cfg.loss.ap_span_pose if self.cfg.loss.lambda_ap_span > 0 else None,
-                back_warp=self.cfg.loss.lambda_ap_back > 0,
-                successor_warp=self.cfg.loss.min_reproj,
-                depth_consistency=self.cfg.loss.lambda_gc > 0,
-                warp_resolution=self.cfg.loss.warp_resolution,
-            )
+            outputs = self.generator(batch["images"], batch.get("flows"), batch["K"])
 
         d_losses = {}
         if self.discriminator is not None:

@@ -61,7 +61,6 @@ from savo.train.rng import capture_rng_state, derive_seed, restore_rng_state, se
 from savo.train.sampler import EpochBatchSampler, SamplerPosition
 from savo.train.step import StepResult, TrainStep, autocast_context, check_amp, make_scaler, resolve_amp
 from savo.train.validate import evenly_spread, selection_metric, validate
-from savo.train.weight_average import WeightAverage
 
 log = logging.getLogger(__name__)
 
@@ -230,13 +229,10 @@ class Trainer:
         self.best_val: float | None = None
         self.best_metric: str | None = None
         self.nonfinite_in_row = 0
-        self.ema: WeightAverage | None = None
         if resume_state is not None:
             self._restore(resume_state, resume_path)
         elif opts.init is not None:
             self._init_from(Path(opts.init), init_state)
-        if cfg.optim.ema_decay > 0:
-            self._start_weight_average(resume_state)
         self.generator = wrap_generator(self.model, ctx)
         if self.discriminator is not None:
             broadcast_module(self.discriminator, ctx)
@@ -318,17 +314,6 @@ class Trainer:
             restore_rng_state(state["rng"])
         self.log(f"resumed from {where} at step {self.step}")
 
-    def _start_weight_average(self, resume_state: dict[str, Any] | None) -> None:
-        """``optim.ema_decay``: the average starts from the current weights, or continues the
-        resumed run's (a run that had none starts one at the resumed weights)."""
-        self.ema = WeightAverage(self.model, self.cfg.optim.ema_decay)
-        saved = None if resume_state is None else resume_state.get("model_ema")
-        if saved is not None:
-            try:
-                self.ema.load(saved, int(resume_state.get("ema_updates", 0)))
-            except (ValueError, RuntimeError) as e:
-                raise SavoError(f"the checkpoint's weight average does not fit this model ({e})") from None
-
     def _match_rotation_gain(self, weights: dict[str, Any], state: dict[str, Any], path: Path) -> dict[str, Any]:
         """``weights`` with the rotation head rescaled when the checkpoint was trained with
         another ``model.pose_rotation_gain``, so that the initialised model predicts the
@@ -355,7 +340,7 @@ class Trainer:
 
     def _init_from(self, path: Path, state: dict[str, Any] | None = None) -> None:
         state = ckpt_io.load_checkpoint(path) if state is None else state
-        weights = ckpt_io.inference_weights(state)  # the model that checkpoint stands for
+        weights = state["model"]
         weights = self._match_rotation_gain(weights, state, path)
         self._warn_on_other_depth_range(state, path)
         own = ckpt_io.unwrap(self.model).state_dict()
@@ -405,8 +390,6 @@ class Trainer:
             best_metric=self.best_metric,
             world_size=self.ctx.world_size,
             nonfinite_in_row=self.nonfinite_in_row,
-            model_ema=None if self.ema is None else self.ema.state_dict(),
-            ema_updates=0 if self.ema is None else self.ema.updates,
         )
 
     def save_checkpoint(self) -> None:
@@ -559,8 +542,6 @@ class Trainer:
             )
         else:
             self.nonfinite_in_row = 0
-            if self.ema is not None:
-                self.ema.update(ckpt_io.unwrap(self.model))
         return result, metrics, record
 
     def _validate_when_due(self, result: StepResult, record: dict[str, Any]) -> None:

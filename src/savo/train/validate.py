@@ -85,12 +85,11 @@ def validate(
     ``model`` is the bare generator (not DDP-wrapped); it is put in eval mode and back
     into train mode afterwards.
     """
-    # The GAN, TC, long-span, backward, consistency and smooth-motion terms are training
-    # signals, not validation measures.
+    # The GAN, TC, long-span and motion-prior terms are training signals, not validation measures.
     val_cfg = dataclasses.replace(
         cfg,
         model=dataclasses.replace(cfg.model, use_gan=False, use_tc=False),
-        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0, lambda_ap_back=0.0, lambda_gc=0.0, lambda_accel=0.0, min_reproj=False),
+        loss=dataclasses.replace(cfg.loss, lambda_ap_span=0.0, lambda_accel=0.0, lambda_slip=0.0),
     )
     was_training = model.training
     model.eval()
@@ -104,21 +103,21 @@ def validate(
         for batch in batches:
             ctx = autocast() if autocast is not None else _null()
             with ctx:
-                outputs = model(batch["images"], batch.get("flows"), batch["K"], with_tc=False, warp_resolution=cfg.loss.warp_resolution)
+                outputs = model(batch["images"], batch.get("flows"), batch["K"])
                 losses = compute_generator_losses(outputs, batch, val_cfg)
             for k in VAL_LOSS_TERMS:
                 sums[k] += float(losses[k].float())
             n_batches += 1
             if batch.get("depth_gt") is not None:
                 gt = batch["depth_gt"].float().cpu().numpy()  # (B, L, 1, H, W)
-                pred = outputs["depth"][0].float().cpu().numpy()
+                pred = outputs.depth[0].float().cpu().numpy()
                 for b in range(gt.shape[0]):
                     for t in range(gt.shape[1]):
                         if (gt[b, t, 0] > 0).any():
                             gt_maps.append(gt[b, t, 0])
                             pred_maps.append(pred[b, t, 0])
             if batch.get("poses_gt") is not None:
-                te, re = relative_pose_errors(outputs["T"], batch["poses_gt"])
+                te, re = relative_pose_errors(outputs.T, batch["poses_gt"])
                 t_errs += te
                 r_errs += re
     finally:

@@ -107,3 +107,58 @@ def test_malformed_yaml_names_the_file(tmp_path):
     bad.write_text("model: [unclosed\n")
     with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
         load_config(bad)
+
+
+# ----------------------------------------------------------------- removed options
+
+
+def test_a_removed_option_at_its_off_value_is_dropped(caplog):
+    import logging
+
+    from savo.config import RETIRED_OPTIONS, config_from_dict
+
+    with caplog.at_level(logging.DEBUG, logger="savo.config"):
+        cfg = load_config("cpu", ["loss.automask=false", "optim.ema_decay=0", "data.flip_prob=0.0", "loss.epi_start_step=150"])
+    assert cfg == load_config("cpu")
+    assert "loss.automask=False is a removed option" in caplog.text
+    for dotted in RETIRED_OPTIONS:
+        section, key = dotted.split(".")
+        assert not hasattr(getattr(cfg, section), key), dotted
+    # A stored config of an older savo holds them all at their off values.
+    old = cfg.to_dict()
+    old["loss"].update(automask=False, min_reproj=False, lambda_epi=0.0, lambda_ap_back=0.0, lambda_gc=0.0,
+                       warp_resolution="full", ap_span_pose="composed", epi_start_step=150, epi_ramp_steps=150)
+    old["model"].update(depth_uses_flow=False, pose_init_forward=0.0)
+    old["data"]["flip_prob"] = 0.0
+    old["optim"]["ema_decay"] = 0.0
+    assert config_from_dict(old) == cfg
+
+
+@pytest.mark.parametrize(
+    "override",
+    ["loss.automask=true", "loss.lambda_epi=0.1", "loss.min_reproj=true", "loss.lambda_ap_back=0.5", "loss.lambda_gc=0.375",
+     "loss.warp_resolution=native", "loss.ap_span_pose=both", "model.depth_uses_flow=true", "model.pose_init_forward=0.01",
+     "data.flip_prob=0.5", "optim.ema_decay=0.98"],
+)
+def test_a_removed_option_that_is_on_names_itself_and_its_last_commit(override):
+    from savo.config import RETIRED_IN
+    from savo.errors import SavoError
+
+    key = override.split("=")[0]
+    with pytest.raises(SavoError, match=rf"{key}=.*removed from savo.*commit {RETIRED_IN}.*docs/removed_options.md"):
+        load_config("cpu", [override])
+
+
+def test_the_shipped_weights_still_load_and_their_config_resolves():
+    import torch
+
+    from savo.checkpoint_io import checkpoint_config, load_model
+    from savo.weights import default_checkpoint
+
+    path = default_checkpoint()
+    stored = torch.load(path, map_location="cpu", weights_only=True)["config"]
+    assert "automask" in stored["loss"]  # written by a savo that had the option
+    cfg = checkpoint_config({"config": stored}, path)
+    assert not hasattr(cfg.loss, "automask")
+    model, cfg2 = load_model(path)
+    assert cfg2 == cfg and not model.training

@@ -42,14 +42,8 @@ def test_fields_without_a_default_value_take_their_declared_type():
         ("model.depth_init=500", "model.depth_init must lie between model.min_depth and model.max_depth (0.01, 100.0)"),
         ("model.depth_init=deep", "model.depth_init: expected float or null, got 'deep'"),
         ("data.zoom_max=0.5", "data.zoom_max must be >= 1"),
-        ("data.flip_prob=1.5", "data.flip_prob must be a probability in [0, 1], got 1.5"),
         ("loss.tc_warmup_steps=-1", "loss.tc_warmup_steps must be an integer >= 0 (0: no warm-up), got -1"),
-        ("loss.epi_start_step=-1", "loss.epi_start_step must be an integer >= 0, got -1"),
-        ("loss.epi_ramp_steps=-5", "loss.epi_ramp_steps must be an integer >= 0 (0: no ramp), got -5"),
         ("loss.lambda_ap_span=-1", "loss.lambda_ap_span must be a number >= 0, got -1.0"),
-        ("loss.lambda_ap_back=-0.5", "loss.lambda_ap_back must be a number >= 0, got -0.5"),
-        ("loss.lambda_gc=-1", "loss.lambda_gc must be a number >= 0, got -1.0"),
-        ("loss.warp_resolution=half", "loss.warp_resolution must be full or native, got 'half'"),
         ("data.flow_method=raft", "data.flow_method must be farneback or dis, got 'raft'"),
     ],
 )
@@ -63,7 +57,3 @@ def test_long_span_appearance_needs_a_clip_long_enough_for_its_spans():
     with pytest.raises(ConfigError, match="none fits a clip of data.seq_len=2 frames"):
         load_config("cpu", ["loss.lambda_ap_span=0.5", "model.use_tc=false", "data.seq_len=2"])
     assert load_config("cpu", ["loss.lambda_ap_span=0.5", "model.use_tc=false", "data.seq_len=3"]).loss.lambda_ap_span == 0.5
-    with pytest.raises(ConfigError, match="which model.use_tc=false does not predict"):
-        load_config("cpu", ["loss.lambda_ap_span=0.5", "loss.ap_span_pose=both", "model.use_tc=false"])
-    with pytest.raises(ConfigError, match="loss.ap_span_pose must be composed, direct or both, got 'chained'"):
-        load_config("cpu", ["loss.ap_span_pose=chained"])

@@ -64,18 +64,3 @@ def test_appearance_combines_terms_with_alpha_and_averages_scales():
     assert torch.isclose(terms["ap"], expected)
     no_mask = appearance_loss([good, bad], target, [ones, ones], None)
     assert no_mask["mask_reg"] == 0 and no_mask["pho"] > terms["pho"]
-
-
-def test_a_scale_warped_at_its_own_size_is_compared_with_the_downsampled_target():
-    import torch.nn.functional as F
-
-    g = torch.Generator().manual_seed(0)
-    target = F.interpolate(torch.rand(2, 3, 8, 24, generator=g), size=(32, 96), mode="bilinear", align_corners=False)
-    half = F.interpolate(target, size=(16, 48), mode="area")
-    ones = [torch.ones(2, 1, 32, 96), torch.ones(2, 1, 16, 48)]
-    exact = appearance_loss([target, half], target, ones)
-    assert float(exact["pho"]) < 1e-6 and float(exact["ssim"]) < 1e-4
-    shifted = appearance_loss([target, torch.roll(half, 2, dims=-1)], target, ones)
-    assert float(shifted["pho"]) > 0.01
-    with pytest.raises(ValueError, match="valid"):
-        appearance_loss([target, half], target, [ones[0], ones[0]])

@@ -85,3 +85,12 @@ def test_fake_is_the_target_outside_the_valid_warp():
     valid[..., :2] = 1
     fake = composite_fake(warped, valid, target)
     assert (fake[..., :2] == 0).all() and (fake[..., 2:] == 1).all()
+
+
+def test_tc_warmup_ramps_linearly():
+    from savo.losses.total import tc_weight
+
+    assert tc_weight(0.14, 0, 0) == 0.14
+    assert tc_weight(0.14, 300, 0) == 0.0
+    assert abs(tc_weight(0.14, 300, 150) - 0.07) < 1e-12
+    assert tc_weight(0.14, 300, 3000) == 0.14

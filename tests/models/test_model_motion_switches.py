@@ -1,4 +1,4 @@
-"""The switches of the motion networks: normalisation, flow into PoseMaskNet and DepthNet, the rotation gain, the forward start."""
+"""The switches of the motion networks: normalisation, flow into PoseMaskNet, the rotation gain."""
 
 from __future__ import annotations
 
@@ -59,43 +59,35 @@ def test_pose_flow_changes_the_pose_and_long_spans_use_chained_flow():
     b, n = 1, 5
     images, flows, K = _clip(b, n)
     with torch.no_grad():
-        out = m(images, flows, K, with_warp=False)
-        other = m(images, 2 * flows, K, with_warp=False)
-    assert not torch.allclose(out["pose_vec"], other["pose_vec"])  # the flow is read
+        out = m(images, flows)
+        other = m(images, 2 * flows)
+    assert not torch.allclose(out.pose_vec, other.pose_vec)  # the flow is read
     pair = m._pair_flows(flows, [0, 1], [2, 2])  # (0, 2) chained, (1, 2) consecutive
     assert pair.shape == (2 * b, 2, 64, 96)
     torch.testing.assert_close(pair[b:], flows[:, 2])
     with pytest.raises(ValueError, match="uses optical flow"):
-        m(images, None, K, with_warp=False)
+        m(images, None, K)
 
 
-def test_depth_flow_is_read_and_streaming_matches_the_clip_forward():
+def test_streaming_matches_the_clip_forward():
     torch.manual_seed(0)
-    m = _model("model.depth_uses_flow=true").eval()
-    assert m.depth_net.encoder.in_channels == 5 and m.needs_flow
+    m = _model().eval()
     b, n = 1, 5
-    images, flows, K = _clip(b, n)
+    images, flows, _ = _clip(b, n)
     with torch.no_grad():
-        out = m(images, flows, K, with_warp=False)
-        other = m(images, flows.flip(-1), K, with_warp=False)
-        assert not torch.allclose(out["depth"][0], other["depth"][0])  # the flow is read per pixel
-        # The online step feeds the same flow to the depth: the clip's depths come back.
+        out = m(images, flows)
         state = None
         for t in range(n):
             step, state = m.step(images[:, t], flows[:, t], state)
-            torch.testing.assert_close(step["depth"], out["depth"][0][:, t], rtol=1e-4, atol=1e-5)
-    with pytest.raises(ValueError, match="takes the frame's flow"):
-        m.depth_net(images[:, 0], torch.zeros(b, 16))
-    plain = _model()
-    with pytest.raises(ValueError, match="built without flow"):
-        plain.depth_net(images[:, 0], torch.zeros(b, 16), flow=flows[:, 0])
+            torch.testing.assert_close(step["depth"], out.depth[0][:, t], rtol=1e-4, atol=1e-5)
+            if t:
+                torch.testing.assert_close(step["pose_vec"], out.pose_vec[:, t - 1], rtol=1e-4, atol=1e-5)
 
 
 def test_paper_defaults_are_the_literal_form():
     cfg = load_config("paper")
     assert (cfg.model.pose_norm, cfg.model.flow_norm, cfg.model.depth_norm) == ("batch", "batch", "batch")
-    assert cfg.model.pose_uses_flow is False and cfg.loss.tc_warmup_steps == 0 and cfg.loss.automask is False
-    assert cfg.model.depth_uses_flow is False
+    assert cfg.model.pose_uses_flow is False and cfg.loss.tc_warmup_steps == 0
     assert cfg.optim.decoupled_weight_decay is False
     assert cfg.model.pose_rotation_gain == 1.0 and cfg.optim.anneal_fraction == 0.0
     cpu = load_config("cpu")
@@ -117,21 +109,3 @@ def test_rotation_gain_must_be_positive():
 
     with pytest.raises(ConfigError, match="model.pose_rotation_gain must be a positive number"):
         load_config("cpu", ["model.pose_rotation_gain=0"])
-
-
-def test_init_forward_starts_every_pair_moving_forward_by_that_step():
-    torch.manual_seed(0)
-    still = _model().eval()
-    torch.manual_seed(0)
-    moving = _model("model.pose_init_forward=0.02").eval()  # the same random weights
-    p0, p1 = _poses_of_one_pair(still, moving, b=4)
-    # Only the forward translation (t_z of T_{t-1}_t: frame t ahead of frame t-1) moves, by the step.
-    torch.testing.assert_close(p1[:, :5], p0[:, :5])
-    torch.testing.assert_close(p1[:, 5], p0[:, 5] + 0.02)
-
-
-def test_init_forward_must_not_be_negative():
-    from savo.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="model.pose_init_forward must be a number >= 0"):
-        load_config("cpu", ["model.pose_init_forward=-0.01"])

@@ -11,7 +11,6 @@ from savo.data.augment import (
     IDENTITY,
     AugmentParams,
     apply_colour,
-    mirror_poses,
     plan_geometry,
     rotate_poses,
     sample_augment_params,
@@ -53,24 +52,18 @@ def _centroid(grey, u, v, r=5):
     return (win * xx).sum() / win.sum(), (win * yy).sum() / win.sum()
 
 
-@pytest.mark.parametrize("angle_deg, flip", [(4.0, False), (-5.0, False), (0.0, False), (4.0, True), (0.0, True)])
-def test_augmented_pixels_are_where_K_projects_the_rotated_camera_points(angle_deg, flip):
+@pytest.mark.parametrize("angle_deg", [4.0, -5.0, 0.0])
+def test_augmented_pixels_are_where_K_projects_the_rotated_camera_points(angle_deg):
     # 3-D points in the native camera; after augmentation the camera is rotated by R_cam about
-    # its optical axis, so a point X appears at K_out @ (R_cam X); a mirrored clip sees the
-    # mirrored point S R_cam X (S = diag(-1, 1, 1)).
+    # its optical axis, so a point X appears at K_out @ (R_cam X).
     X = np.array([[-1.0, -0.3, 6.0], [1.2, 0.25, 5.0], [0.0, 0.0, 8.0], [-0.6, 0.4, 4.0], [0.9, -0.35, 7.0]])
     uvw = (K_NATIVE @ X.T).T
     px = uvw[:, :2] / uvw[:, 2:]
     native = _blob_image(px, (120, 390), sigma=2.5)
-    p = AugmentParams(zoom=1.1, crop_x=9, crop_y=3, angle=math.radians(angle_deg), flip=flip)
+    p = AugmentParams(zoom=1.1, crop_x=9, crop_y=3, angle=math.radians(angle_deg))
     plan = plan_geometry(K_NATIVE, (120, 390), (64, 192), p)
     out = warp_image(native, plan)[:, :, 0]
     Xr = (plan.R_cam @ X.T).T
-    if flip:
-        Xr[:, 0] *= -1
-        unflipped = plan_geometry(K_NATIVE, (120, 390), (64, 192), AugmentParams(**{**p.__dict__, "flip": False}))
-        np.testing.assert_array_equal(out, warp_image(native, unflipped)[:, ::-1, 0])
-        assert plan.K[0, 2] == pytest.approx(191 - unflipped.K[0, 2])
     q = (plan.K @ Xr.T).T
     q = q[:, :2] / q[:, 2:]
     for u, v in q:
@@ -126,13 +119,6 @@ def test_sampling_is_deterministic_and_in_range():
         assert abs(p.hue) <= 0.1
     off = sample_augment_params(np.random.default_rng(0), (64, 192), 0.0, 1.0, 0.0)
     assert off == IDENTITY
-    # the flip is a ninth draw: the other eight stay those of a seed without it
-    flips = [sample_augment_params(np.random.default_rng(s), (64, 192), 5.0, 1.15, 0.2, flip_prob=0.5) for s in range(200)]
-    assert 60 < sum(f.flip for f in flips) < 140
-    assert all(AugmentParams(**{**f.__dict__, "flip": False}) == p for f, p in zip(flips, params))
-    assert not any(p.flip for p in params)
-    with pytest.raises(ValueError, match="flip_prob"):
-        sample_augment_params(np.random.default_rng(0), (64, 192), 5.0, 1.15, 0.2, flip_prob=1.5)
 
 
 def test_rotated_poses_see_world_points_through_the_rotated_camera():
@@ -145,23 +131,3 @@ def test_rotated_poses_see_world_points_through_the_rotated_camera():
     Xw = np.array([1.0, -2.0, 9.0, 1.0])
     for P, Pn in zip(poses, new):
         np.testing.assert_allclose(np.linalg.inv(Pn) @ Xw, np.r_[R @ (np.linalg.inv(P) @ Xw)[:3], 1.0], atol=1e-12)
-
-
-def test_mirrored_poses_see_the_mirrored_world():
-    rng = np.random.default_rng(1)
-    poses = np.tile(np.eye(4), (3, 1, 1))
-    poses[:, :3, 3] = rng.normal(size=(3, 3))
-    c, s = math.cos(0.1), math.sin(0.1)
-    poses[1, :3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]  # a yaw
-    S = np.diag([-1.0, 1.0, 1.0])
-    new = mirror_poses(poses)
-    Xw = np.array([1.0, -2.0, 9.0])
-    for P, Pn in zip(poses, new):
-        # the mirrored camera sees the mirrored world point where the camera saw the point, mirrored
-        seen = (np.linalg.inv(P) @ np.r_[Xw, 1.0])[:3]
-        np.testing.assert_allclose((np.linalg.inv(Pn) @ np.r_[S @ Xw, 1.0])[:3], S @ seen, atol=1e-12)
-        assert np.linalg.det(Pn[:3, :3]) == pytest.approx(1.0)
-    # a relative motion keeps its forward part and turns the other way
-    rel, rel_m = np.linalg.inv(poses[0]) @ poses[1], np.linalg.inv(new[0]) @ new[1]
-    assert rel_m[0, 3] == pytest.approx(-rel[0, 3]) and rel_m[2, 3] == pytest.approx(rel[2, 3])
-    assert rel_m[0, 2] == pytest.approx(-rel[0, 2])

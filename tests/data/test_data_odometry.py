@@ -70,23 +70,6 @@ def test_item_contract_and_augmentation_consistency(tmp_path):
     assert "flows" not in build_dataset(cfg, "train", with_flow=False)[0]
 
 
-def test_a_mirrored_clip_is_the_clip_mirrored_with_its_camera(tmp_path):
-    root = make_odometry(tmp_path / "odo", {"00": 12}, camera="image_2")
-    overrides = ("data.seq_len=4", "data.height=64", "data.width=192", "data.train_sequences=['00']")
-    plain = build_dataset(cfg_for(root, *overrides), "train", with_flow=True)
-    mirrored = build_dataset(cfg_for(root, *overrides, "data.flip_prob=1"), "train", with_flow=True)
-    a, b = plain[(3, 0)], mirrored[(3, 0)]
-    assert mirrored.augment_params(3, 0).flip and not plain.augment_params(3, 0).flip
-    assert torch.equal(b["images"], a["images"].flip(-1))
-    assert b["K"][0, 2].item() == pytest.approx(191 - a["K"][0, 2].item(), abs=1e-4)
-    torch.testing.assert_close(b["K"][1:], a["K"][1:])
-    S = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0]))
-    torch.testing.assert_close(b["poses_gt"], S @ a["poses_gt"] @ S)
-    # the camera panned left (content moving left) pans right once mirrored
-    ua, ub = a["flows"][:, 0, 10:54, 20:172].mean(), b["flows"][:, 0, 10:54, 20:172].mean()
-    assert ua < 0 < ub and ub.item() == pytest.approx(-ua.item(), rel=0.1)
-
-
 def test_identical_frames_get_identical_augmentation(tmp_path):
     root = make_odometry(tmp_path / "odo", {"00": 8}, camera="image_2", poses=False)
     img = np.random.default_rng(5).integers(0, 255, (40, 130, 3), dtype=np.uint8)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
 import torch
 
 from savo.losses import appearance_loss, mask_regularization, photometric_l1, ssim_dissimilarity

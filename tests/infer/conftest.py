@@ -42,12 +42,6 @@ def baseline_ckpt(tmp_path_factory) -> Path:
     )
 
 
-@pytest.fixture(scope="session")
-def depth_flow_ckpt(tmp_path_factory) -> Path:
-    """The full model with the frame's flow into DepthNet (model.depth_uses_flow)."""
-    return make_checkpoint(tmp_path_factory.mktemp("ckpt_depth_flow") / "depth_flow.pt", ["model.depth_uses_flow=true"], seed=3)
-
-
 @pytest.fixture
 def frames() -> list[np.ndarray]:
     return scene_frames()

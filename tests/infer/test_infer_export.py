@@ -133,27 +133,3 @@ def test_export_errors(tiny_ckpt, tmp_path, capsys):
     assert "no such checkpoint" in capsys.readouterr().err
     assert main(["export", "--checkpoint", str(tiny_ckpt), "--format", "onnx", "--out", str(tmp_path)]) == 2
     assert "not a folder" in capsys.readouterr().err
-
-
-def test_depth_flow_model_exports_and_streams_like_the_engine(depth_flow_ckpt, tmp_path):
-    from savo.infer.export import build_graphs, export_model, run_onnx
-    from savo.train.checkpoint import load_model
-
-    engine = savo.Odometry.from_checkpoint(depth_flow_ckpt)
-    assert not engine.overlap_flow  # the depth encoder needs the flow, so it cannot run beside it
-    info = export_model(depth_flow_ckpt, tmp_path / "vo.onnx", "onnx")  # verified against torch
-    assert info["graphs"][0]["max_abs_diff"] < ATOL and info["model"]["depth_uses_flow"] is True
-    frames = scene_frames(4)
-    depths, traj = _stream_through_step_graph(lambda feeds: run_onnx(tmp_path / "vo.onnx", feeds), engine, frames, info)
-    ref = np.stack([engine.step(f)[0] for f in frames])
-    np.testing.assert_allclose(depths, ref, atol=ATOL, rtol=1e-4)
-    np.testing.assert_allclose(traj, engine.trajectory, atol=ATOL)
-
-    per = export_model(depth_flow_ckpt, tmp_path / "net.onnx", "onnx", per_network=True, verify=False)
-    assert list(per["graphs"][1]["inputs"]) == ["image", "code", "flow"]
-    model, _ = load_model(depth_flow_ckpt)
-    spec = next(s for s in build_graphs(model, 64, 96, per_network=True, batch=2, seed=4) if s.name == "depth")
-    with torch.inference_mode():
-        ref_disp, ref_depth = spec.module(*spec.inputs.values())
-    got = run_onnx(tmp_path / "net.depth.onnx", {k: v.numpy() for k, v in spec.inputs.items()})
-    np.testing.assert_allclose(got["depth"], ref_depth.numpy(), atol=ATOL, rtol=1e-4)

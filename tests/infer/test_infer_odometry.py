@@ -24,14 +24,8 @@ def _clip_reference(ckpt, folder, n):
     item = ds[0]
     assert item["frame_ids"].tolist() == list(range(n))
     with torch.inference_mode():
-        out = model(
-            item["images"][None],
-            item["flows"][None] if model.use_code else None,
-            item["K"][None],
-            with_tc=False,
-            with_warp=False,
-        )
-    return out["depth"][0][0, :, 0].numpy(), out["disp"][0][0, :, 0].numpy(), out["T"][0].double().numpy()
+        out = model(item["images"][None], item["flows"][None] if model.use_code else None)
+    return out.depth[0][0, :, 0].numpy(), out.disp[0][0, :, 0].numpy(), out.T[0].double().numpy()
 
 
 @pytest.mark.parametrize("which", ["tiny_ckpt", "dis_ckpt", "baseline_ckpt"])

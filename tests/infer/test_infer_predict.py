@@ -36,8 +36,8 @@ def _reference(ckpt, folder, first, length, with_predecessor):
     assert (ds.clip(index)[2] is not None) == with_predecessor
     item = ds[index]
     with torch.inference_mode():
-        out = model(item["images"][None], item["flows"][None], None, with_tc=False, with_warp=False)
-    return out["disp"][0][0, -1, 0].numpy(), out["refined_codes"][0, -1].numpy()
+        out = model(item["images"][None], item["flows"][None])
+    return out.disp[0][0, -1, 0].numpy(), out.refined_codes[0, -1].numpy()
 
 
 def test_context_clip_of_a_test_image(raw_root):

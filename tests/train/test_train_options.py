@@ -50,35 +50,14 @@ def test_broken_dataset_fails_before_training(tiny, tmp_path, capsys):
     assert not (out / "checkpoints").exists()
 
 
-def test_long_span_and_backward_appearance_train_and_validate(tiny, tmp_path):
-    # With loss.lambda_ap_span / lambda_ap_back the step warps the long pairs and the backward
-    # pairs too; validation (which reports the consecutive terms only) must not ask for them.
+def test_long_span_appearance_trains_and_validates(tiny, tmp_path):
+    # With loss.lambda_ap_span the loss warps the long pairs itself; validation (which
+    # reports the consecutive terms only) leaves the term out.
     out = tmp_path / "span"
-    train_run(out, tiny + ["loss.lambda_ap_span=0.5", "loss.lambda_ap_back=0.5", "train.val_every=2"], 2)
+    train_run(out, tiny + ["loss.lambda_ap_span=0.5", "train.val_every=2"], 2)
     recs = training_records(out)
-    assert all(r["ap_span"] > 0 and r["ap_back"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
-    assert recs[2]["total"] > 0.5 * (recs[2]["ap_span"] + recs[2]["ap_back"])
-
-
-@pytest.mark.parametrize("resolution", ["full", "native"])
-def test_min_reprojection_trains_and_validates(tiny, tmp_path, resolution):
-    # loss.min_reproj warps each inner target from its successor too, at every scale (native
-    # included); validation reports the one-source terms and must not ask for those warps.
-    out = tmp_path / "minrep"
-    train_run(out, tiny + ["loss.min_reproj=true", f"loss.warp_resolution={resolution}", "train.val_every=2"], 2)
-    recs = training_records(out)
-    assert all(math.isfinite(r["total"]) and r["ap"] > 0 and not r.get("skipped") for r in recs.values())
-    assert math.isfinite(recs[2]["val"]["ap"])
-
-
-def test_geometry_consistency_and_native_warps_train_and_validate(tiny, tmp_path):
-    # loss.lambda_gc adds the consistency term to every step; loss.warp_resolution=native
-    # warps the coarse scales at their own sizes, in training and in validation alike.
-    out = tmp_path / "gc"
-    train_run(out, tiny + ["loss.lambda_gc=0.5", "loss.warp_resolution=native", "train.val_every=2"], 2)
-    recs = training_records(out)
-    assert all(r["gc"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
-    assert math.isfinite(recs[2]["val"]["ap"])
+    assert all(r["ap_span"] > 0 and math.isfinite(r["total"]) and not r.get("skipped") for r in recs.values())
+    assert recs[2]["total"] > 0.5 * recs[2]["ap_span"] and math.isfinite(recs[2]["val"]["ap"])
 
 
 def test_smooth_motion_prior_trains_and_stays_out_of_validation(tiny, tmp_path):

@@ -21,7 +21,7 @@ def test_export_keeps_the_weights_and_drops_the_training_state(tmp_path):
     model.discriminator = None
     opt = build_generator_optimizer(model.parameters(), cfg.optim)
     model(torch.rand(1, 5, 3, 64, 96), 0.01 * torch.randn(1, 5, 2, 64, 96),
-          torch.tensor([[60.0, 0, 47.5], [0, 60.0, 31.5], [0, 0, 1]])[None])["pose_vec"].sum().backward()
+          torch.tensor([[60.0, 0, 47.5], [0, 60.0, 31.5], [0, 0, 1]])[None]).pose_vec.sum().backward()
     opt.step()
     full = save_checkpoint(tmp_path / "full.pt",
                            make_checkpoint(step=12, config=cfg, model=model, discriminator=disc, optimizers={"generator": opt}))

@@ -16,8 +16,8 @@ Phases (each timed; the report lists the wall times):
    ``OUT/train/metrics.jsonl``, TensorBoard ``OUT/train/tb``, ``OUT/train/checkpoints``).
 5. **evaluate trained**: the last checkpoint (``checkpoint="best"``: the one with the best
    validation abs_rel on the validation sequence), as phase 3. Within a demo's budget the
-   model is still improving: selecting by depth alone picked step 400 of 605, whose
-   snippet ATE was 1.9x and RE 1.2x the last step's (docs/deviations.md).
+   model is still improving, and its pose more slowly than its depth, so a checkpoint
+   selected by depth alone lags in pose (docs/deviations.md).
 6. **baselines and report**: training-set mean depth, zero motion and constant velocity on
    the same test frames; ``OUT/report.md``, ``OUT/report.json`` and the figures
    (:mod:`savo.demo.report`).

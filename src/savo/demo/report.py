@@ -60,9 +60,10 @@ _POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained", "train
 MIN_RELATIVE_GAIN = 0.01
 #: Rotation is learned when the snippet RE is at most this fraction of zero motion's.
 MAX_RE_RATIO = 0.5
-#: Fewest training steps of a 10-minute CPU-preset demo that passed the verdict (DIS flow,
-#: seed 1: 806 steps; 461 steps on a slow hour failed by 06's RE, 0.51x). Below it, a failed
-#: verdict says how many minutes would give about STEPS_TO_SUGGEST steps on this machine.
+#: Training steps the CPU preset needs before its rotation and depth can pass the verdict (the
+#: demos' step counts are in the README); a failed verdict with fewer steps is a machine too
+#: slow for the budget, not a failure to learn, and it says how many minutes would give about
+#: STEPS_TO_SUGGEST steps here (a margin above the need).
 STEPS_SEEN_TO_LEARN = 800
 STEPS_TO_SUGGEST = 1000
 #: The turns are followed when the per-frame yaw gain lies in this range ...
@@ -178,7 +179,7 @@ def _slow_machine_hint(train_steps: int, minutes: float, train_s: float) -> str:
     suggest = max(math.ceil((STEPS_TO_SUGGEST / pace + other_s) / 60.0 / 5.0) * 5, math.ceil(minutes) + 5)
     return (
         f" This machine trained {pace:.2f} steps a second, so the budget held only {train_steps} steps;"
-        f" the CPU preset's 10-minute demos that learned had {STEPS_SEEN_TO_LEARN} or more."
+        f" the CPU preset needs about {STEPS_SEEN_TO_LEARN} or more to learn."
         f" For about {STEPS_TO_SUGGEST} steps here, rerun with --minutes {suggest}."
     )
 

@@ -14,9 +14,8 @@
   step), whatever the loss says: it shrank the predicted turns (docs/deviations.md).
 - ``optim.anneal_fraction`` (off in the paper preset): over the last fraction of the run both
   learning rates fall along a half cosine to ``optim.anneal_min`` x the scheduled value
-  (:func:`anneal_factor`). A time-budgeted run (``savo demo``) otherwise ends at the full
-  rate, and its last iterate is a lottery: two checkpoints 100 steps apart differed 2.7x in
-  snippet ATE (docs/deviations.md).
+  (:func:`anneal_factor`): a time-budgeted run (``savo demo``) otherwise ends at the full
+  rate, where consecutive checkpoints still differ widely (docs/deviations.md).
 """
 
 from __future__ import annotations

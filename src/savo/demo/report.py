@@ -58,7 +58,8 @@ _POSE_ROWS = ("zero_motion", "constant_velocity", "untrained", "trained", "train
 #: A comparison is won when the trained model's error is lower by at least this fraction:
 #: a difference in the third digit is noise, not learning.
 MIN_RELATIVE_GAIN = 0.01
-#: Rotation is learned when the snippet RE is at most this fraction of zero motion's.
+#: Rotation is learned when the snippet RE is at most this fraction of zero motion's: the
+#: model then explains most of the turning, not just the mean forward motion.
 MAX_RE_RATIO = 0.5
 #: Training steps the CPU preset needs before its rotation and depth can pass the verdict (the
 #: demos' step counts are in the README); a failed verdict with fewer steps is a machine too
@@ -66,9 +67,11 @@ MAX_RE_RATIO = 0.5
 #: STEPS_TO_SUGGEST steps here (a margin above the need).
 STEPS_SEEN_TO_LEARN = 800
 STEPS_TO_SUGGEST = 1000
-#: The turns are followed when the per-frame yaw gain lies in this range ...
+#: The turns are followed when the per-frame yaw gain lies in this range (the predicted turns
+#: neither less than half nor more than one and a half times the true ones) ...
 YAW_GAIN_RANGE = (0.5, 1.5)
-#: ... and the predicted yaw correlates with the ground truth's at least this much.
+#: ... and the predicted yaw correlates with the ground truth's at least this much (the turns
+#: come at the right frames, not only in the right amount overall).
 MIN_YAW_CORR = 0.7
 
 _UNITS = {"abs_rel": "abs_rel", "ate_mean": "snippet ATE", "re_mean": "snippet RE"}

@@ -4,7 +4,8 @@ One iteration is what ``savo train`` runs per step (:class:`savo.train.step.Trai
 generator forward over ``batch`` clips of ``L`` frames, discriminator update (where the
 preset has the GAN), generator update with every loss term. A preset that trains without
 the GAN (the CPU preset, ``model.use_gan=false``) is also timed with it (a second row, GAN
-on): the model that issue 11's figures and the older rows of the README were measured on.
+on): the model that issue 11's figures and the older rows of the benchmark table were
+measured on (docs/experiments/runs.md, "The benchmark table, in full").
 Data loading is left out: the batch is a fixed random one already on the device (smooth
 random images, random flows, KITTI-like K), so the figure is the network cost. A
 synthesised view is one warped target frame: ``s/view = s/iteration / (batch * (L - 1))``.

@@ -8,7 +8,10 @@ Rows, per sequence:
   at full resolution: OpenCV ORB (3000 features a frame), brute-force Hamming matching with
   cross-check, the 5-point essential matrix with RANSAC (``cv2.findEssentialMat``, 1 px,
   confidence 0.999) and ``cv2.recoverPose``, frame to frame; a pair whose median feature
-  displacement is below 1 px is a stop (identity). Its steps have unit length;
+  displacement is below 1 px is a stop (identity), and a pair whose rotation exceeds
+  :data:`MAX_ROTATION_DEG` is a failed decomposition that repeats the previous step (the
+  sanity check of any such pipeline: one such pair on seq 07 is a 180 deg flip). Its steps
+  have unit length;
 - **savo, --pose network**: ``savo infer`` with the shipped weights and the paper's
   PoseMaskNet pose;
 - **savo (default)**: ``savo infer`` with the shipped weights and its defaults (the
@@ -61,6 +64,8 @@ REPO = Path(__file__).resolve().parents[1]
 #: Below this median feature displacement (pixels) the camera is taken as standing still: the
 #: essential matrix of a pair without parallax is degenerate (its rotation is noise).
 MIN_PARALLAX_PX = 1.0
+#: A frame-to-frame rotation above this (degrees) is a failed decomposition, not a 10 Hz motion.
+MAX_ROTATION_DEG = 20.0
 #: Segment lengths (m) of the whole-drive t_err / r_err: the longest that fit these drives.
 SEGMENTS = (10, 20, 30, 40, 50)
 
@@ -74,6 +79,7 @@ def classical_vo(images: list[Path], K: np.ndarray) -> tuple[np.ndarray, float]:
     orb = cv2.ORB_create(nfeatures=3000)
     matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
     poses = [np.eye(4)]
+    last = np.eye(4)
     prev = cv2.imread(str(images[0]), cv2.IMREAD_GRAYSCALE)
     kp_prev, des_prev = orb.detectAndCompute(prev, None)
     ms = []
@@ -95,6 +101,9 @@ def classical_vo(images: list[Path], K: np.ndarray) -> tuple[np.ndarray, float]:
                     T_new_prev = np.eye(4)
                     T_new_prev[:3, :3], T_new_prev[:3, 3] = R, t[:, 0]
                     rel = np.linalg.inv(T_new_prev)
+                    angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+                    rel = last if angle > MAX_ROTATION_DEG else rel
+        last = rel
         ms.append(1000.0 * (time.perf_counter() - t0))
         poses.append(poses[-1] @ rel)
         kp_prev, des_prev = kp, des
@@ -122,8 +131,9 @@ def evaluate(gt: np.ndarray, pred: np.ndarray, metric: bool) -> dict:
     gt = gt[: len(pred)]
     idx = np.arange(len(pred), dtype=np.int64)
     snippet = evaluate_pose(Trajectory(gt, idx), Trajectory(pred, idx), "snippet")
-    kitti = kitti_odometry_errors(gt, idx, pred, idx, align="scale", segment_lengths=SEGMENTS)
     moving = np.ptp(pred[:, :3, 3], axis=0).max() > 1e-9
+    # zero motion has no scale to fit: its segment errors are those of standing still
+    kitti = kitti_odometry_errors(gt, idx, pred, idx, align="scale" if moving else "none", segment_lengths=SEGMENTS)
     gt_length, length = trajectory_distances(gt)[-1], trajectory_distances(pred)[-1]
     return {
         "snippet": snippet,
@@ -148,7 +158,8 @@ def run_savo(images_dir: Path, calib: Path, out: Path, **options) -> tuple[np.nd
 
 
 def _fmt(v, spec: str) -> str:
-    return "-" if v is None else format(v, spec)
+    width = "".join(c for c in spec.split(".")[0] if c.isdigit())
+    return format("-", f">{width}") if v is None else format(v, spec)
 
 
 def print_table(seq: str, frames: int, rows: dict) -> None:

@@ -15,6 +15,7 @@ learned depth, :func:`triangulate_depth`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,6 +23,7 @@ __all__ = [
     "TwoViewPose",
     "flow_correspondences",
     "essential_pose",
+    "Triangulation",
     "triangulate_depth",
     "derotated_parallax",
     "rotation_angle_deg",
@@ -150,18 +152,21 @@ def _rays(p: np.ndarray, K: np.ndarray) -> np.ndarray:
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
 
-def triangulate_depth(
-    p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_prev_new: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Depth of each correspondence in the new camera, in units of ``T_prev_new``'s translation.
+class Triangulation(NamedTuple):
+    """Depths of triangulated correspondences (NaN where the rays are parallel or the point
+    lies behind either camera), in units of the pair's translation."""
 
-    The midpoint of the two viewing rays, by least squares on ``z_new r_new = z_prev R r_prev + t``
-    with ``(R, t)`` of ``T_new_prev = inv(T_prev_new)``.
+    depth_prev: np.ndarray  # (N,) z in the previous camera
+    depth_new: np.ndarray  # (N,) z in the new camera
+    parallax_deg: np.ndarray  # (N,) angle between the two rays (small angles triangulate badly)
 
-    Returns:
-        ``(depth, parallax_deg)``: (N,) z coordinate in the new camera (NaN where the rays
-        are parallel or the point lies behind either camera) and (N,) angle between the two
-        rays in degrees (small angles triangulate badly).
+
+def triangulate_depth(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_prev_new: np.ndarray) -> Triangulation:
+    """Depth of each correspondence in both cameras, in units of ``T_prev_new``'s translation.
+
+    The closest points of the two viewing rays, by least squares on
+    ``s r_new = u R r_prev + t`` (unit rays, distances ``s``, ``u``) with ``(R, t)`` of
+    ``T_new_prev = inv(T_prev_new)``.
     """
     p_prev = _check_points("p_prev", p_prev)
     p_new = _check_points("p_new", p_new, len(p_prev))
@@ -178,10 +183,9 @@ def triangulate_depth(
         s = (at - ab * bt) / det
         u = (ab * at - bt) / det
     parallax = np.degrees(np.arccos(np.clip(ab, -1.0, 1.0)))
-    depth = s * a[:, 2]
-    bad = (det < 1e-12) | (s <= 0) | (u <= 0) | ~np.isfinite(depth)
-    depth = np.where(bad, np.nan, depth)
-    return depth, parallax
+    depth_new, depth_prev = s * a[:, 2], u * _rays(p_prev, K)[:, 2]
+    bad = (det < 1e-12) | (s <= 0) | (u <= 0) | ~np.isfinite(depth_new) | ~np.isfinite(depth_prev)
+    return Triangulation(np.where(bad, np.nan, depth_prev), np.where(bad, np.nan, depth_new), parallax)
 
 
 def derotated_parallax(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_prev_new: np.ndarray) -> np.ndarray:

@@ -100,6 +100,12 @@ class GeometricPoseSettings:
             of the native image: rows from ``cy + road_below_centre * h`` down, columns
             within ``road_half_width * w`` of ``cx``.
         road_grid_step: grid spacing of the road correspondences (native pixels).
+        length_anchor: weight of the depth's length of each step against the length carried
+            over from the previous step by the relative scale of the two pairs (see
+            :meth:`GeometricPose.decide`): 1 takes each step's length from the depth alone; a
+            small weight lets the depth set the scale over about ``1 / length_anchor`` frames
+            while the two-view geometry carries it from frame to frame (the depth's own
+            scale wanders from frame to frame on real video).
     """
 
     scale: float = 0.5
@@ -119,6 +125,7 @@ class GeometricPoseSettings:
     road_below_centre: float = 0.12
     road_half_width: float = 0.25
     road_grid_step: int = 8
+    length_anchor: float = 0.03
 
     def __post_init__(self):
         if not 0.05 <= self.scale <= 1.0:
@@ -138,6 +145,7 @@ class TwoViewObservation:
     pose: TwoViewPose | None  # None: no essential matrix (or too few points to try)
     ms: float  # wall time of observe
     road_step_m: float | None = None  # the step's metric length from the road's height (camera_height)
+    relative_length: float | None = None  # this step's length over the previous pair's (shared frame's depths)
 
 
 @dataclass
@@ -206,6 +214,9 @@ class GeometricPose:
         self._prev_road: np.ndarray | None = None
         self._last_rotation: np.ndarray | None = None
         self._factors: list[float] = []
+        self._prev_backward: np.ndarray | None = None  # F(t -> t-1) of the last pair
+        self._prev_pair: np.ndarray | None = None  # its T_prev_new (unit translation), None without one
+        self._last_length: float | None = None  # the last geometric step's length (depth units)
 
     @property
     def metric_factor(self) -> float | None:
@@ -222,9 +233,10 @@ class GeometricPose:
         p_prev, p_new = flow_correspondences(forward, backward, step=st.road_grid_step, max_fb_error=st.max_fb_error_px)
         offset = np.array([left, top], dtype=np.float64)
         p_prev, p_new = p_prev + offset, p_new + offset
-        z, parallax = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
-        good = np.isfinite(z) & (parallax >= st.min_parallax_deg)
-        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native))
+        tri = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
+        z = tri.depth_new
+        good = np.isfinite(z) & (tri.parallax_deg >= st.min_parallax_deg)
+        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native)))
         return None if fit is None else self.camera_height / fit[0]
 
     def shrink(self, grey_native: np.ndarray) -> np.ndarray:
@@ -256,10 +268,31 @@ class GeometricPose:
         pose = None
         if len(p_prev) >= st.min_points and median >= st.stationary_px:
             pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
-        road_step = None
+        road_step = relative = None
         if road_prev is not None and pose is not None:
             road_step = self._road_step(road_prev, road, pose.T_prev_new)
-        return TwoViewObservation(p_prev, p_new, median, pose, 1000.0 * (time.perf_counter() - t0), road_step)
+        if pose is not None and self._prev_pair is not None:
+            relative = self._relative_length(p_prev[pose.inliers], p_new[pose.inliers], pose.T_prev_new)
+        self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
+        ms = 1000.0 * (time.perf_counter() - t0)
+        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative)
+
+    def _relative_length(self, p_prev: np.ndarray, p_new: np.ndarray, T_prev_new: np.ndarray) -> float | None:
+        """This pair's step length over the previous pair's: both triangulate the frame they
+        share (this pair's previous, that pair's new frame) at this pair's grid points, the
+        previous pair through its backward flow; one scene, so the depths' ratio is the
+        steps' ratio."""
+        st = self.settings
+        here = triangulate_depth(p_prev, p_new, self.K, T_prev_new)
+        cols, rows = p_prev[:, 0].astype(np.int64), p_prev[:, 1].astype(np.int64)  # grid points: integers
+        before = p_prev + self._prev_backward[rows, cols].astype(np.float64)
+        there = triangulate_depth(before, p_prev, self.K, self._prev_pair)
+        ratio = there.depth_new / here.depth_prev
+        good = (
+            np.isfinite(ratio) & (ratio > 0)
+            & (here.parallax_deg >= st.min_parallax_deg) & (there.parallax_deg >= st.min_parallax_deg)
+        )
+        return float(np.median(ratio[good])) if good.sum() >= st.min_length_points else None
 
     def step_length(self, obs: TwoViewObservation, depth_new: np.ndarray) -> float | None:
         """The step's length in the units of ``depth_new`` ((h, w) predicted depth of the new
@@ -268,8 +301,9 @@ class GeometricPose:
 
         st = self.settings
         inl = obs.pose.inliers
-        z_tri, parallax = triangulate_depth(obs.p_prev[inl], obs.p_new[inl], self.K, obs.pose.T_prev_new)
-        good = np.isfinite(z_tri) & (parallax >= st.min_parallax_deg)
+        tri = triangulate_depth(obs.p_prev[inl], obs.p_new[inl], self.K, obs.pose.T_prev_new)
+        z_tri = tri.depth_new
+        good = np.isfinite(z_tri) & (tri.parallax_deg >= st.min_parallax_deg)
         if good.sum() < st.min_length_points:
             return None
         # Geometry pixels -> depth-map pixels (same field of view, pixel centres at integers).
@@ -291,9 +325,11 @@ class GeometricPose:
         st = self.settings
 
         def fallback(reason: str, inliers: int = 0) -> GeometricStep:
+            self._last_length = None
             return GeometricStep(np.array(network_T, dtype=np.float64), f"fallback:{reason}", inliers, "network")
 
         if obs.median_flow_px < st.stationary_px and len(obs.p_prev) >= st.min_points:
+            self._last_length = None
             return GeometricStep(np.eye(4), "stationary", 0, "none")
         if len(obs.p_prev) < st.min_points:
             return fallback("few_points")
@@ -310,18 +346,32 @@ class GeometricPose:
         self._last_rotation = T[:3, :3].copy()
         inl = obs.pose.inliers
         if float(np.median(derotated_parallax(obs.p_prev[inl], obs.p_new[inl], self.K, T))) < st.rotation_only_px:
+            self._last_length = None
             T[:3, 3] = 0.0
             return GeometricStep(T, "rotation", n, "none")
-        length = self.step_length(obs, depth_new)
-        length_source = "depth"
+        length, length_source = self._length(self.step_length(obs, depth_new), obs.relative_length)
         if length is None:
             length, length_source = float(np.linalg.norm(np.asarray(network_T)[:3, 3])), "network"
+        self._last_length = length
         if self.camera_height is not None:
             length, length_source = self._metric_length(length, length_source, obs.road_step_m)
         T[:3, 3] *= length
         if not np.all(np.isfinite(T)):
             return fallback("no_essential", n)
         return GeometricStep(T, "geometric", n, length_source)
+
+    def _length(self, from_depth: float | None, relative: float | None) -> tuple[float | None, str]:
+        """The step's length in depth units and where it came from: the previous step's length
+        times the relative scale of the two pairs, pulled towards the depth's length with the
+        weight ``length_anchor`` in log space (``depth``); the carried length alone where the
+        depth gives none (``relative``); the depth's alone where nothing is carried over."""
+        carried = None if self._last_length is None or relative is None else self._last_length * relative
+        if from_depth is None:
+            return carried, "relative"
+        if carried is None or not carried > 0:
+            return from_depth, "depth"
+        a = self.settings.length_anchor
+        return float(np.exp((1.0 - a) * np.log(carried) + a * np.log(from_depth))), "depth"
 
     def _metric_length(self, length: float, source: str, road_m: float | None) -> tuple[float, str]:
         """(metres, ``road`` | ``depth`` | ``network``) of a step whose length in depth units is ``length``."""

@@ -11,12 +11,15 @@ networks (:class:`savo.infer.odometry.Odometry` puts it on a second thread):
    the essential matrix with cheirality (:func:`savo.geometry.two_view.essential_pose`).
 2. :meth:`GeometricPose.decide` (with the new frame's predicted depth and the network's
    pose): the inliers triangulated with a unit baseline give a depth per point; the median
-   ratio of the predicted depth to it is the step's length in the depth's units, so the
-   whole trajectory shares the learned depth's scale.
+   ratio of the predicted depth to it is the step's length in the depth's units. The two
+   pairs around a frame both triangulate it, so their depths' ratio carries the length from
+   one step to the next (the relative scale of monocular VO); the depth's length pulls the
+   carried one with the weight ``length_anchor`` (in log space), so the whole trajectory
+   keeps the learned depth's scale without taking its frame-to-frame wobble.
 
 **Metric scale** (``camera_height`` H metres): :meth:`observe` also triangulates the road in
 front of the car (a crop below the principal point, at the native resolution: at half
-resolution the road's flow is smoothed and its height comes out about 10 % high) with the
+resolution the road's large near flow is smoothed, which biases its height) with the
 pair's unit-length pose and fits its plane (:func:`savo.geometry.two_view.fit_road_plane`);
 its height ``h`` in units of the step gives the step's length in metres, ``H / h``. The
 ratio of that length to the depth's length is the metres per depth unit,
@@ -236,7 +239,7 @@ class GeometricPose:
         tri = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
         z = tri.depth_new
         good = np.isfinite(z) & (tri.parallax_deg >= st.min_parallax_deg)
-        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native)))
+        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native))
         return None if fit is None else self.camera_height / fit[0]
 
     def shrink(self, grey_native: np.ndarray) -> np.ndarray:

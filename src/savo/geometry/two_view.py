@@ -26,6 +26,7 @@ __all__ = [
     "Triangulation",
     "triangulate_depth",
     "derotated_parallax",
+    "rotation_between_rays",
     "rotation_angle_deg",
     "backproject_points",
     "fit_road_plane",
@@ -112,7 +113,8 @@ def essential_pose(
     cheirality test of ``cv2.recoverPose`` (which of the four decompositions puts the points in
     front of both cameras) runs on at most ``max_cheirality_points`` inliers spread evenly
     over the list (it triangulates every point it gets, and a few hundred decide it as well
-    as thousands).
+    as thousands; points up to 10^4 step lengths away count, since a slow car's step is
+    short against the scene).
 
     Args:
         p_prev, p_new: (N, 2) pixel coordinates of matching points, N >= 5.
@@ -137,7 +139,11 @@ def essential_pose(
         return None
     if len(idx) > max_cheirality_points:
         idx = idx[np.linspace(0, len(idx) - 1, max_cheirality_points).astype(np.int64)]
-    n_front, R, t, _ = cv2.recoverPose(E, p_prev[idx], p_new[idx], K)
+    # The overload with distanceThresh is chosen only when every argument is named.
+    n_front, R, t, _, _ = cv2.recoverPose(
+        E, np.ascontiguousarray(p_prev[idx]), np.ascontiguousarray(p_new[idx]), K,
+        distanceThresh=1e4, R=None, t=None, mask=None, triangulatedPoints=None,
+    )
     if n_front == 0 or not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
         return None
     T_new_prev = np.eye(4)
@@ -186,6 +192,20 @@ def triangulate_depth(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_pr
     depth_new, depth_prev = s * a[:, 2], u * _rays(p_prev, K)[:, 2]
     bad = (det < 1e-12) | (s <= 0) | (u <= 0) | ~np.isfinite(depth_new) | ~np.isfinite(depth_prev)
     return Triangulation(np.where(bad, np.nan, depth_prev), np.where(bad, np.nan, depth_new), parallax)
+
+
+def rotation_between_rays(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(4, 4) ``T_prev_new`` of the rotation that best maps the previous rays onto the new
+    ones (orthogonal Procrustes on unit rays), with no translation: the pose of a pure
+    rotation, where the essential matrix is degenerate."""
+    p_prev = _check_points("p_prev", p_prev)
+    p_new = _check_points("p_new", p_new, len(p_prev))
+    K = _check_K(K)
+    U, _, Vt = np.linalg.svd(_rays(p_new, K).T @ _rays(p_prev, K))
+    R_new_prev = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    T = np.eye(4)
+    T[:3, :3] = R_new_prev.T
+    return T
 
 
 def derotated_parallax(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_prev_new: np.ndarray) -> np.ndarray:

@@ -30,9 +30,9 @@ length times the factor (``length_source``: ``road`` or ``depth``).
 Each frame gets one source (:attr:`GeometricStep.source`):
 
 - ``stationary``: the median flow is below ``stationary_px``: identity (no translation, no drift);
-- ``rotation``: the flow left after taking out the estimated rotation is below
-  ``rotation_only_px``: the rotation with no translation (a pure rotation's direction is
-  not observable);
+- ``rotation``: the flow left after taking out the best pure rotation of the rays is below
+  ``rotation_only_px``: that rotation with no translation (the essential matrix of a pure
+  rotation is degenerate and its translation direction not observable);
 - ``geometric``: the essential-matrix rotation and direction, the length from the depth
   (``network`` length where too few points triangulate: :attr:`GeometricStep.length_source`);
 - ``fallback:REASON``: the geometry is not trusted for this pair and the network's pose
@@ -62,6 +62,7 @@ from savo.geometry.two_view import (
     fit_road_plane,
     flow_correspondences,
     rotation_angle_deg,
+    rotation_between_rays,
     triangulate_depth,
 )
 
@@ -90,6 +91,8 @@ class GeometricPoseSettings:
         grid_step: spacing of the correspondence grid.
         max_fb_error_px: forward-backward consistency bound of a correspondence.
         threshold_px: epipolar inlier threshold of the essential matrix.
+        min_gradient: a grid point takes part only where the previous image's gradient
+            (Sobel, grey levels a pixel) is at least this: flat regions have no flow to trust.
         min_points: fewer consistent correspondences: ``fallback:few_points``.
         min_inlier_ratio: a smaller share of inliers: ``fallback:low_inliers``.
         stationary_px: median flow below this: ``stationary``.
@@ -118,6 +121,7 @@ class GeometricPoseSettings:
     grid_step: int = 4
     max_fb_error_px: float = 1.0
     threshold_px: float = 0.5
+    min_gradient: float = 2.0
     min_points: int = 200
     min_inlier_ratio: float = 0.5
     stationary_px: float = 0.5
@@ -145,10 +149,11 @@ class TwoViewObservation:
     p_prev: np.ndarray  # (N, 2) consistent correspondences in the previous frame
     p_new: np.ndarray  # (N, 2) and in the new frame
     median_flow_px: float
-    pose: TwoViewPose | None  # None: no essential matrix (or too few points to try)
+    pose: TwoViewPose | None  # None: no essential matrix (or too few points to try, or a pure rotation)
     ms: float  # wall time of observe
     road_step_m: float | None = None  # the step's metric length from the road's height (camera_height)
     relative_length: float | None = None  # this step's length over the previous pair's (shared frame's depths)
+    rotation_only: np.ndarray | None = None  # T_prev_new of a pure rotation (no parallax left without it)
 
 
 @dataclass
@@ -169,10 +174,13 @@ class GeometricStep:
     length_source: str
 
 
-def _dis(preset: str):
+def _dis(preset: str, finest_scale: int | None = None):
     import cv2
 
-    return cv2.DISOpticalFlow_create(getattr(cv2, _DIS_PRESETS[preset]))
+    dis = cv2.DISOpticalFlow_create(getattr(cv2, _DIS_PRESETS[preset]))
+    if finest_scale is not None:
+        dis.setFinestScale(finest_scale)
+    return dis
 
 
 class GeometricPose:
@@ -210,6 +218,10 @@ class GeometricPose:
         # One DIS instance per direction: observe() runs on one thread at a time.
         self._forward = _dis(st.forward_preset)
         self._backward = _dis(st.backward_preset)
+        # The road's flow at full resolution (the presets stop one pyramid level above it):
+        # its height sets the metric scale, and a smoothed large flow reads as a higher road.
+        self._road_forward = _dis(st.forward_preset, finest_scale=0)
+        self._road_backward = _dis(st.backward_preset, finest_scale=0)
         self.reset()
 
     def reset(self) -> None:
@@ -231,8 +243,8 @@ class GeometricPose:
         """The step's length in metres from the road plane triangulated in the crop, or None."""
         st = self.settings
         top, _, left, _ = self.road_window
-        forward = self._forward.calc(road_prev, road_new, None)
-        backward = self._backward.calc(road_new, road_prev, None)
+        forward = self._road_forward.calc(road_prev, road_new, None)
+        backward = self._road_backward.calc(road_new, road_prev, None)
         p_prev, p_new = flow_correspondences(forward, backward, step=st.road_grid_step, max_fb_error=st.max_fb_error_px)
         offset = np.array([left, top], dtype=np.float64)
         p_prev, p_new = p_prev + offset, p_new + offset
@@ -267,10 +279,14 @@ class GeometricPose:
         forward = self._forward.calc(prev, grey, None)
         backward = self._backward.calc(grey, prev, None)
         p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
+        p_prev, p_new = self._textured(prev, grey, p_prev, p_new)
         median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0
-        pose = None
+        pose = rotation = None
         if len(p_prev) >= st.min_points and median >= st.stationary_px:
-            pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
+            rotation = rotation_between_rays(p_prev, p_new, self.K)
+            if np.median(derotated_parallax(p_prev, p_new, self.K, rotation)) >= st.rotation_only_px:
+                rotation = None
+                pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
         road_step = relative = None
         if road_prev is not None and pose is not None:
             road_step = self._road_step(road_prev, road, pose.T_prev_new)
@@ -278,8 +294,21 @@ class GeometricPose:
             relative = self._relative_length(p_prev[pose.inliers], p_new[pose.inliers], pose.T_prev_new)
         self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
         ms = 1000.0 * (time.perf_counter() - t0)
-        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative)
+        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative, rotation)
 
+    def _textured(
+        self, prev: np.ndarray, new: np.ndarray, p_prev: np.ndarray, p_new: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The correspondences that lie where both images have texture."""
+        import cv2
+
+        keep = np.ones(len(p_prev), dtype=bool)
+        for image, p in ((prev, p_prev), (new, p_new)):
+            gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=3)
+            gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=3)
+            cols, rows = np.rint(p[:, 0]).astype(np.int64), np.rint(p[:, 1]).astype(np.int64)
+            keep &= np.hypot(gx[rows, cols], gy[rows, cols]) / 8.0 >= self.settings.min_gradient
+        return p_prev[keep], p_new[keep]
     def _relative_length(self, p_prev: np.ndarray, p_new: np.ndarray, T_prev_new: np.ndarray) -> float | None:
         """This pair's step length over the previous pair's: both triangulate the frame they
         share (this pair's previous, that pair's new frame) at this pair's grid points, the
@@ -336,6 +365,10 @@ class GeometricPose:
             return GeometricStep(np.eye(4), "stationary", 0, "none")
         if len(obs.p_prev) < st.min_points:
             return fallback("few_points")
+        if obs.rotation_only is not None:
+            self._last_length = None
+            self._last_rotation = obs.rotation_only[:3, :3].copy()
+            return GeometricStep(obs.rotation_only.copy(), "rotation", len(obs.p_prev), "none")
         if obs.pose is None:
             return fallback("no_essential")
         n = obs.pose.n_inliers
@@ -347,11 +380,6 @@ class GeometricPose:
             if jump > st.max_rotation_jump_deg:
                 return fallback("rotation_jump", n)
         self._last_rotation = T[:3, :3].copy()
-        inl = obs.pose.inliers
-        if float(np.median(derotated_parallax(obs.p_prev[inl], obs.p_new[inl], self.K, T))) < st.rotation_only_px:
-            self._last_length = None
-            T[:3, 3] = 0.0
-            return GeometricStep(T, "rotation", n, "none")
         length, length_source = self._length(self.step_length(obs, depth_new), obs.relative_length)
         if length is None:
             length, length_source = float(np.linalg.norm(np.asarray(network_T)[:3, 3])), "network"

@@ -5,11 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from two_view_scenes import CAMERA_HEIGHT, HW, K, depth_of, pose, render
 
 import savo
 from savo.geometry.two_view import rotation_angle_deg
 from savo.infer.geometric_pose import GeometricPose, GeometricPoseSettings
+from two_view_scenes import CAMERA_HEIGHT, HW, K, depth_of, pose, render
 
 NETWORK_T = np.eye(4)  # what the network would say: only used where the stage falls back
 NETWORK_T[2, 3] = 0.3

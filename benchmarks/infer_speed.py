@@ -3,9 +3,12 @@
 One frame = resize to the network size + grey (``preprocess``), Farneback flow against the
 previous frame (``flow``), FlowEncoder (``encoder``), one CodeLSTM step and the pose glue
 (``lstm``), DepthNet (``depth``), PoseMaskNet pose head on (previous, new) RGBD
-(``pose``), the optional photometric refinement of the step's length (``refine``,
-:mod:`savo.infer.step_refine`, ``savo infer --refine``; only in the ``auto-refine``
-variant); ``total`` is the whole step, batch 1, under ``torch.inference_mode()``.
+(``pose``), the geometric pose stage on its own thread (``geometry``: DIS flow at half the
+native resolution and the essential matrix, beside the networks; ``scale``: the step's
+length from the depth; only in the ``auto`` variant, :mod:`savo.infer.geometric_pose`);
+``total`` is the whole step, batch 1, under ``torch.inference_mode()``. The default
+``savo infer`` path with the shipped weights, beside the classical pipeline, is timed by
+``benchmarks/real_video_speed.py``.
 The paper reports 18 ms per frame on a GTX 1080Ti (Sec. 4.1); it does not say whether
 its figure includes the optical flow.
 
@@ -28,8 +31,9 @@ Variants (``--variants``, default ``fp32-serial auto``): ``fp32-serial`` is the 
 path (fp32, Farneback then the networks), ``fp32`` adds the flow overlap (Farneback on a
 second thread beside DepthNet's encoder), ``bf16`` is bf16 autocast + channels-last with
 the overlap, ``auto`` is what ``savo infer`` does by default on this machine (its precision,
-the overlap, and BatchNorm folded into the convolutions: ``savo.models.layers.fold_batchnorm``),
-``auto-refine`` is ``auto`` with the step-length refinement (``savo infer --refine``).
+BatchNorm folded into the convolutions: ``savo.models.layers.fold_batchnorm``, and the
+geometric pose beside the networks), ``auto-network`` is ``auto`` with ``--pose network``
+(the flow overlap instead of the geometry).
 """
 
 from __future__ import annotations
@@ -71,12 +75,12 @@ def load_frames(n: int) -> tuple[list[np.ndarray], str, np.ndarray]:
     return [np.ascontiguousarray(big[:, 4 * i : 4 * i + w]) for i in range(n)], f"synthetic ({w}x{h})", K
 
 
-VARIANTS = {  # name: (precision, overlap_flow, fold_batchnorm, step-length refinement)
-    "fp32-serial": ("fp32", False, False, False),
-    "fp32": ("fp32", True, False, False),
-    "bf16": ("bf16", True, False, False),
-    "auto": ("auto", True, True, False),
-    "auto-refine": ("auto", True, True, True),
+VARIANTS = {  # name: (precision, overlap_flow, fold_batchnorm, pose)
+    "fp32-serial": ("fp32", False, False, "network"),
+    "fp32": ("fp32", True, False, "network"),
+    "bf16": ("bf16", True, False, "network"),
+    "auto": ("auto", True, True, "geometric"),
+    "auto-network": ("auto", True, True, "network"),
 }
 
 
@@ -89,10 +93,8 @@ def time_preset(
     model = SequenceModel.from_config(cfg)
     model.discriminator = None  # never runs at inference
     params = sum(p.numel() for p in model.parameters())
-    precision, overlap, fold, refine = VARIANTS[variant]
-    engine = Odometry(
-        model, cfg, device=device, precision=precision, overlap_flow=overlap, fold_batchnorm=fold, K=K, refine_steps=refine
-    )
+    precision, overlap, fold, pose = VARIANTS[variant]
+    engine = Odometry(model, cfg, device=device, precision=precision, overlap_flow=overlap, fold_batchnorm=fold, K=K, pose=pose)
     for f in frames:
         engine.step(f)
     engine.close()
@@ -108,7 +110,7 @@ def time_preset(
         "ms": ms,
         "fps": 1000.0 / ms["total"] if ms["total"] > 0 else None,
         "net_ms": sum(ms[k] for k in ("encoder", "lstm", "depth", "pose")),
-        "refines_steps": engine.refines_steps,
+        "pose": engine.pose_mode,
     }
 
 

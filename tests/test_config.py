@@ -24,14 +24,14 @@ def test_paper_preset_holds_the_papers_numbers():
 
 
 def test_cpu_preset_trains_the_papers_components_but_the_gan():
-    # Measured in docs/deviations.md ("The GAN"): at the demo's budget the GAN costs pose.
+    # Measured in docs/experiments/rounds.md ("The GAN"): at the demo's budget the GAN costs pose.
     m = load_config("cpu").model
     assert (m.use_code, m.use_lstm, m.use_gan, m.use_tc) == (True, True, False, True)
     assert load_config("cpu", ["model.use_gan=true"]).model.use_gan is True
 
 
 def test_cpu_preset_uses_dis_flow_and_farneback_is_one_override_away():
-    # Measured in docs/deviations.md (eighth round): DIS recovers the near pixels' motion at 64x192.
+    # Measured in docs/experiments/rounds.md (eighth round): DIS recovers the near pixels' motion at 64x192.
     assert load_config("cpu").data.flow_method == "dis"
     assert load_config("cpu", ["data.flow_method=farneback"]).data.flow_method == "farneback"
 

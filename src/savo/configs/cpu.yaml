@@ -1,7 +1,7 @@
 # The paper's model (codes, LSTM, trajectory consistency, explainability mask) sized for a
 # 2-core CPU on the built-in synthetic world; what `savo demo` trains. Each change from
 # paper.yaml has its one-line reason below; the measurements behind them are in
-# docs/deviations.md ("Learning odometry" and the CPU preset's sections).
+# docs/deviations.md (the CPU preset's section) and docs/experiments/rounds.md.
 # The demo stops training at its time budget (train.max_minutes); max_steps is a cap.
 base: paper.yaml
 model:

@@ -3,12 +3,14 @@
 # batch 4, weight decay 3e-4, 100k iterations; depth trained on the KITTI raw Eigen split.
 # Set data.root=/path/to/kitti_raw on the command line.
 # This is the paper's literal form. savo's measured changes for learning odometry (see
-# docs/deviations.md, "Learning odometry"; on in configs/cpu.yaml) are one override away:
+# docs/deviations.md, the CPU preset's section; on in configs/cpu.yaml) are one override away:
 #   model.pose_norm=none model.flow_norm=none model.pose_uses_flow=true
 #   loss.tc_warmup_steps=300 optim.decoupled_weight_decay=true
 #   model.pose_rotation_gain=5 optim.anneal_fraction=0.25
 #   model.min_depth=0.01 model.depth_init=0.2 loss.lambda_ap_span=0.35
 #   train.amp=auto train.channels_last=true   (bf16 where the CPU / GPU runs it faster)
+# and the CPU preset's own (configs/cpu.yaml): model.use_gan=false data.flow_method=dis
+#   data.seq_len=3 loss.ssim_window=5 loss.lambda_accel=0.1 loss.lambda_slip=0.1
 model:
   use_code: true
   use_lstm: true

@@ -23,10 +23,8 @@ def _texture(seed: int = 0, size: int = 1024) -> np.ndarray:
 _TEX = _texture()
 
 
-def render(cam_to_world: np.ndarray) -> np.ndarray:
-    """(128, 384, 3) uint8 image of the world from a camera-to-world pose (x right, y down, z forward)."""
-    import cv2
-
+def _cast(cam_to_world: np.ndarray):
+    """Per pixel: its camera ray (z = 1), the world ray's distance to the hit, whether it hit the road, the hit point."""
     h, w = HW
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T
@@ -37,7 +35,14 @@ def render(cam_to_world: np.ndarray) -> np.ndarray:
         s_wall = np.where(d[..., 2] > 1e-9, (WALL_Z - o[2]) / d[..., 2], np.inf)
     road = s_road < s_wall
     s = np.where(road, s_road, s_wall)
-    X = o + s[..., None] * d
+    return rays, s, road, o + s[..., None] * d
+
+
+def render(cam_to_world: np.ndarray) -> np.ndarray:
+    """(128, 384, 3) uint8 image of the world from a camera-to-world pose (x right, y down, z forward)."""
+    import cv2
+
+    _, _, road, X = _cast(cam_to_world)
     # texture coordinates: 24 px a metre on the road (x, z), 12 on the wall (x, y)
     tu = np.where(road, X[..., 0] * 24.0, X[..., 0] * 12.0) % 1024
     tv = np.where(road, X[..., 2] * 24.0, X[..., 1] * 12.0 + 500.0) % 1024
@@ -55,12 +60,5 @@ def pose(yaw_deg: float = 0.0, z: float = 0.0, x: float = 0.0) -> np.ndarray:
 
 def depth_of(cam_to_world: np.ndarray) -> np.ndarray:
     """(128, 384) float32 true z-depth of the render (what a perfect depth network returns)."""
-    h, w = HW
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T
-    d = rays @ cam_to_world[:3, :3].T
-    o = cam_to_world[:3, 3]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s_road = np.where(d[..., 1] > 1e-9, (CAMERA_HEIGHT - o[1]) / d[..., 1], np.inf)
-        s_wall = np.where(d[..., 2] > 1e-9, (WALL_Z - o[2]) / d[..., 2], np.inf)
-    return (np.minimum(s_road, s_wall) * rays[..., 2]).astype(np.float32)
+    rays, s, _, _ = _cast(cam_to_world)
+    return (s * rays[..., 2]).astype(np.float32)  # the hit is s * ray in the camera frame

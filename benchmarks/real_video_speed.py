@@ -57,8 +57,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=80, help="timed frames (after the warm-up)")
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--camera-height", type=float, help="time the metric path (the road's flow at full resolution) too")
+    p.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's choice)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
     seq = data_root() / "sequences" / args.sequence
     files = sorted((seq / "image_0").glob("*.png"))[: args.frames + args.warmup]
     if not files:

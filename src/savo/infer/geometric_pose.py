@@ -88,9 +88,6 @@ class GeometricPoseSettings:
             but never narrower than ``min_width`` pixels (nor wider than the frame).
         min_width: the narrowest geometry image (a small frame is used at its own size).
         flow_preset: the OpenCV DIS preset of both flows (forward and backward).
-        flow_descent_iterations, flow_patch_stride: DIS settings in place of the preset's
-            (medium: 25 and 3): fewer patches and iterations halve the flow's time and cost
-            no accuracy on real driving frames (``docs/experiments/real_video.md``).
         grid_step: spacing of the correspondence grid.
         max_fb_error_px: forward-backward consistency bound of a correspondence.
         threshold_px: epipolar inlier threshold of the essential matrix.
@@ -120,8 +117,6 @@ class GeometricPoseSettings:
     scale: float = 0.5
     min_width: int = 320
     flow_preset: str = "medium"
-    flow_descent_iterations: int = 8
-    flow_patch_stride: int = 5
     grid_step: int = 4
     max_fb_error_px: float = 1.0
     threshold_px: float = 0.5
@@ -177,17 +172,13 @@ class GeometricStep:
     length_source: str
 
 
-def _dis(preset: str, *, finest_scale: int | None = None, iterations: int | None = None, stride: int | None = None):
-    """An OpenCV DIS instance of ``preset`` with the given settings in place of the preset's."""
+def _dis(preset: str, *, finest_scale: int | None = None):
+    """An OpenCV DIS instance of ``preset`` (its finest pyramid level ``finest_scale`` if given)."""
     import cv2
 
     dis = cv2.DISOpticalFlow_create(getattr(cv2, _DIS_PRESETS[preset]))
     if finest_scale is not None:
         dis.setFinestScale(finest_scale)
-    if iterations is not None:
-        dis.setGradientDescentIterations(iterations)
-    if stride is not None:
-        dis.setPatchStride(stride)
     return dis
 
 
@@ -224,8 +215,7 @@ class GeometricPose:
         right = int(np.clip(round(cx + st.road_half_width * w0), left + 16, w0))
         self.road_window = (top, h0, left, right)  # rows, columns of the native frame
         # One DIS instance per direction: observe() runs on one thread at a time.
-        flow = dict(iterations=st.flow_descent_iterations, stride=st.flow_patch_stride)
-        self._forward, self._backward = _dis(st.flow_preset, **flow), _dis(st.flow_preset, **flow)
+        self._forward, self._backward = _dis(st.flow_preset), _dis(st.flow_preset)
         # The road's flow at full resolution (the presets stop one pyramid level above it):
         # its height sets the metric scale, and a smoothed large flow reads as a higher road.
         self._road_forward = _dis(st.flow_preset, finest_scale=0)

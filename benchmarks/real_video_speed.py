@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from savo import weights
-from savo.infer.odometry import STAGES, Odometry
+from savo.infer.odometry import STAGES, Odometry, give_geometry_a_core
 from savo.io.kitti import intrinsics_from_calib, read_image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -57,9 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=80, help="timed frames (after the warm-up)")
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--camera-height", type=float, help="time the metric path (the road's flow at full resolution) too")
-    p.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's choice)")
+    p.add_argument("--threads", type=int, help="torch intra-op threads (default: savo infer's, give_geometry_a_core)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
+    give_geometry_a_core()  # what savo infer does with the geometric pose on a CPU
     if args.threads:
         torch.set_num_threads(args.threads)
     seq = data_root() / "sequences" / args.sequence

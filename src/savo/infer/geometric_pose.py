@@ -261,8 +261,11 @@ class GeometricPose:
             return grey_native
         return cv2.resize(grey_native, (w, h), interpolation=cv2.INTER_AREA)
 
-    def observe(self, grey_native: np.ndarray) -> TwoViewObservation | None:
-        """Flow and essential matrix of (previous frame, this frame); None for the first frame."""
+    def observe(self, grey_native: np.ndarray, executor=None) -> TwoViewObservation | None:
+        """Flow and essential matrix of (previous frame, this frame); None for the first frame.
+
+        ``executor`` (a ``concurrent.futures`` executor with a thread free): the backward flow
+        runs there while the forward flow runs here (OpenCV releases the GIL)."""
         t0 = time.perf_counter()
         grey = self.shrink(grey_native)
         prev, self._prev = self._prev, grey
@@ -274,8 +277,9 @@ class GeometricPose:
         if prev is None:
             return None
         st = self.settings
+        pending = None if executor is None else executor.submit(self._backward.calc, grey, prev, None)
         forward = self._forward.calc(prev, grey, None)
-        backward = self._backward.calc(grey, prev, None)
+        backward = self._backward.calc(grey, prev, None) if pending is None else pending.result()
         p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
         p_prev, p_new = self._textured(prev, grey, p_prev, p_new)
         median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0

@@ -88,7 +88,9 @@ from savo.utils.precision import bf16_is_fast
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision", "POSE_MODES"]
+__all__ = [
+    "Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision", "POSE_MODES", "give_geometry_a_core",
+]
 
 #: Accepted ``precision`` values (the Literal type, and the tuple of its values).
 Precision = Literal["auto", "fp32", "bf16"]
@@ -103,6 +105,20 @@ def choose_precision(requested: Precision, device: torch.device) -> tuple[Litera
         return requested, "requested"
     fast, why = bf16_is_fast(device)
     return ("bf16" if fast else "fp32"), f"auto: {why}"
+
+
+def give_geometry_a_core() -> None:
+    """Leave one CPU core to the geometric stage's thread: torch's intra-op threads one fewer
+    than the cores (at least one) and OpenCV's pool one thread, so the networks and the
+    geometry each keep a core instead of preempting each other. Process-wide, so it is for
+    programs that run the engine alone (``savo infer``, ``savo adapt``'s inference, the
+    benchmarks); a library caller sets its own threads."""
+    import os
+
+    import cv2
+
+    torch.set_num_threads(max(1, (os.cpu_count() or 2) - 1))
+    cv2.setNumThreads(1)
 
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.
@@ -491,7 +507,8 @@ class Odometry:
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-flow")
+            # Two: the geometric stage's forward and backward flows run side by side.
+            self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="savo-flow")
         return self._pool
 
     def process(self, image: Any) -> FrameResult:
@@ -515,7 +532,8 @@ class Odometry:
         geometry = self._geometric_stage(native_hw)
         # The geometric stage needs only the grey frames: it runs on the worker thread while
         # the networks run here (OpenCV and torch both release the GIL).
-        observing = self._worker().submit(lambda: geometry.observe(to_grey(rgb))) if geometry is not None else None
+        pool = self._worker()
+        observing = pool.submit(lambda: geometry.observe(to_grey(rgb), pool)) if geometry is not None else None
         small = self.prepare(rgb)
         grey = to_grey(small) if self.uses_flow else None
         with torch.inference_mode():

@@ -249,6 +249,10 @@ def _load_engine(opts: InferOptions):
         checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision,
         pose=opts.pose, camera_height=opts.camera_height if opts.pose == "geometric" else None,
     )
+    if opts.pose == "geometric" and engine.device.type == "cpu":
+        from savo.infer.odometry import give_geometry_a_core
+
+        give_geometry_a_core()
     return checkpoint, engine
 
 

@@ -139,20 +139,41 @@ class GroundScale:
 
 
 class DepthSpill:
-    """Float32 depth maps of a stream written to a hidden temporary file in ``folder``, read
-    back in order once the scale is known; :meth:`close` removes the file."""
+    """Float32 depth maps of a stream written to a file in ``folder``, read back in order once
+    the scale is known; :meth:`close` removes the file.
 
-    def __init__(self, folder: str | Path):
+    ``name`` None: a hidden temporary file of a unique name. A ``name`` gives a file that
+    outlives the process (``savo infer --resume`` reopens it): ``keep`` frames of ``shape``
+    of an existing file stay, anything after them (a frame cut short) is cut away.
+    """
+
+    def __init__(self, folder: str | Path, name: str | None = None, keep: int = 0, shape: tuple[int, int] | None = None):
         folder = Path(folder)
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            fd, name = tempfile.mkstemp(prefix=".depth_spill.", suffix=".tmp", dir=folder)
+            if name is None:
+                fd, path = tempfile.mkstemp(prefix=".depth_spill.", suffix=".tmp", dir=folder)
+            else:
+                path = str(folder / name)
+                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as e:
             raise DataError(folder, f"cannot write here ({e.strerror or e})") from None
-        self.path = Path(name)
-        self._file = os.fdopen(fd, "wb")
-        self.shape: tuple[int, int] | None = None
+        self.path = Path(path)
+        self.shape: tuple[int, int] | None = None if not keep else tuple(shape)
         self.count = 0
+        if name is not None:
+            self._keep(fd, keep)
+        self._file = os.fdopen(fd, "ab")
+
+    def _keep(self, fd: int, keep: int) -> None:
+        """Cut the reopened file after its first ``keep`` frames (DataError when it is shorter)."""
+        size = os.fstat(fd).st_size
+        wanted = keep * 4 * int(np.prod(self.shape)) if keep else 0
+        if size < wanted:
+            os.close(fd)
+            raise DataError(self.path, f"holds {size} bytes, fewer than the {keep} depth maps to keep ({wanted} bytes)")
+        os.ftruncate(fd, wanted)
+        self.count = keep
 
     def write(self, depth: np.ndarray) -> None:
         arr = np.ascontiguousarray(depth, dtype=np.float32)
@@ -178,10 +199,12 @@ class DepthSpill:
         finally:
             del data
 
-    def close(self) -> None:
+    def close(self, remove: bool = True) -> None:
+        """Close the file; remove it unless ``remove`` is False (kept for a later resume)."""
         if not self._file.closed:
             self._file.close()
-        self.path.unlink(missing_ok=True)
+        if remove:
+            self.path.unlink(missing_ok=True)
 
     def __enter__(self) -> "DepthSpill":
         return self

@@ -1,0 +1,195 @@
+"""The state of a ``savo infer`` run kept on disk as it goes: stop signals, the per-frame
+files, and where ``--resume`` picks up.
+
+- :class:`StopSignals`: SIGINT (Ctrl-C) and SIGTERM set :attr:`StopSignals.reason`; the
+  stream loop ends after the frame in hand, and the outputs and the summary are written.
+  A second signal interrupts at once (KeyboardInterrupt).
+- :class:`StreamFiles`: ``frames.jsonl``, ``trajectory_kitti.txt``, ``trajectory_tum.txt``
+  appended frame by frame (:mod:`savo.infer.stream_log`), and ``stream.json``, the
+  settings of the run that ``--resume`` checks.
+- :func:`resume_point`: what a stopped run left (frames done, the last pose, the source
+  position to start from, skips so far), after cutting its files back to whole records.
+
+Each frame is committed by its ``frames.jsonl`` line, written last (after the depth map
+and the trajectory lines): a run killed between them is resumed from the last record, and
+the trajectory files are rewritten from the records (they never hold a pose the records
+lack).
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from savo.errors import ArgumentError, DataError
+from savo.infer.stream_log import TUM_HEADER, AppendLog, dumps, kitti_line, read_records, tum_line
+from savo.utils.atomic import atomic_write_json, atomic_write_text
+
+__all__ = ["StopSignals", "StreamFiles", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL"]
+
+log = logging.getLogger(__name__)
+
+RECORDS = "frames.jsonl"
+RUN_INFO = "stream.json"
+KITTI = "trajectory_kitti.txt"
+TUM = "trajectory_tum.txt"
+#: Model-unit depth maps waiting for the ``--camera-height`` scale (kept for ``--resume``).
+SPILL = "depth_spill.f32"
+#: The settings a resumed run must share with the run it continues.
+RESUME_KEYS = ("input", "checkpoint", "fps", "depth_scale", "camera_height", "calib", "fx", "fy", "cx", "cy")
+
+
+class StopSignals:
+    """Context manager: SIGINT / SIGTERM set :attr:`reason` (``SIGINT`` | ``SIGTERM``) instead
+    of killing the process; a second one raises KeyboardInterrupt. Outside the main thread
+    (where Python cannot install handlers) it does nothing."""
+
+    def __init__(self):
+        self.reason: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.reason is not None:
+            raise KeyboardInterrupt
+        self.reason = signal.Signals(signum).name
+        log.warning("%s: stopping after the frame in hand (send it again to stop at once)", self.reason)
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+
+@dataclass
+class ResumePoint:
+    """What a stopped run left in OUT (see :func:`resume_point`)."""
+
+    frames: int  # frames done (the next output index)
+    last_pose: np.ndarray  # (4, 4) model-unit pose of the last frame done
+    source_index: int  # the input position of the last frame done (the one the engine re-primes on)
+    native_hw: tuple[int, int]
+    skipped: Counter = field(default_factory=Counter)
+    records: int = 0  # lines of frames.jsonl kept
+
+
+def _check_settings(out: Path, info: dict[str, Any], saved: dict[str, Any]) -> None:
+    """ArgumentError naming each setting that differs from the run being resumed."""
+    diffs = [f"{k} {saved.get(k)!r} -> {info.get(k)!r}" for k in RESUME_KEYS if saved.get(k) != info.get(k)]
+    if diffs:
+        raise ArgumentError(
+            f"--resume: {out} holds a run with other settings ({'; '.join(diffs)}); "
+            "resume with the same ones, or give another --out"
+        )
+
+
+def resume_point(out: Path, info: dict[str, Any]) -> ResumePoint | None:
+    """Where the run in ``out`` stopped; None when it has no frame done (start afresh).
+
+    ``info``: this run's settings (:meth:`StreamFiles.run_info`), checked against the
+    stopped run's ``stream.json``. Skips after the last frame done are dropped (they are
+    met again)."""
+    import json
+
+    records = read_records(out / RECORDS)
+    done = [i for i, r in enumerate(records) if "frame" in r]
+    if not done:
+        return None
+    try:
+        saved = json.loads((out / RUN_INFO).read_text())
+    except (OSError, ValueError):
+        raise DataError(out / RUN_INFO, "missing or damaged: the settings of the run to resume are unknown") from None
+    _check_settings(out, info, saved)
+    kept = records[: done[-1] + 1]
+    last = kept[-1]
+    frames = [r for r in kept if "frame" in r]
+    if [r["frame"] for r in frames] != list(range(len(frames))):
+        raise DataError(out / RECORDS, "the frame numbers of the records are not 0, 1, 2, ... (edited by hand?)")
+    pose = np.eye(4)
+    pose[:3, :] = np.asarray(last["pose"], dtype=np.float64).reshape(3, 4)
+    return ResumePoint(
+        frames=len(frames),
+        last_pose=pose,
+        source_index=int(last["source_index"]),
+        native_hw=tuple(saved["native_size"]),
+        skipped=Counter(r["skipped"] for r in kept if "skipped" in r),
+        records=len(kept),
+    )
+
+
+def poses_of(records: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """(the (N, 4, 4) model-unit poses, the (N,) timestamps) of the frame records."""
+    frames = [r for r in records if "frame" in r]
+    poses = np.tile(np.eye(4), (len(frames), 1, 1))
+    if frames:
+        poses[:, :3, :] = np.asarray([r["pose"] for r in frames], dtype=np.float64).reshape(-1, 3, 4)
+    return poses, np.asarray([r["t"] for r in frames], dtype=np.float64)
+
+
+def write_trajectories(out: Path, poses: np.ndarray, timestamps: np.ndarray) -> None:
+    """Both trajectory files whole, atomically (a resumed run's start, the metric rewrite)."""
+    atomic_write_text(out / KITTI, "".join(kitti_line(p) + "\n" for p in poses))
+    atomic_write_text(out / TUM, TUM_HEADER + "\n" + "".join(tum_line(t, p) + "\n" for t, p in zip(timestamps, poses)))
+
+
+class StreamFiles:
+    """The per-frame files of a run in ``out``, appended as frames finish.
+
+    ``resume``: continue a stopped run (its records kept, the trajectories rewritten from
+    them); None: start empty.
+    """
+
+    def __init__(self, out: Path, resume: ResumePoint | None = None, fsync_every: int = 100):
+        self.out = out
+        keep = None
+        if resume is not None:
+            keep = resume.records
+            poses, stamps = poses_of(read_records(out / RECORDS)[:keep])
+            write_trajectories(out, poses, stamps)
+        self.records = AppendLog(out / RECORDS, keep_lines=keep, fsync_every=fsync_every)
+        n = None if resume is None else resume.frames
+        self.kitti = AppendLog(out / KITTI, keep_lines=n, fsync_every=fsync_every)
+        self.tum = AppendLog(out / TUM, keep_lines=n, header=TUM_HEADER, fsync_every=fsync_every)
+
+    @staticmethod
+    def run_info(opts, source, native_hw, checkpoint) -> dict[str, Any]:
+        """The settings of a run (``stream.json``; those of :data:`RESUME_KEYS` must match on resume)."""
+        return {
+            "input": str(opts.input),
+            "input_kind": source.kind,
+            "checkpoint": None if checkpoint is None else str(checkpoint),
+            "fps": source.fps,
+            "depth_scale": opts.depth_scale,
+            "camera_height": opts.camera_height,
+            "calib": None if opts.calib is None else str(opts.calib),
+            "fx": opts.fx, "fy": opts.fy, "cx": opts.cx, "cy": opts.cy,
+            "native_size": None if native_hw is None else list(native_hw),
+        }
+
+    def write_info(self, info: dict[str, Any]) -> None:
+        atomic_write_json(self.out / RUN_INFO, info)
+
+    def frame(self, pose: np.ndarray, record: dict[str, Any]) -> None:
+        """Append one frame done: its trajectory lines, then its record (the commit)."""
+        self.kitti.write(kitti_line(pose))
+        self.tum.write(tum_line(record["t"], pose))
+        self.records.write(dumps(record))
+
+    def skip(self, record: dict[str, Any]) -> None:
+        self.records.write(dumps(record))
+
+    def close(self) -> None:
+        for f in (self.kitti, self.tum, self.records):
+            f.close()

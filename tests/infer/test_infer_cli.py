@@ -135,9 +135,8 @@ def test_infer_errors_are_one_line(tiny_ckpt, tmp_path, capsys):
     corrupt.write_bytes(tiny_ckpt.read_bytes()[:2000])  # truncated
     assert "corrupt.pt" in error("--checkpoint", corrupt, "--input", folder, "--out", out)
     assert "not both" in error("--checkpoint", tiny_ckpt, "--input", folder, "--out", out, "--calib", folder / "x", "--fx", "5")
-    # An unreadable image in the middle of the stream names that file.
-    (folder / "000002.png").write_bytes(b"garbage")
-    assert "000002.png: cannot decode image" in error("--checkpoint", tiny_ckpt, "--input", folder, "--out", out)
+    # An unreadable image in the middle of the stream is skipped with a warning
+    # (tests/infer/test_infer_stream.py::test_unreadable_file_in_the_middle_is_skipped_and_counted).
 
 
 def test_infer_real_kitti_frames_with_calib(tiny_ckpt, kitti_data, tmp_path, capsys):

@@ -199,13 +199,32 @@ def test_export_out_that_is_a_folder(tiny_ckpt, tmp_path, capsys):
     assert rc == 2 and "--out must be a file name, not a folder" in user_error(err, tmp_path / "models")
 
 
-def test_full_disk_while_writing_the_trajectory_keeps_the_previous_one(tiny_ckpt, folder, tmp_path, capsys, monkeypatch):
+def test_full_disk_while_appending_the_trajectory_keeps_the_lines_before(tiny_ckpt, folder, tmp_path, capsys, monkeypatch):
+    """The trajectory is appended line by line as the frames finish (issue 41): a disk that
+    fills mid-line is an error naming the file; the frames before stay whole, the torn tail
+    is cut away by --resume, which carries on once there is space."""
+    import os
+
+    from savo.io.poses import read_kitti_poses
+
     out = tmp_path / "out"
+    real_write, budget = os.write, {"left": 250}  # one KITTI line (about 190 bytes) and a torn one
+
+    def write(fd, data):
+        if os.readlink(f"/proc/self/fd/{fd}").endswith("trajectory_kitti.txt"):
+            data = bytes(data)[: budget["left"]]
+            budget["left"] -= len(data)
+            return real_write(fd, data) if data else 0
+        return real_write(fd, data)
+
+    monkeypatch.setattr(os, "write", write)
     rc, err = _infer(capsys, tiny_ckpt, folder, out, "--no-plot")
-    assert rc == 0, err
-    before = (out / "trajectory_kitti.txt").read_bytes()
-    fill_disk(monkeypatch, "trajectory_kitti.txt", budget=100)
-    rc, err = _infer(capsys, tiny_ckpt, folder, out, "--no-plot", "--scale", "3")
     assert rc == 2 and "No space left on device" in user_error(err, out / "trajectory_kitti.txt")
-    assert (out / "trajectory_kitti.txt").read_bytes() == before
+    assert "the lines before it are kept" in err
+    text = (out / "trajectory_kitti.txt").read_bytes()
+    assert text.count(b"\n") == 1 and not text.endswith(b"\n")  # one whole line, then the torn one
+    monkeypatch.setattr(os, "write", real_write)
+    rc, err = _infer(capsys, tiny_ckpt, folder, out, "--no-plot", "--resume")
+    assert rc == 0, err
+    assert read_kitti_poses(out / "trajectory_kitti.txt").shape == (3, 4, 4)
     assert temporaries(out) == []

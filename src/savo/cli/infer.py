@@ -9,7 +9,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--checkpoint", metavar="CKPT", help="savo checkpoint (.pt); default: the weights shipped with savo (savo.weights)"
     )
-    parser.add_argument("--input", required=True, metavar="DIR|VIDEO", help="folder of images (natural name order) or a video file")
+    parser.add_argument(
+        "--input", required=True, metavar="DIR|VIDEO|CAMERA|URL",
+        help="folder of images (natural name order), a video file, a camera (0, /dev/video0) or a stream URL "
+        "OpenCV's FFmpeg opens (rtsp://, http://, udp://, ...)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (depth/, trajectories, summary.json)")
     cam = parser.add_argument_group(
         "intrinsics (optional: the networks do not use them; given, calib.txt at the network size is written)"
@@ -22,7 +26,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--save-npy", action="store_true", help="also write float32 depth maps as depth_npy/%%06d.npy")
     parser.add_argument("--no-colormap", action="store_true", help="do not write depth_color/%%06d.png")
     parser.add_argument("--no-plot", action="store_true", help="do not draw trajectory_top.png")
-    parser.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    parser.add_argument("--max-frames", type=int, metavar="N", help="stop after N input frames (counted from the input's start)")
+    parser.add_argument("--max-seconds", type=float, metavar="S", help="stop after S seconds (a live source)")
+    parser.add_argument(
+        "--read-timeout", type=float, default=10.0, metavar="S",
+        help="a live source that sends no frame for S seconds has stalled: the run ends there (default 10)",
+    )
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="continue the run stopped in --out (Ctrl-C, SIGTERM, a kill, --max-frames): the frames done are kept, "
+        "the trajectory goes on from the last one",
+    )
+    parser.add_argument(
+        "--keep-duplicates", action="store_true",
+        help="process blank frames and frames that repeat the previous one (default: skipped and counted)",
+    )
     parser.add_argument("--fps", type=float, help="frame rate for the TUM timestamps (default: the video's, 10 for folders)")
     parser.add_argument(
         "--scale", type=float, default=1.0,
@@ -74,15 +92,36 @@ def run(args: argparse.Namespace) -> int:
             camera_height=args.camera_height,
             precision=args.precision,
             refine_steps=args.refine,
+            resume=args.resume,
+            max_seconds=args.max_seconds,
+            read_timeout=args.read_timeout,
+            skip_duplicates=not args.keep_duplicates,
         )
     )
     ms = summary["ms_per_frame"]
     print(
-        f"{summary['frames']} frames -> {args.out}: {ms['total']:.1f} ms/frame "
+        f"{summary['frames']} frames -> {args.out}{_stopped(summary)}: {ms.get('total', 0.0):.1f} ms/frame "
         f"(flow {ms['flow']:.1f}, encoder {ms['encoder']:.1f}, lstm {ms['lstm']:.1f}, depth {ms['depth']:.1f}, "
         f"pose {ms['pose']:.1f}, refine {ms['refine']:.1f}), path length {summary['path_length']:.2f} {_units(summary)}"
     )
-    return 0
+    return EXIT_CODES.get(summary.get("stopped"), 0)
+
+
+#: Exit status of a run stopped by a signal (128 + the signal's number, as a shell reports it).
+EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
+
+
+def _stopped(summary: dict) -> str:
+    """`` (stopped by SIGINT; continue with --resume)`` and the skips, for the closing line."""
+    parts = []
+    if summary.get("stopped") in ("SIGINT", "SIGTERM", "max_seconds", "max_frames"):
+        parts.append(f"stopped by {summary['stopped']}; continue with --resume")
+    skipped = {k: v for k, v in summary.get("skipped", {}).items() if v}
+    if skipped:
+        parts.append("skipped " + ", ".join(f"{v} {k}" for k, v in skipped.items()))
+    if summary.get("input_end") in ("truncated", "stalled", "closed"):
+        parts.append(f"input {summary['input_end']}")
+    return f" ({'; '.join(parts)})" if parts else ""
 
 
 def _units(summary: dict) -> str:

@@ -212,7 +212,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     out = Path(opts.out)
     source = open_source(opts.input, fps=opts.fps)  # a missing or empty input fails first
     if opts.calib is not None:
-        resolve_intrinsics(opts.calib, None, None, None, None, (1, 1))  # a bad calib file fails before any work
+        resolve_intrinsics(opts.calib, None, None, None, None, (1, 1), check=False)  # a bad calib file fails before any work
     if out.exists() and not out.is_dir():
         raise DataError(out, "output path exists and is not a folder")
     if ckpt_io.CheckpointDir(out / "checkpoints").has_any():

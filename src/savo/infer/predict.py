@@ -19,11 +19,12 @@ fresh clip, so the result does not depend on the order or the set of test images
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import time
-from collections import OrderedDict
-from dataclasses import dataclass
+from collections import Counter, OrderedDict
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
 
@@ -33,7 +34,10 @@ from savo import weights
 from savo.errors import ArgumentError, DataError, SavoError
 from savo.eval.velodyne import read_eigen_test_files, split_file
 from savo.infer import writers
+from savo.infer.frame_screen import FrameScreen
 from savo.infer.ground_scale import DepthSpill, GroundScale
+from savo.infer.stream_log import frame_record, read_records, skip_record
+from savo.infer.stream_run import RECORDS, SPILL, StopSignals, StreamFiles, poses_of, resume_point, write_trajectories
 from savo.io.kitti import read_image
 
 # The modules that load torch or OpenCV (the engine, video sources, datasets, flow) are
@@ -50,6 +54,8 @@ __all__ = [
     "context_clip",
     "resolve_intrinsics",
 ]
+
+log = logging.getLogger(__name__)
 
 
 def _engine(checkpoint, device, **kwargs):
@@ -76,12 +82,15 @@ def resolve_intrinsics(
     cx: float | None,
     cy: float | None,
     image_hw: tuple[int, int],
+    check: bool = True,
 ) -> np.ndarray | None:
     """K (3, 3) of the input frames (native size ``image_hw``) from a calib file or fx/fy/cx/cy.
 
     ``calib``: a KITTI calib file (P2 / P_rect_02, else P0 / P_rect_00) or 9 / 12 numbers
     (:func:`savo.data.folder.read_intrinsics_file`). ``fy`` defaults to ``fx``, ``cx`` / ``cy``
     to the image centre ``(w-1)/2``, ``(h-1)/2``. Neither: None (inference runs without K).
+    With ``check``, K must fit frames of ``image_hw`` (:func:`fit_intrinsics`: a calib file
+    that states another image size of the same shape is rescaled with a warning).
     """
     manual = [v is not None for v in (fx, fy, cx, cy)]
     if calib is not None and any(manual):
@@ -89,7 +98,8 @@ def resolve_intrinsics(
     if calib is not None:
         from savo.data.folder import read_intrinsics_file
 
-        return read_intrinsics_file(calib)
+        K = read_intrinsics_file(calib)
+        return fit_intrinsics(K, image_hw, calib, calib_image_size(calib)) if check else K
     if not any(manual):
         return None
     if fx is None:
@@ -101,7 +111,56 @@ def resolve_intrinsics(
     values = (fx, fy, cx, cy)
     if not all(math.isfinite(v) for v in values) or fx <= 0 or fy <= 0:
         raise SavoError(f"intrinsics must be finite with fx, fy > 0, got fx={fx} fy={fy} cx={cx} cy={cy}")
-    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    return fit_intrinsics(K, image_hw, "--fx/--fy/--cx/--cy") if check else K
+
+
+def calib_image_size(path: str | Path) -> tuple[int, int] | None:
+    """(width, height) a KITTI raw calib file states for its rectified images (``S_rect_02``,
+    else ``S_rect_00``), None when it states none (odometry calib files, plain K files)."""
+    from savo.io.kitti import read_calib_file
+
+    try:
+        calib = read_calib_file(path)
+    except DataError:
+        return None  # a plain file of 9 / 12 numbers
+    for key in ("S_rect_02", "S_rect_00"):
+        if key in calib and calib[key].size == 2:
+            return int(round(calib[key][0])), int(round(calib[key][1]))
+    return None
+
+
+def fit_intrinsics(K: np.ndarray, image_hw: tuple[int, int], where, stated_wh: tuple[int, int] | None = None) -> np.ndarray:
+    """K checked against frames of ``image_hw`` (h, w); DataError naming ``where`` otherwise.
+
+    - the calib file states another image size (``stated_wh``) of the same aspect ratio
+      (within 1 %): K is scaled to the frames, with a warning (a calibration of the full-size
+      camera for downscaled frames); another aspect ratio (a crop?): an error;
+    - the principal point outside the frames: an error (a calibration for another image size);
+    - a focal length that is zero, negative or not finite: an error.
+    """
+    K = np.asarray(K, dtype=np.float64).copy()
+    h, w = image_hw
+    if not (np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0):
+        raise DataError(where, f"the focal lengths must be positive, got fx={K[0, 0]:g} fy={K[1, 1]:g}")
+    if stated_wh is not None and tuple(stated_wh) != (w, h):
+        sw, sh = stated_wh
+        if abs((w / sw) / (h / sh) - 1.0) > 0.01:
+            raise DataError(
+                where, f"is the calibration of {sw}x{sh} images, the frames are {w}x{h} (another aspect ratio: "
+                "cropped?); give the calibration of these frames"
+            )
+        K[0] *= w / sw
+        K[1] *= h / sh
+        log.warning("%s: the calibration is for %dx%d images, the frames are %dx%d: K scaled by %.4g", where, sw, sh, w, h, w / sw)
+    cx, cy = K[0, 2], K[1, 2]
+    if not (0.0 <= cx <= w - 1 and 0.0 <= cy <= h - 1):
+        raise DataError(
+            where,
+            f"the principal point ({cx:.1f}, {cy:.1f}) lies outside the {w}x{h} frames: a calibration for another "
+            f"image size (about {2 * cx + 1:.0f}x{2 * cy + 1:.0f} if centred)? give the calibration of these frames",
+        )
+    return K
 
 
 # ---------------------------------------------------------------------------- savo infer
@@ -135,6 +194,10 @@ class InferOptions:
     camera_height: float | None = None
     precision: Precision = "auto"  # auto | fp32 | bf16 (savo.infer.odometry.choose_precision)
     refine_steps: bool = False  # refine step lengths photometrically (needs the intrinsics; --refine)
+    resume: bool = False  # continue the run stopped in ``out`` (savo.infer.stream_run)
+    max_seconds: float | None = None  # stop after this many seconds of the stream (a live source)
+    read_timeout: float = 10.0  # seconds a live source may go without a frame before it counts as stalled
+    skip_duplicates: bool = True  # skip blank frames and frames repeating the last one (savo.infer.frame_screen)
 
 
 def check_device(spec: str, flag: str = "--device") -> None:
@@ -161,6 +224,10 @@ def check_infer_arguments(opts: InferOptions) -> None:
         raise ArgumentError(f"--max-frames must be at least 1, got {opts.max_frames}")
     if opts.fps is not None and not (math.isfinite(opts.fps) and opts.fps > 0):
         raise ArgumentError(f"--fps must be a positive number, got {opts.fps}")
+    if opts.max_seconds is not None and not (math.isfinite(opts.max_seconds) and opts.max_seconds > 0):
+        raise ArgumentError(f"--max-seconds must be a positive number, got {opts.max_seconds}")
+    if not (math.isfinite(opts.read_timeout) and opts.read_timeout > 0):
+        raise ArgumentError(f"--read-timeout must be a positive number of seconds, got {opts.read_timeout}")
     check_camera_height(opts.camera_height, opts.calib, opts.fx, scale)
     if opts.refine_steps and opts.calib is None and opts.fx is None:
         raise ArgumentError("--refine needs the camera intrinsics (--calib FILE or --fx FX): the refinement warps the frames")
@@ -185,45 +252,57 @@ def check_camera_height(height: float | None, calib, fx, depth_scale: float = 1.
 
 
 def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
-    """Run the online engine over a video / image folder and write every output.
+    """Run the online engine over a video / image folder / live source and write every output.
 
-    Returns the summary (also written to ``OUT/summary.json``). Raises SavoError for a
-    missing or unreadable input or checkpoint, naming the file.
+    The depth maps, the trajectories and the per-frame records are written as the frames
+    finish (:mod:`savo.infer.stream_run`): a run stopped by Ctrl-C / SIGTERM, ``max_frames``
+    or ``max_seconds`` writes its summary (``stopped`` says why) and a killed one leaves
+    whole files for every frame done; ``opts.resume`` continues either. Returns the summary
+    (also written to ``OUT/summary.json``). Raises SavoError for a missing or unreadable
+    input or checkpoint, naming the file; an error in the middle of the stream (a frame of
+    another size) is raised after the frames before it and the summary are written.
     """
     out = Path(opts.out)
     source = _open_input(opts, out)  # arguments, input, output folder and calib file first
     checkpoint, engine = _load_engine(opts)
-    stream = _run_stream(opts, out, source, engine)  # depth maps written, trajectory kept
-    outputs = _write_outputs(opts, out, engine, stream.poses, source.fps)
-    summary = _summary(opts, source, engine, checkpoint, stream, outputs)
-    writers.write_summary(out / "summary.json", summary)
+    with StopSignals() as stop:
+        stream = _run_stream(opts, out, source, engine, checkpoint, stop)
+        outputs = _write_outputs(opts, out, engine, stream)
+        summary = _summary(opts, source, engine, checkpoint, stream, outputs)
+        writers.write_summary(out / "summary.json", summary)
+    if stream.error is not None:
+        raise stream.error
     return summary
 
 
 @dataclass
 class _Stream:
-    """What :func:`_run_stream` kept of a stream: frame names, timings, trajectory, ground fit."""
+    """What :func:`_run_stream` did: frames done (this run and before a resume), why it
+    stopped, skips, the ground fit, timings."""
 
-    names: list[str]
-    read_ms: list[float]
-    write_ms: list[float]
-    native_hw: tuple[int, int] | None
-    poses: np.ndarray  # (N, 4, 4) camera-to-world, in metres when a ground fit scaled it
-    ground_fit: dict[str, Any] | None
-    wall_s: float  # seconds of the stream loop (and of the rescaled depth writes)
+    frames: int = 0  # frames done in OUT (including those of the run resumed)
+    new_frames: int = 0  # frames done by this run
+    native_hw: tuple[int, int] | None = None
+    skipped: Counter = field(default_factory=Counter)
+    stopped: str | None = None  # SIGINT | SIGTERM | max_seconds | max_frames | error
+    resumed_from: int | None = None
+    ground_fit: dict[str, Any] | None = None
+    metric: float | None = None  # the ground-plane scale applied to the outputs
+    error: SavoError | None = None
+    wall_s: float = 0.0  # seconds of the stream loop (and of the rescaled depth writes)
 
 
 def _open_input(opts: InferOptions, out: Path):
-    """Check the arguments, open the input (a video or image source), check the output path
-    and read the calib file, so that a user error fails before the model loads."""
+    """Check the arguments, open the input (a video, image or live source), check the output
+    path and read the calib file, so that a user error fails before the model loads."""
     from savo.infer.video_source import open_source
 
     check_infer_arguments(opts)
-    source = open_source(opts.input, max_frames=opts.max_frames, fps=opts.fps)  # checks the input first
+    source = open_source(opts.input, max_frames=opts.max_frames, fps=opts.fps, read_timeout=opts.read_timeout)
     if out.exists() and not out.is_dir():
         raise DataError(out, "output path exists and is not a folder")
     if opts.calib is not None:  # a bad calib file fails before the model loads
-        resolve_intrinsics(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, (1, 1))
+        resolve_intrinsics(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, (1, 1), check=False)
     return source
 
 
@@ -239,74 +318,197 @@ def _load_engine(opts: InferOptions):
     return checkpoint, engine
 
 
-def _run_stream(opts: InferOptions, out: Path, source, engine) -> _Stream:
-    """Every frame through the engine; its depth map written at once, or (``camera_height``)
-    kept in a temporary file until the ground plane of the whole stream gives the metric
-    scale, then written scaled, with the trajectory scaled too."""
-    ground = spill = None
-    if opts.camera_height is not None:
-        # Depth maps wait in a temporary file until the scale of the whole stream is known.
-        ground, spill = GroundScale(opts.camera_height), DepthSpill(out)
+class _Loop:
+    """One pass over the source: each frame screened, through the engine, its depth map
+    written (or spilled for the ground scale), its pose composed and appended."""
 
-    names: list[str] = []
-    read_ms: list[float] = []
-    write_ms: list[float] = []
-    native_hw = None
-    start = time.perf_counter()
-    frames = iter(source)
-    bar = _progress(None, source.expected_frames, "infer", opts.progress)
-    try:
-        while True:
-            t0 = time.perf_counter()
-            frame = next(frames, None)
-            if frame is None:
-                break
-            t1 = time.perf_counter()
-            if native_hw is None:
-                native_hw = frame.image.shape[:2]
-                K = resolve_intrinsics(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, native_hw)
-                if K is not None:
-                    engine.set_intrinsics(K, native_hw)
-            result = engine.process(frame.image)
-            t2 = time.perf_counter()
-            if spill is None:
-                writers.write_depth_frame(out, result.index, result.depth, save_npy=opts.save_npy, colormap=opts.colormap)
-            else:
-                ground.add(result.depth, engine.intrinsics)
-                spill.write(result.depth)
-            write_ms.append(1000.0 * (time.perf_counter() - t2))
-            read_ms.append(1000.0 * (t1 - t0))
-            names.append(frame.name)
-            bar.update(1)
-        poses = engine.trajectory
-        ground_fit = None
-        if ground is not None:
-            ground_fit = ground.result()
-            poses, write_ms = _apply_ground_scale(opts, out, poses, spill, ground_fit["scale"] or 1.0)
-    finally:
-        bar.close()
-        if spill is not None:
-            spill.close()
-    return _Stream(names, read_ms, write_ms, native_hw, poses, ground_fit, time.perf_counter() - start)
+    def __init__(self, opts: InferOptions, out: Path, source, engine, checkpoint, stop: StopSignals):
+        self.opts, self.out, self.source, self.engine, self.stop = opts, out, source, engine, stop
+        self.checkpoint = checkpoint
+        self.state = _Stream()
+        self.screen = FrameScreen(skip_duplicates=opts.skip_duplicates, skip_blank=opts.skip_duplicates)
+        self.ground = self.spill = self.files = None
+        self.pose: np.ndarray | None = None  # model-unit pose of the last frame done
+        self.offset = 0  # added to a live source's positions on resume (the timestamps go on)
+        self.resume = None
 
+    # ------------------------------------------------------------------ setup
+    def start(self, first) -> None:
+        """Open the outputs at the first frame (its size gives K), resuming when asked."""
+        native_hw = first.image.shape[:2]
+        K = resolve_intrinsics(self.opts.calib, self.opts.fx, self.opts.fy, self.opts.cx, self.opts.cy, native_hw)
+        if K is not None:
+            self.engine.set_intrinsics(K, native_hw)
+        if self.resume is not None and tuple(self.resume.native_hw) != tuple(native_hw):
+            raise ArgumentError(
+                f"--resume: the input's frames are {native_hw[1]}x{native_hw[0]}, the run in {self.out} had "
+                f"{self.resume.native_hw[1]}x{self.resume.native_hw[0]}"
+            )
+        self.state.native_hw = native_hw
+        self.files = StreamFiles(self.out, self.resume)
+        self.files.write_info(StreamFiles.run_info(self.opts, self.source, native_hw, self.checkpoint))
+        if self.opts.camera_height is not None:
+            self._open_ground_scale()
 
-def _apply_ground_scale(opts: InferOptions, out: Path, poses: np.ndarray, spill, metric: float) -> tuple[np.ndarray, list[float]]:
-    """(the trajectory scaled by ``metric``, the write times of the depth maps of ``spill``,
-    now written scaled by it)."""
-    poses = poses.copy()
-    poses[:, :3, 3] *= metric
-    write_ms = []
-    for i, depth in enumerate(spill.frames()):
+    def _open_ground_scale(self) -> None:
+        """The ground fit and the depth spill; on resume the spilled depth maps are fitted again."""
+        self.ground = GroundScale(self.opts.camera_height)
+        keep = 0 if self.resume is None else self.resume.frames
+        shape = (self.engine.height, self.engine.width)
+        if keep and not (self.out / SPILL).is_file():
+            raise DataError(
+                self.out / SPILL, "missing: the model-unit depth maps of the run to resume (--camera-height) are gone; "
+                "start afresh with another --out"
+            )
+        self.spill = DepthSpill(self.out, name=SPILL, keep=keep, shape=shape)
+        K = self.engine.intrinsics
+        for depth in self.spill.frames():
+            self.ground.add(depth, K)
+
+    def begin_resume(self) -> None:
+        """Read the stopped run in OUT: frames done, last pose, skips (None: start afresh)."""
+        info = StreamFiles.run_info(self.opts, self.source, None, self.checkpoint)
+        self.resume = resume_point(self.out, info)
+        if self.resume is None:
+            log.warning("--resume: %s holds no frame done; starting from the first frame", self.out)
+            return
+        r = self.resume
+        self.state.frames = self.state.resumed_from = r.frames
+        self.state.skipped.update(r.skipped)
+        self.pose = r.last_pose
+        self.offset = r.source_index if self.source.live else 0
+
+    # ------------------------------------------------------------------ per frame
+    def skip(self, source_index: int, name: str, reason: str, detail: str) -> None:
+        """Count and record an input frame skipped; warn for each unreadable file and the
+        first few of a kind (every one is in frames.jsonl)."""
+        self.state.skipped[reason] += 1
+        n = self.state.skipped[reason]
+        if n <= 3 or reason == "unreadable":
+            where = self.source.path / name if self.source.kind == "folder" else name
+            more = f" (further {reason} frames are counted in summary.json, listed in {RECORDS})" if n == 3 and reason != "unreadable" else ""
+            log.warning("%s: %s%s", where, detail, more)
+        if self.files is not None:
+            self.files.skip(skip_record(source_index, name, reason, detail))
+
+    def prime(self, frame) -> None:
+        """The last frame of the resumed run through the engine (not written): the next
+        frame's step starts from it."""
+        self.engine.process(frame.image)
+        self.screen.prime(frame.image)
+
+    def frame(self, frame, read_ms: float) -> None:
+        src = frame.source_index + self.offset
+        why = self.screen.check(frame.image)
+        if why is not None:
+            self.skip(src, frame.name, *why)
+            return
+        result = self.engine.process(frame.image)
         t2 = time.perf_counter()
+        index = self.state.frames
+        if self.spill is None:
+            writers.write_depth_frame(self.out, index, result.depth, save_npy=self.opts.save_npy, colormap=self.opts.colormap)
+        else:
+            self.ground.add(result.depth, self.engine.intrinsics)
+            self.spill.write(result.depth)
+        ms = {k: v[-1] for k, v in self.engine.timings.items() if v}
+        ms.update(read=read_ms, write=1000.0 * (time.perf_counter() - t2))
+        self.pose = np.eye(4) if self.pose is None or result.relative is None else self.pose @ result.relative
+        record = frame_record(index, src, frame.name, result, self.pose, src / self.source.fps, ms)
+        self.files.frame(self.pose, record)
+        self.state.frames += 1
+        self.state.new_frames += 1
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> _Stream:
+        from savo.infer.video_source import Skip
+
+        opts, state = self.opts, self.state
+        if opts.resume:
+            self.begin_resume()
+        start = 0 if self.resume is None or self.source.live else self.resume.source_index
+        t_start = time.perf_counter()
+        frames = self.source.stream(start)
+        bar = _progress(None, self.source.expected_frames, "infer", opts.progress)
+        bar.update(start)
+        primed = self.resume is None
+        try:
+            while True:
+                if self._should_stop(t_start):
+                    break
+                t0 = time.perf_counter()
+                item = next(frames, None)
+                if item is None:
+                    break
+                if self.files is None and not isinstance(item, Skip):
+                    self.start(item)
+                if isinstance(item, Skip):  # before the first frame: counted, not recorded
+                    self.skip(item.source_index + self.offset, item.name, item.reason, item.detail)
+                elif not primed:
+                    self.prime(item)
+                    primed = True
+                else:
+                    self.frame(item, 1000.0 * (time.perf_counter() - t0))
+                bar.update(1)
+        except DataError as e:  # a frame of another size, a full disk: what was done stays
+            state.stopped, state.error = "error", e  # raised by infer_to_folder after the summary
+        finally:
+            bar.close()
+        state.wall_s = time.perf_counter() - t_start
+        self.finish()
+        return state
+
+    def _should_stop(self, t_start: float) -> bool:
+        state, opts = self.state, self.opts
+        if self.stop.reason is not None:
+            state.stopped = self.stop.reason
+        elif opts.max_seconds is not None and time.perf_counter() - t_start >= opts.max_seconds:
+            state.stopped = "max_seconds"
+        return state.stopped is not None
+
+    def finish(self) -> None:
+        """Close the per-frame files; with a ground fit, scale the depth maps and trajectories."""
+        state = self.state
+        if state.stopped is None and self.source.end == "max_frames":
+            state.stopped = "max_frames"
+        if self.files is not None:
+            self.files.close()
+        if self.ground is None:
+            return
+        t0 = time.perf_counter()
+        state.ground_fit = self.ground.result()
+        state.metric = state.ground_fit["scale"]
+        try:
+            _apply_ground_scale(self.opts, self.out, self.spill, state.metric or 1.0)
+        finally:
+            # Kept while the input is not done, for --resume to fit and scale every frame.
+            self.spill.close(remove=state.stopped is None)
+        state.wall_s += time.perf_counter() - t0
+
+
+def _run_stream(opts: InferOptions, out: Path, source, engine, checkpoint, stop: StopSignals) -> _Stream:
+    """Every frame through the engine, its outputs appended as it finishes (:class:`_Loop`)."""
+    state = _Loop(opts, out, source, engine, checkpoint, stop).run()
+    if state.frames == 0 and state.error is None:
+        raise DataError(opts.input, "no frame to process (every frame was skipped or the source sent none)")
+    return state
+
+
+def _apply_ground_scale(opts: InferOptions, out: Path, spill, metric: float) -> None:
+    """The depth maps of ``spill`` written scaled by ``metric``, the trajectory files
+    rewritten in metres from the records (``frames.jsonl`` keeps model units)."""
+    for i, depth in enumerate(spill.frames()):
         writers.write_depth_frame(out, i, depth * np.float32(metric), save_npy=opts.save_npy, colormap=opts.colormap)
-        write_ms.append(1000.0 * (time.perf_counter() - t2))
-    return poses, write_ms
+    poses, stamps = poses_of(read_records(out / RECORDS))
+    poses[:, :3, 3] *= metric
+    write_trajectories(out, poses, stamps)
 
 
-def _write_outputs(opts: InferOptions, out: Path, engine, poses: np.ndarray, fps: float) -> dict[str, str]:
-    """Trajectory files (KITTI and TUM), calib.txt, the top-view plot; their names in OUT by kind."""
-    paths = writers.write_trajectory_files(out, poses, fps)
-    outputs = {"depth": "depth/", "trajectory_kitti": paths["kitti"].name, "trajectory_tum": paths["tum"].name}
+def _write_outputs(opts: InferOptions, out: Path, engine, stream: _Stream) -> dict[str, str]:
+    """calib.txt and the top-view plot (the trajectories are written already); the names
+    of the outputs in OUT by kind."""
+    outputs = {"depth": "depth/", "trajectory_kitti": "trajectory_kitti.txt", "trajectory_tum": "trajectory_tum.txt",
+               "records": RECORDS}
     if opts.save_npy:
         outputs["depth_npy"] = "depth_npy/"
     if opts.colormap:
@@ -314,10 +516,21 @@ def _write_outputs(opts: InferOptions, out: Path, engine, poses: np.ndarray, fps
     if engine.intrinsics is not None:
         writers.write_calib(out / "calib.txt", engine.intrinsics)
         outputs["calib"] = "calib.txt"
-    if opts.plot:
-        writers.plot_top_view(out / "trajectory_top.png", poses, title=f"{Path(opts.input).name}: {len(poses)} frames")
+    if opts.plot and stream.frames:
+        poses = _metric_poses(out, stream)
+        writers.plot_top_view(out / "trajectory_top.png", poses, title=f"{Path(str(opts.input)).name}: {len(poses)} frames")
         outputs["trajectory_plot"] = "trajectory_top.png"
+    if stream.stopped is not None and opts.camera_height is not None:
+        outputs["depth_spill"] = SPILL
     return outputs
+
+
+def _metric_poses(out: Path, stream: _Stream) -> np.ndarray:
+    """The trajectory of every frame done, as written (metres when scaled)."""
+    poses, _ = poses_of(read_records(out / RECORDS))
+    if stream.metric:
+        poses[:, :3, 3] *= stream.metric
+    return poses
 
 
 def _refinement_summary(engine) -> dict[str, Any]:
@@ -337,34 +550,69 @@ def _refinement_summary(engine) -> dict[str, Any]:
     }
 
 
+#: Source names listed in summary.json at most (every one is in frames.jsonl).
+SUMMARY_SOURCES = 1000
+
+
+def _record_medians(records: list[dict[str, Any]]) -> dict[str, float]:
+    """Median ms of each stage over the frames done after the first (the warm-up)."""
+    frames = [r["ms"] for r in records if "frame" in r]
+    frames = frames[1:] if len(frames) > 1 else frames
+    keys = sorted({k for ms in frames for k in ms})
+    return {k: float(np.median([ms[k] for ms in frames if k in ms])) for k in keys}
+
+
+def _stream_summary(source, stream: _Stream, records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The entries of the summary about the stream: how it ended, what was skipped, resumes."""
+    names = [r["source"] for r in records if "frame" in r]
+    sources: Any = names[:SUMMARY_SOURCES]
+    out = {
+        "stopped": stream.stopped,
+        "stopped_note": "null: the input ended; SIGINT / SIGTERM: stopped by a signal; max_frames / max_seconds: "
+        "the limit given; error: the error below, after the frames before it",
+        "input_end": source.end,
+        "input_end_detail": source.end_detail,
+        "skipped": {k: int(stream.skipped.get(k, 0)) for k in ("unreadable", "duplicate", "blank")},
+        "frames_this_run": stream.new_frames,
+        "resumed_from_frame": stream.resumed_from,
+        "fps_from": source.fps_from,
+        "sources": sources,
+    }
+    if len(names) > SUMMARY_SOURCES:
+        out["sources_note"] = f"the first {SUMMARY_SOURCES} of {len(names)}; every frame's source is in {RECORDS}"
+    if stream.error is not None:
+        out["error"] = str(stream.error)
+    return out
+
+
 def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, outputs: dict[str, str]) -> dict[str, Any]:
     """The summary of the run (``OUT/summary.json``): input, sizes, timings, scale, model, outputs."""
-    poses, ground_fit, wall = stream.poses, stream.ground_fit, stream.wall_s
-    stages = engine.median_timings(skip_first=1)
-    skip = 1 if len(stream.read_ms) > 1 else 0
-    stages["read"] = float(np.median(stream.read_ms[skip:]))
-    stages["write"] = float(np.median(stream.write_ms[skip:]))
+    ground_fit, wall = stream.ground_fit, stream.wall_s
+    records = read_records(Path(opts.out) / RECORDS)
+    stages = _record_medians(records)
     cfg = engine.cfg
     # A run folder keeps its resolved config beside checkpoints/.
     run_config = Path(checkpoint).resolve().parent.parent / "config.yaml"
-    scaled = ground_fit is not None and ground_fit["scale"] is not None
+    scaled = stream.metric is not None
     summary = {
-        "frames": len(poses),
+        "frames": stream.frames,
         "input": str(opts.input),
         "input_kind": source.kind,
         "fps": source.fps,
-        "native_size": list(stream.native_hw),
+        "native_size": None if stream.native_hw is None else list(stream.native_hw),
         "network_size": [engine.height, engine.width],
         "device": str(engine.device),
         "ms_per_frame": {k: round(v, 3) for k, v in stages.items()},
         "ms_per_frame_note": "medians over frames after the first; 'total' is the engine step (preprocess..refine), "
         "read/write are decoding the input and writing the outputs",
-        "throughput_fps": round(len(poses) / wall, 3) if wall > 0 else None,
-        "path_length": writers.path_length(poses),
+        "throughput_fps": round(stream.new_frames / wall, 3) if wall > 0 else None,
+        "path_length": writers.path_length(_metric_poses(Path(opts.out), stream)) if stream.frames else 0.0,
         "units": "metres: scaled so that the fitted ground plane is camera_height below the camera (ground_plane)"
         if scaled
         else "monocular: depth and translation share one unknown scale (model units x depth_scale)",
-        "depth_scale": engine.depth_scale * ground_fit["scale"] if scaled else engine.depth_scale,
+        "units_of_records": f"{RECORDS} poses: model units x depth_scale of the engine ({engine.depth_scale:g}), "
+        "before any ground-plane scale",
+        "depth_scale": engine.depth_scale * stream.metric if scaled else engine.depth_scale,
         "lstm_window": engine.lstm_window,
         "step_refinement": _refinement_summary(engine),
         "precision": engine.precision,
@@ -379,7 +627,7 @@ def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, ou
         },
         "train_seq_len": cfg.data.seq_len,
         "outputs": outputs,
-        "sources": stream.names,
+        **_stream_summary(source, stream, records),
     }
     if ground_fit is not None:
         summary["ground_plane"] = ground_fit

@@ -192,7 +192,7 @@ class FrameSource:
             except DataError as e:
                 if not skip_unreadable:
                     raise
-                yield Skip(i, f.name, "unreadable", f"{f}: {e.problem}; skipped")
+                yield Skip(i, f.name, "unreadable", f"{e.problem}; skipped")
                 continue
             yield Frame(i, f.name, image)
         self._ended("max_frames" if stop < len(self._files) else "complete")

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from infer_fixtures import TINY, make_checkpoint, scene_frames, write_folder
-from robustness_helpers import fill_disk, temporaries, user_error
+from robustness_helpers import temporaries, user_error
 from savo.cli.main import main
 
 

@@ -228,12 +228,15 @@ class FrameSource:
                 while position < start and cap.grab():  # resume: pass the frames done without decoding
                     position += 1
             i = 0
+            last_read = 0.0  # FFmpeg's timeout may fire inside the read before the failing one
             while self.max_frames is None or position < self.max_frames:
                 t0 = time.monotonic()
                 ok, bgr = cap.read()
+                waited = time.monotonic() - t0
                 if not ok or bgr is None:
-                    self._end_of_capture(position, time.monotonic() - t0)
+                    self._end_of_capture(position, max(waited, last_read))
                     break
+                last_read = waited
                 if bgr.ndim == 2:
                     bgr = cv2.cvtColor(bgr, cv2.COLOR_GRAY2BGR)
                 name = f"{self.path.name}#{position}" if not self.live else f"{self.kind}#{position}"

@@ -188,16 +188,18 @@ class DepthSpill:
         self.count += 1
 
     def frames(self) -> Iterator[np.ndarray]:
-        """The depth maps in the order written."""
+        """The depth maps in the order written, read one at a time (plain reads, not a
+        memory map: the resident memory stays that of one map however long the stream)."""
         self._file.flush()
         if not self.count:
             return
-        data = np.memmap(self.path, dtype=np.float32, mode="r", shape=(self.count, *self.shape))
-        try:
+        size = 4 * int(np.prod(self.shape))
+        with open(self.path, "rb") as f:
             for i in range(self.count):
-                yield np.array(data[i])
-        finally:
-            del data
+                data = f.read(size)
+                if len(data) != size:
+                    raise DataError(self.path, f"ends inside depth map {i} of {self.count} (the file was cut short)")
+                yield np.frombuffer(data, dtype=np.float32).reshape(self.shape).copy()
 
     def close(self, remove: bool = True) -> None:
         """Close the file; remove it unless ``remove`` is False (kept for a later resume)."""

@@ -331,6 +331,7 @@ class _Loop:
         self.pose: np.ndarray | None = None  # model-unit pose of the last frame done
         self.offset = 0  # added to a live source's positions on resume (the timestamps go on)
         self.resume = None
+        self.t_start = time.perf_counter()
 
     # ------------------------------------------------------------------ setup
     def start(self, first) -> None:
@@ -415,6 +416,7 @@ class _Loop:
         ms.update(read=read_ms, write=1000.0 * (time.perf_counter() - t2))
         self.pose = np.eye(4) if self.pose is None or result.relative is None else self.pose @ result.relative
         record = frame_record(index, src, frame.name, result, self.pose, src / self.source.fps, ms)
+        record["wall_s"] = round(time.perf_counter() - self.t_start, 4)
         self.files.frame(self.pose, record)
         self.state.frames += 1
         self.state.new_frames += 1
@@ -427,7 +429,7 @@ class _Loop:
         if opts.resume:
             self.begin_resume()
         start = 0 if self.resume is None or self.source.live else self.resume.source_index
-        t_start = time.perf_counter()
+        t_start = self.t_start = time.perf_counter()
         frames = self.source.stream(start)
         bar = _progress(None, self.source.expected_frames, "infer", opts.progress)
         bar.update(start)

@@ -156,7 +156,8 @@ def frame_record(index: int, source_index: int, name: str, result, pose: np.ndar
     """The ``frames.jsonl`` line of one frame done: ``frame`` (output index, the depth map's
     number), ``source_index`` / ``source`` (where it came from), ``t`` (TUM timestamp, s),
     ``pose_source`` and ``inliers`` (:class:`~savo.infer.odometry.FrameResult`),
-    ``step_factor``, ``ms`` (stage timings) and ``pose`` (12 numbers, model units, exact)."""
+    ``step_factor``, ``ms`` (stage timings) and ``pose`` (12 numbers, model units, exact).
+    ``savo infer`` adds ``wall_s``: seconds since this run (or this resume) started."""
     return {
         "frame": int(index),
         "source_index": int(source_index),

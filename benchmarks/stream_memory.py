@@ -1,0 +1,185 @@
+"""Memory and speed of ``savo infer`` over a long input: do they stay constant?
+
+Runs the whole ``savo infer`` pipeline (:func:`savo.infer.predict.infer_to_folder`: the
+engine, the depth maps, the per-frame records and trajectories appended as it goes) over a
+synthetic video of ``--frames`` small frames, once as it is and once with
+``--camera-height`` (the depth maps wait in ``depth_spill.f32`` for the scale, then are
+written at the end). A thread samples the resident memory (``/proc/self/statm``) with the
+frames done; the frames per second come from the ``wall_s`` of each record of
+``frames.jsonl``.
+
+Reports, for each run: RSS after the first 1000 frames and its largest growth after them,
+the frames per second of the first 1000 and of the last 1000 frames and their ratio. The
+targets of issue 41: growth at most 50 MB, last-1000 fps within 10 % of the first 1000's.
+
+The model is an untrained one of the CPU preset at ``--size`` (random weights: speed and
+memory do not depend on them); the video a smooth random texture panning one pixel a frame
+with a little noise (no frame repeats the previous, none is skipped).
+
+Usage::
+
+    python benchmarks/stream_memory.py                        # 20000 frames at 64x96, both runs
+    python benchmarks/stream_memory.py --frames 3000 --runs plain
+    python benchmarks/stream_memory.py --json stream.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+WINDOW = 1000
+
+
+def make_checkpoint(path: Path, hw: tuple[int, int]) -> Path:
+    from savo.config import load_config
+    from savo.models.sequence_model import SequenceModel
+    from savo.train.checkpoint import make_checkpoint as assemble
+    from savo.train.checkpoint import save_checkpoint
+
+    cfg = load_config("cpu", [f"data.height={hw[0]}", f"data.width={hw[1]}", "model.encoder_channels=[8,8,16,16,16,16]",
+                              "model.code_dim=16", "model.lstm_hidden=16"])
+    torch.manual_seed(0)
+    return save_checkpoint(path, assemble(step=0, config=cfg, model=SequenceModel.from_config(cfg)))
+
+
+def make_video(path: Path, n: int, hw: tuple[int, int]) -> Path:
+    """An MJPG AVI of ``n`` frames: a random texture (period 2000 px) panning right."""
+    import cv2
+
+    h, w = hw
+    rng = np.random.default_rng(0)
+    period = 2000
+    big = cv2.GaussianBlur((rng.random((h, period + w, 3)) * 255).astype(np.uint8), (0, 0), 2.0)
+    big[:, period:] = big[:, :w]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (w, h))
+    for i in range(n):
+        x = i % period
+        frame = big[:, x : x + w].astype(np.int16) + rng.integers(-3, 4, (h, w, 3), dtype=np.int16)
+        writer.write(frame.clip(0, 255).astype(np.uint8))
+    writer.release()
+    return path
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class Sampler(threading.Thread):
+    """(frames done, RSS MB) every ``every`` seconds; frames counted from frames.jsonl's newlines."""
+
+    def __init__(self, records: Path, every: float = 0.25):
+        super().__init__(daemon=True)
+        self.records, self.every = records, every
+        self.samples: list[tuple[int, float]] = []
+        self.done = threading.Event()
+
+    def run(self) -> None:
+        offset, lines = 0, 0
+        while not self.done.is_set():
+            if self.records.is_file():
+                with open(self.records, "rb") as f:
+                    f.seek(offset)
+                    chunk = f.read()
+                offset += len(chunk)
+                lines += chunk.count(b"\n")
+            self.samples.append((lines, rss_mb()))
+            self.done.wait(self.every)
+
+
+def fps_of(walls: np.ndarray, lo: int, hi: int) -> float:
+    """Frames per second of frames lo..hi-1 (from the wall clock of their records)."""
+    return (hi - lo - 1) / (walls[hi - 1] - walls[lo])
+
+
+def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float | None) -> dict:
+    from savo.infer.predict import InferOptions, infer_to_folder
+
+    sampler = Sampler(out / "frames.jsonl")
+    sampler.start()
+    t0 = time.perf_counter()
+    summary = infer_to_folder(InferOptions(
+        checkpoint=ckpt, input=video, out=out, progress=False, plot=False, precision="fp32",
+        fx=80.0 if camera_height else None, camera_height=camera_height,
+    ))
+    wall = time.perf_counter() - t0
+    sampler.done.set()
+    sampler.join()
+    walls = np.asarray([json.loads(line)["wall_s"] for line in (out / "frames.jsonl").read_text().splitlines()])
+    n = len(walls)
+    samples = np.asarray(sampler.samples)
+    after = samples[samples[:, 0] >= WINDOW]
+    rss_1k = float(after[0, 1]) if len(after) else float("nan")
+    first, last = fps_of(walls, 0, WINDOW), fps_of(walls, n - WINDOW, n)
+    return {
+        "run": name,
+        "frames": n,
+        "rss_mb_at_1000": round(rss_1k, 1),
+        "rss_mb_end_of_stream": round(float(samples[-1, 1]), 1),
+        "rss_growth_mb_after_1000": round(float(after[:, 1].max() - rss_1k), 1) if len(after) else None,
+        "fps_first_1000": round(first, 1),
+        "fps_last_1000": round(last, 1),
+        "fps_last_over_first": round(last / first, 3),
+        "wall_s": round(wall, 1),
+        "summary_throughput_fps": summary["throughput_fps"],
+    }
+
+
+def cpu_name() -> str:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor()
+    model = next((line.split(":", 1)[1].strip() for line in text.splitlines() if line.startswith("model name")), "?")
+    flags = next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), [])
+    have = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16") if f in flags]
+    return f"{model} ({os.cpu_count()} cores; {', '.join(have) or 'no avx2'})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=20000)
+    parser.add_argument("--size", default="64x96", help="HxW of the frames and of the network (default 64x96)")
+    parser.add_argument("--runs", nargs="+", default=["plain", "camera-height"], choices=["plain", "camera-height"])
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    parser.add_argument("--json", help="also write the figures here")
+    args = parser.parse_args(argv)
+    if args.frames < 2 * WINDOW:
+        parser.error(f"--frames must be at least {2 * WINDOW}")
+    hw = tuple(int(v) for v in args.size.split("x"))
+    torch.set_num_threads(args.threads)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="savo-stream-") as tmp:
+        tmp = Path(tmp)
+        ckpt = make_checkpoint(tmp / "model.pt", hw)
+        video = make_video(tmp / "long.avi", args.frames, hw)
+        for name in args.runs:
+            rows.append(run_once(name, ckpt, video, tmp / name, 1.65 if name == "camera-height" else None))
+            print(json.dumps(rows[-1]), file=sys.stderr)
+    info = {"cpu": cpu_name(), "torch_threads": args.threads, "size": args.size, "frames": args.frames,
+            "python": platform.python_version(), "torch": torch.__version__}
+    print(f"savo infer over {args.frames} frames at {args.size}; {info['cpu']}; torch threads {args.threads}")
+    print("| run | RSS at 1k frames | growth after 1k | fps first 1k | fps last 1k | last / first |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['run']} | {r['rss_mb_at_1000']} MB | {r['rss_growth_mb_after_1000']} MB | {r['fps_first_1000']} | "
+              f"{r['fps_last_1000']} | {r['fps_last_over_first']} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"info": info, "runs": rows}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -171,6 +171,8 @@ def test_bad_calib_files(text, message, tiny_ckpt, folder, tmp_path, capsys):
         (["--max-frames", "0"], "--max-frames must be at least 1, got 0"),
         (["--max-frames", "-3"], "--max-frames must be at least 1, got -3"),
         (["--fps", "0"], "--fps must be a positive number"),
+        (["--max-seconds", "0"], "--max-seconds must be a positive number, got 0.0"),
+        (["--read-timeout", "-1"], "--read-timeout must be a positive number of seconds, got -1.0"),
     ],
 )
 def test_infer_arguments_out_of_range(args, message, tiny_ckpt, folder, tmp_path, capsys):

@@ -9,11 +9,23 @@ Layout of the output folder::
     trajectory_tum.txt         "timestamp tx ty tz qx qy qz qw", timestamp = index / fps
     trajectory_top.png         top view (x right, z forward) of the camera path
     calib.txt                  (when intrinsics were given) "P2:" 3x4 K [I|0] at the network size
-    summary.json               frames, fps, ms/frame by stage, path length, checkpoint, config
+    summary.json               frames, fps, ms/frame by stage, path length, checkpoint, config,
+                               how the run ended (stopped, input_end), frames skipped
+    frames.jsonl               one JSON line per frame done (source, pose_source, inliers, ms,
+                               pose) and per input frame skipped (savo.infer.stream_log)
+    stream.json                the run's settings, checked by --resume
+    depth_spill.f32            (--camera-height, while the input is not done) model-unit depth
+                               maps waiting for the scale, kept for --resume
 
 Depth and translations are in the model's (monocular, up-to-scale) units times the
-user's ``--scale``. Frame files are numbered by stream position (0, 1, ...), not by the
-source names; ``summary.json`` lists the sources.
+user's ``--scale``. Frame files are numbered by output position (0, 1, ...: the frames
+processed; skipped input frames leave no gap), not by the source names; ``frames.jsonl``
+gives each one's source and ``summary.json`` lists the first 1000 sources.
+
+The depth maps, ``frames.jsonl`` and both trajectories are written as the frames finish
+(:mod:`savo.infer.stream_run`); with ``--camera-height`` the depth maps and trajectories
+are written in metres once the scale is known (at the end, or when the run is stopped),
+the trajectories holding the model-unit poses until then.
 """
 
 from __future__ import annotations

@@ -23,6 +23,7 @@ import logging
 import math
 import sys
 import time
+from array import array
 from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,8 +37,8 @@ from savo.eval.velodyne import read_eigen_test_files, split_file
 from savo.infer import writers
 from savo.infer.frame_screen import FrameScreen
 from savo.infer.ground_scale import DepthSpill, GroundScale
-from savo.infer.stream_log import frame_record, read_records, skip_record
-from savo.infer.stream_run import RECORDS, SPILL, StopSignals, StreamFiles, poses_of, resume_point, write_trajectories
+from savo.infer.stream_log import frame_record, iter_records, skip_record
+from savo.infer.stream_run import RECORDS, SPILL, StopSignals, StreamFiles, resume_point, write_trajectories
 from savo.io.kitti import read_image
 
 # The modules that load torch or OpenCV (the engine, video sources, datasets, flow) are
@@ -267,8 +268,9 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
     checkpoint, engine = _load_engine(opts)
     with StopSignals() as stop:
         stream = _run_stream(opts, out, source, engine, checkpoint, stop)
-        outputs = _write_outputs(opts, out, engine, stream)
-        summary = _summary(opts, source, engine, checkpoint, stream, outputs)
+        records = _read_records(out, stream.metric)
+        outputs = _write_outputs(opts, out, engine, stream, records)
+        summary = _summary(opts, source, engine, checkpoint, stream, outputs, records)
         writers.write_summary(out / "summary.json", summary)
     if stream.error is not None:
         raise stream.error
@@ -501,12 +503,41 @@ def _apply_ground_scale(opts: InferOptions, out: Path, spill, metric: float) -> 
     rewritten in metres from the records (``frames.jsonl`` keeps model units)."""
     for i, depth in enumerate(spill.frames()):
         writers.write_depth_frame(out, i, depth * np.float32(metric), save_npy=opts.save_npy, colormap=opts.colormap)
-    poses, stamps = poses_of(read_records(out / RECORDS))
-    poses[:, :3, 3] *= metric
-    write_trajectories(out, poses, stamps)
+    write_trajectories(out, iter_records(out / RECORDS), scale=metric)
 
 
-def _write_outputs(opts: InferOptions, out: Path, engine, stream: _Stream) -> dict[str, str]:
+@dataclass
+class _Records:
+    """What the summary and the plot need of ``frames.jsonl``, read in one pass (compact
+    arrays, not the records: the memory of a long run's end stays small)."""
+
+    poses: np.ndarray  # (N, 4, 4) positions only (identity rotations), metres when scaled
+    ms: dict[str, np.ndarray]  # each stage's ms of every frame done
+    sources: list[str]  # the first SUMMARY_SOURCES sources
+    frames: int
+
+
+def _read_records(out: Path, metric: float | None) -> _Records:
+    xyz: array = array("d")
+    ms: dict[str, array] = {}
+    sources: list[str] = []
+    frames = 0
+    for rec in iter_records(out / RECORDS):
+        if "frame" not in rec:
+            continue
+        frames += 1
+        pose = rec["pose"]
+        xyz.extend((pose[3], pose[7], pose[11]))
+        for k, v in rec["ms"].items():
+            ms.setdefault(k, array("d")).append(v)
+        if len(sources) < SUMMARY_SOURCES:
+            sources.append(rec["source"])
+    poses = np.tile(np.eye(4), (frames, 1, 1))
+    poses[:, :3, 3] = np.frombuffer(xyz, dtype=np.float64).reshape(frames, 3) * (metric or 1.0)
+    return _Records(poses, {k: np.frombuffer(v, dtype=np.float64) for k, v in ms.items()}, sources, frames)
+
+
+def _write_outputs(opts: InferOptions, out: Path, engine, stream: _Stream, records: _Records) -> dict[str, str]:
     """calib.txt and the top-view plot (the trajectories are written already); the names
     of the outputs in OUT by kind."""
     outputs = {"depth": "depth/", "trajectory_kitti": "trajectory_kitti.txt", "trajectory_tum": "trajectory_tum.txt",
@@ -518,21 +549,13 @@ def _write_outputs(opts: InferOptions, out: Path, engine, stream: _Stream) -> di
     if engine.intrinsics is not None:
         writers.write_calib(out / "calib.txt", engine.intrinsics)
         outputs["calib"] = "calib.txt"
-    if opts.plot and stream.frames:
-        poses = _metric_poses(out, stream)
-        writers.plot_top_view(out / "trajectory_top.png", poses, title=f"{Path(str(opts.input)).name}: {len(poses)} frames")
+    if opts.plot and records.frames:
+        title = f"{Path(str(opts.input)).name}: {records.frames} frames"
+        writers.plot_top_view(out / "trajectory_top.png", records.poses, title=title)
         outputs["trajectory_plot"] = "trajectory_top.png"
     if stream.stopped is not None and opts.camera_height is not None:
         outputs["depth_spill"] = SPILL
     return outputs
-
-
-def _metric_poses(out: Path, stream: _Stream) -> np.ndarray:
-    """The trajectory of every frame done, as written (metres when scaled)."""
-    poses, _ = poses_of(read_records(out / RECORDS))
-    if stream.metric:
-        poses[:, :3, 3] *= stream.metric
-    return poses
 
 
 def _refinement_summary(engine) -> dict[str, Any]:
@@ -556,18 +579,13 @@ def _refinement_summary(engine) -> dict[str, Any]:
 SUMMARY_SOURCES = 1000
 
 
-def _record_medians(records: list[dict[str, Any]]) -> dict[str, float]:
+def _record_medians(records: _Records) -> dict[str, float]:
     """Median ms of each stage over the frames done after the first (the warm-up)."""
-    frames = [r["ms"] for r in records if "frame" in r]
-    frames = frames[1:] if len(frames) > 1 else frames
-    keys = sorted({k for ms in frames for k in ms})
-    return {k: float(np.median([ms[k] for ms in frames if k in ms])) for k in keys}
+    return {k: float(np.median(v[1:] if len(v) > 1 else v)) for k, v in sorted(records.ms.items())}
 
 
-def _stream_summary(source, stream: _Stream, records: list[dict[str, Any]]) -> dict[str, Any]:
+def _stream_summary(source, stream: _Stream, records: _Records) -> dict[str, Any]:
     """The entries of the summary about the stream: how it ended, what was skipped, resumes."""
-    names = [r["source"] for r in records if "frame" in r]
-    sources: Any = names[:SUMMARY_SOURCES]
     out = {
         "stopped": stream.stopped,
         "stopped_note": "null: the input ended; SIGINT / SIGTERM: stopped by a signal; max_frames / max_seconds: "
@@ -578,19 +596,20 @@ def _stream_summary(source, stream: _Stream, records: list[dict[str, Any]]) -> d
         "frames_this_run": stream.new_frames,
         "resumed_from_frame": stream.resumed_from,
         "fps_from": source.fps_from,
-        "sources": sources,
+        "sources": records.sources,
     }
-    if len(names) > SUMMARY_SOURCES:
-        out["sources_note"] = f"the first {SUMMARY_SOURCES} of {len(names)}; every frame's source is in {RECORDS}"
+    if records.frames > SUMMARY_SOURCES:
+        out["sources_note"] = f"the first {SUMMARY_SOURCES} of {records.frames}; every frame's source is in {RECORDS}"
     if stream.error is not None:
         out["error"] = str(stream.error)
     return out
 
 
-def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, outputs: dict[str, str]) -> dict[str, Any]:
+def _summary(
+    opts: InferOptions, source, engine, checkpoint, stream: _Stream, outputs: dict[str, str], records: _Records
+) -> dict[str, Any]:
     """The summary of the run (``OUT/summary.json``): input, sizes, timings, scale, model, outputs."""
     ground_fit, wall = stream.ground_fit, stream.wall_s
-    records = read_records(Path(opts.out) / RECORDS)
     stages = _record_medians(records)
     cfg = engine.cfg
     # A run folder keeps its resolved config beside checkpoints/.
@@ -608,7 +627,7 @@ def _summary(opts: InferOptions, source, engine, checkpoint, stream: _Stream, ou
         "ms_per_frame_note": "medians over frames after the first; 'total' is the engine step (preprocess..refine), "
         "read/write are decoding the input and writing the outputs",
         "throughput_fps": round(stream.new_frames / wall, 3) if wall > 0 else None,
-        "path_length": writers.path_length(_metric_poses(Path(opts.out), stream)) if stream.frames else 0.0,
+        "path_length": writers.path_length(records.poses),
         "units": "metres: scaled so that the fitted ground plane is camera_height below the camera (ground_plane)"
         if scaled
         else "monocular: depth and translation share one unknown scale (model units x depth_scale)",

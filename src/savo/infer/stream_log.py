@@ -14,7 +14,7 @@
 file opened ``O_APPEND``: a process killed (SIGKILL included) between two writes leaves
 whole lines, and the kernel keeps what was written (``fsync`` every ``fsync_every`` lines
 and at close guards against a power cut too). Should a line still end without its newline
-(a power cut mid-write, a full disk), :func:`read_lines` drops it with a warning and
+(a power cut mid-write, a full disk), :func:`iter_records` drops it with a warning and
 :meth:`AppendLog.open` truncates it away before appending.
 """
 
@@ -24,13 +24,13 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
 from savo.errors import DataError
 
-__all__ = ["AppendLog", "read_lines", "read_records", "frame_record", "skip_record", "kitti_line", "tum_line"]
+__all__ = ["AppendLog", "read_records", "iter_records", "frame_record", "skip_record", "kitti_line", "tum_line"]
 
 log = logging.getLogger(__name__)
 
@@ -38,37 +38,34 @@ log = logging.getLogger(__name__)
 TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
 
 
-def read_lines(path: str | Path) -> list[str]:
-    """The complete lines of ``path`` (without their newlines); a last line without its
-    newline (a write cut short) is dropped with a warning. A missing file: ``[]``."""
+def iter_records(path: str | Path) -> Iterator[dict[str, Any]]:
+    """The JSON objects of ``frames.jsonl`` one at a time (memory does not grow with the
+    file); a torn last line (no newline: a write cut short) is dropped with a warning, a garbled
+    line before it is a DataError naming its number. A missing file: nothing."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        f = open(path, "rb")
     except FileNotFoundError:
-        return []
+        return
     except OSError as e:
         raise DataError(path, f"cannot read ({e.strerror or e})") from None
-    complete, _, torn = data.rpartition(b"\n")
-    if torn:
-        log.warning("%s: dropped a torn last line (%d bytes without a newline; a write cut short)", path, len(torn))
-    if not complete and not data.startswith(b"\n"):
-        return []
-    return complete.decode("utf-8", errors="replace").split("\n")
+    with f:
+        for n, raw in enumerate(f, 1):
+            if not raw.endswith(b"\n"):
+                log.warning("%s: dropped a torn last line (%d bytes without a newline; a write cut short)", path, len(raw))
+                return
+            try:
+                rec = json.loads(raw)
+            except ValueError:
+                raise DataError(path, f"line {n} is not a JSON record (damaged file?)") from None
+            if not isinstance(rec, dict) or "source_index" not in rec:
+                raise DataError(path, f"line {n} is not a frame record of savo infer")
+            yield rec
 
 
 def read_records(path: str | Path) -> list[dict[str, Any]]:
-    """The JSON objects of ``frames.jsonl``, in order; a torn last line is dropped (see
-    :func:`read_lines`), a garbled line in the middle is a DataError naming its number."""
-    records = []
-    for n, line in enumerate(read_lines(path), 1):
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            raise DataError(path, f"line {n} is not a JSON record (damaged file?)") from None
-        if not isinstance(rec, dict) or "source_index" not in rec:
-            raise DataError(path, f"line {n} is not a frame record of savo infer")
-        records.append(rec)
-    return records
+    """:func:`iter_records` as a list (for short runs and tests)."""
+    return list(iter_records(path))
 
 
 class AppendLog:
@@ -100,12 +97,18 @@ class AppendLog:
         """Bytes of the existing file that stay: its header and first ``keep_lines`` lines."""
         if not keep_lines or not self.path.is_file():
             return 0
-        data = self.path.read_bytes()
-        skip = 1 if header is not None and data.startswith(header.encode() + b"\n") else 0
-        ends = np.flatnonzero(np.frombuffer(data, dtype=np.uint8) == 0x0A)
-        if len(ends) < keep_lines + skip:
-            raise DataError(self.path, f"holds {len(ends) - skip} complete lines, fewer than the {keep_lines} to keep")
-        return ends[keep_lines + skip - 1] + 1
+        kept = lines = 0
+        with open(self.path, "rb") as f:
+            for n, raw in enumerate(f):
+                if not raw.endswith(b"\n"):
+                    break
+                kept += len(raw)
+                if n == 0 and header is not None and raw == header.encode() + b"\n":
+                    continue
+                lines += 1
+                if lines == keep_lines:
+                    return kept
+        raise DataError(self.path, f"holds {lines} complete lines, fewer than the {keep_lines} to keep")
 
     def write(self, line: str) -> None:
         """Append ``line`` (no newline in it) and its newline with one ``os.write``."""

@@ -18,19 +18,20 @@ lack).
 
 from __future__ import annotations
 
+import itertools
 import logging
 import signal
 import threading
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
 
 from savo.errors import ArgumentError, DataError
-from savo.infer.stream_log import TUM_HEADER, AppendLog, dumps, kitti_line, read_records, tum_line
-from savo.utils.atomic import atomic_write_json, atomic_write_text
+from savo.infer.stream_log import TUM_HEADER, AppendLog, dumps, iter_records, kitti_line, tum_line
+from savo.utils.atomic import atomic_open, atomic_write_json
 
 __all__ = ["StopSignals", "StreamFiles", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL"]
 
@@ -100,48 +101,59 @@ def resume_point(out: Path, info: dict[str, Any]) -> ResumePoint | None:
 
     ``info``: this run's settings (:meth:`StreamFiles.run_info`), checked against the
     stopped run's ``stream.json``. Skips after the last frame done are dropped (they are
-    met again)."""
+    met again). One pass over the records: memory does not grow with their number."""
     import json
 
-    records = read_records(out / RECORDS)
-    done = [i for i, r in enumerate(records) if "frame" in r]
-    if not done:
+    last, lines, kept, frames = None, 0, 0, 0
+    skipped: Counter = Counter()
+    pending: Counter = Counter()  # skips after the last frame done so far
+    for rec in iter_records(out / RECORDS):
+        lines += 1
+        if "frame" not in rec:
+            pending[rec.get("skipped", "?")] += 1
+            continue
+        if rec["frame"] != frames:
+            raise DataError(out / RECORDS, f"line {lines}: frame {rec['frame']} where {frames} was expected (edited by hand?)")
+        frames += 1
+        last, kept = rec, lines
+        skipped.update(pending)
+        pending.clear()
+    if last is None:
         return None
     try:
         saved = json.loads((out / RUN_INFO).read_text())
     except (OSError, ValueError):
         raise DataError(out / RUN_INFO, "missing or damaged: the settings of the run to resume are unknown") from None
     _check_settings(out, info, saved)
-    kept = records[: done[-1] + 1]
-    last = kept[-1]
-    frames = [r for r in kept if "frame" in r]
-    if [r["frame"] for r in frames] != list(range(len(frames))):
-        raise DataError(out / RECORDS, "the frame numbers of the records are not 0, 1, 2, ... (edited by hand?)")
-    pose = np.eye(4)
-    pose[:3, :] = np.asarray(last["pose"], dtype=np.float64).reshape(3, 4)
     return ResumePoint(
-        frames=len(frames),
-        last_pose=pose,
+        frames=frames,
+        last_pose=pose_of(last),
         source_index=int(last["source_index"]),
         native_hw=tuple(saved["native_size"]),
-        skipped=Counter(r["skipped"] for r in kept if "skipped" in r),
-        records=len(kept),
+        skipped=skipped,
+        records=kept,
     )
 
 
-def poses_of(records: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
-    """(the (N, 4, 4) model-unit poses, the (N,) timestamps) of the frame records."""
-    frames = [r for r in records if "frame" in r]
-    poses = np.tile(np.eye(4), (len(frames), 1, 1))
-    if frames:
-        poses[:, :3, :] = np.asarray([r["pose"] for r in frames], dtype=np.float64).reshape(-1, 3, 4)
-    return poses, np.asarray([r["t"] for r in frames], dtype=np.float64)
+def pose_of(record: dict[str, Any]) -> np.ndarray:
+    """The (4, 4) model-unit pose of a frame record."""
+    pose = np.eye(4)
+    pose[:3, :] = np.asarray(record["pose"], dtype=np.float64).reshape(3, 4)
+    return pose
 
 
-def write_trajectories(out: Path, poses: np.ndarray, timestamps: np.ndarray) -> None:
-    """Both trajectory files whole, atomically (a resumed run's start, the metric rewrite)."""
-    atomic_write_text(out / KITTI, "".join(kitti_line(p) + "\n" for p in poses))
-    atomic_write_text(out / TUM, TUM_HEADER + "\n" + "".join(tum_line(t, p) + "\n" for t, p in zip(timestamps, poses)))
+def write_trajectories(out: Path, records: Iterable[dict[str, Any]], scale: float = 1.0) -> None:
+    """Both trajectory files whole from the frame ``records`` (translations times
+    ``scale``), atomically and one line at a time (a resumed run's start, the metric rewrite)."""
+    with atomic_open(out / KITTI) as kitti, atomic_open(out / TUM) as tum:
+        tum.write(TUM_HEADER + "\n")
+        for rec in records:
+            if "frame" not in rec:
+                continue
+            pose = pose_of(rec)
+            pose[:3, 3] *= scale
+            kitti.write(kitti_line(pose) + "\n")
+            tum.write(tum_line(rec["t"], pose) + "\n")
 
 
 class StreamFiles:
@@ -156,8 +168,7 @@ class StreamFiles:
         keep = None
         if resume is not None:
             keep = resume.records
-            poses, stamps = poses_of(read_records(out / RECORDS)[:keep])
-            write_trajectories(out, poses, stamps)
+            write_trajectories(out, itertools.islice(iter_records(out / RECORDS), keep))
         self.records = AppendLog(out / RECORDS, keep_lines=keep, fsync_every=fsync_every)
         n = None if resume is None else resume.frames
         self.kitti = AppendLog(out / KITTI, keep_lines=n, fsync_every=fsync_every)

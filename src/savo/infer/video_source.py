@@ -87,10 +87,11 @@ class Skip:
 
 
 def live_kind(spec: str | Path) -> str | None:
-    """``camera`` for a device index (``0``) or ``/dev/videoN``, ``stream`` for a URL of
-    :data:`STREAM_SCHEMES`, None for anything else (a file or folder path)."""
+    """``camera`` for a device index (``0``; unless a file or folder of that name exists) or
+    ``/dev/videoN``, ``stream`` for a URL of :data:`STREAM_SCHEMES`, None for anything else
+    (a file or folder path)."""
     text = str(spec)
-    if text.isdigit() or re.fullmatch(r"/dev/video\d+", text):
+    if (text.isdigit() and not Path(text).exists()) or re.fullmatch(r"/dev/video\d+", text):
         return "camera"
     scheme = text.split("://", 1)[0].lower() if "://" in text else ""
     return "stream" if scheme in STREAM_SCHEMES else None

@@ -4,13 +4,16 @@ Runs the whole ``savo infer`` pipeline (:func:`savo.infer.predict.infer_to_folde
 engine, the depth maps, the per-frame records and trajectories appended as it goes) over a
 synthetic video of ``--frames`` small frames, once as it is and once with
 ``--camera-height`` (the depth maps wait in ``depth_spill.f32`` for the scale, then are
-written at the end). A thread samples the resident memory (``/proc/self/statm``) with the
+written at the end), each in a fresh process. A thread samples the resident memory (``/proc/self/statm``) with the
 frames done; the frames per second come from the ``wall_s`` of each record of
 ``frames.jsonl``.
 
-Reports, for each run: RSS after the first 1000 frames and its largest growth after them,
-the frames per second of the first 1000 and of the last 1000 frames and their ratio. The
-targets of issue 41: growth at most 50 MB, last-1000 fps within 10 % of the first 1000's.
+Reports, for each run: RSS after the first 1000 frames and its largest growth after them
+(the end of the run included: the metric rewrite, the summary), the frames per second of
+the first 1000 and of the last 1000 frames and their ratio, and the process CPU time per
+frame of the same windows (a measure of the cost that other programs sharing the cores
+hardly move, unlike the wall clock). The targets of issue 41: growth at most 50 MB,
+last-1000 fps within 10 % of the first 1000's.
 
 The model is an untrained one of the CPU preset at ``--size`` (random weights: speed and
 memory do not depend on them); the video a smooth random texture panning one pixel a frame
@@ -29,6 +32,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import threading
@@ -78,12 +82,13 @@ def rss_mb() -> float:
 
 
 class Sampler(threading.Thread):
-    """(frames done, RSS MB) every ``every`` seconds; frames counted from frames.jsonl's newlines."""
+    """(frames done, RSS MB, process CPU seconds) every ``every`` seconds; frames counted
+    from frames.jsonl's newlines."""
 
-    def __init__(self, records: Path, every: float = 0.25):
+    def __init__(self, records: Path, every: float = 0.1):
         super().__init__(daemon=True)
         self.records, self.every = records, every
-        self.samples: list[tuple[int, float]] = []
+        self.samples: list[tuple[int, float, float]] = []
         self.done = threading.Event()
 
     def run(self) -> None:
@@ -95,13 +100,22 @@ class Sampler(threading.Thread):
                     chunk = f.read()
                 offset += len(chunk)
                 lines += chunk.count(b"\n")
-            self.samples.append((lines, rss_mb()))
+            self.samples.append((lines, rss_mb(), time.process_time()))
             self.done.wait(self.every)
 
 
 def fps_of(walls: np.ndarray, lo: int, hi: int) -> float:
     """Frames per second of frames lo..hi-1 (from the wall clock of their records)."""
     return (hi - lo - 1) / (walls[hi - 1] - walls[lo])
+
+
+def cpu_ms_per_frame(samples: np.ndarray, lo: int, hi: int) -> float:
+    """Process CPU milliseconds per frame over frames lo..hi (interpolated between samples).
+    Unlike the wall clock, it hardly moves when other programs share the cores."""
+    frames, cpu = samples[:, 0], samples[:, 2]
+    keep = np.concatenate([np.diff(frames) > 0, [True]])  # the last sample of each frame count (not the setup's first)
+    at = np.interp([lo, hi], frames[keep], cpu[keep])
+    return 1000.0 * (at[1] - at[0]) / (hi - lo)
 
 
 def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float | None) -> dict:
@@ -123,6 +137,7 @@ def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float
     after = samples[samples[:, 0] >= WINDOW]
     rss_1k = float(after[0, 1]) if len(after) else float("nan")
     first, last = fps_of(walls, 0, WINDOW), fps_of(walls, n - WINDOW, n)
+    cpu_first, cpu_last = cpu_ms_per_frame(samples, 0, WINDOW), cpu_ms_per_frame(samples, n - WINDOW, n)
     return {
         "run": name,
         "frames": n,
@@ -132,6 +147,9 @@ def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float
         "fps_first_1000": round(first, 1),
         "fps_last_1000": round(last, 1),
         "fps_last_over_first": round(last / first, 3),
+        "cpu_ms_per_frame_first_1000": round(cpu_first, 2),
+        "cpu_ms_per_frame_last_1000": round(cpu_last, 2),
+        "cpu_last_over_first": round(cpu_last / cpu_first, 3),
         "wall_s": round(wall, 1),
         "summary_throughput_fps": summary["throughput_fps"],
     }
@@ -155,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", nargs="+", default=["plain", "camera-height"], choices=["plain", "camera-height"])
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     parser.add_argument("--json", help="also write the figures here")
+    parser.add_argument("--child", nargs=2, metavar=("CKPT", "VIDEO"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.frames < 2 * WINDOW:
         parser.error(f"--frames must be at least {2 * WINDOW}")
@@ -163,19 +182,28 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="savo-stream-") as tmp:
         tmp = Path(tmp)
+        if args.child:  # one run in this process (each run gets a fresh process: its own RSS)
+            ckpt, video = Path(args.child[0]), Path(args.child[1])
+            row = run_once(args.runs[0], ckpt, video, tmp / "out", 1.65 if args.runs[0] == "camera-height" else None)
+            print(json.dumps(row))
+            return 0
         ckpt = make_checkpoint(tmp / "model.pt", hw)
         video = make_video(tmp / "long.avi", args.frames, hw)
         for name in args.runs:
-            rows.append(run_once(name, ckpt, video, tmp / name, 1.65 if name == "camera-height" else None))
+            cmd = [sys.executable, __file__, "--runs", name, "--frames", str(args.frames), "--size", args.size,
+                   "--threads", str(args.threads), "--child", str(ckpt), str(video)]
+            done = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True)
+            rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
             print(json.dumps(rows[-1]), file=sys.stderr)
     info = {"cpu": cpu_name(), "torch_threads": args.threads, "size": args.size, "frames": args.frames,
             "python": platform.python_version(), "torch": torch.__version__}
     print(f"savo infer over {args.frames} frames at {args.size}; {info['cpu']}; torch threads {args.threads}")
-    print("| run | RSS at 1k frames | growth after 1k | fps first 1k | fps last 1k | last / first |")
-    print("|---|---|---|---|---|---|")
+    print("| run | RSS at 1k frames | growth after 1k | fps first / last 1k | CPU ms a frame first / last 1k |")
+    print("|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['run']} | {r['rss_mb_at_1000']} MB | {r['rss_growth_mb_after_1000']} MB | {r['fps_first_1000']} | "
-              f"{r['fps_last_1000']} | {r['fps_last_over_first']} |")
+        print(f"| {r['run']} | {r['rss_mb_at_1000']} MB | {r['rss_growth_mb_after_1000']} MB | "
+              f"{r['fps_first_1000']} / {r['fps_last_1000']} ({r['fps_last_over_first']}x) | "
+              f"{r['cpu_ms_per_frame_first_1000']} / {r['cpu_ms_per_frame_last_1000']} ({r['cpu_last_over_first']}x) |")
     if args.json:
         Path(args.json).write_text(json.dumps({"info": info, "runs": rows}, indent=2) + "\n")
     return 0

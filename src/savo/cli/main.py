@@ -33,7 +33,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("prepare", "prepare", "fill the optical-flow cache of a dataset ahead of training"),
     ("train", "train", "train a model from a config preset"),
     ("model-summary", "model_summary", "parameters and FLOPs per module at the configured size"),
-    ("infer", "infer", "run a checkpoint online over a video or image folder: depth + trajectory"),
+    ("infer", "infer", "run a checkpoint online over a video, image folder, camera or stream: depth + trajectory"),
     ("adapt", "adapt", "train self-supervised on one video for a few minutes, then infer over all of it"),
     ("eval-depth", "eval_depth", "evaluate depth with the Eigen-split protocol"),
     ("eval-pose", "eval_pose", "evaluate a trajectory (KITTI odometry metrics or 5-frame snippet ATE)"),

@@ -455,6 +455,8 @@ class _Loop:
                     self.frame(item, 1000.0 * (time.perf_counter() - t0))
                 bar.update(1)
         except DataError as e:  # a frame of another size, a full disk: what was done stays
+            if self.files is None:
+                raise  # before the first frame (intrinsics that do not fit it): nothing to keep
             state.stopped, state.error = "error", e  # raised by infer_to_folder after the summary
         finally:
             bar.close()

@@ -378,3 +378,22 @@ def test_calib_of_another_image_size(tiny_ckpt, tmp_path, capsys, caplog):
     big.write_text("P2: 700 0 600 0 0 700 180 0 0 0 1 0\n")
     rc, err = _infer(capsys, tiny_ckpt, folder, tmp_path / "out3", "--calib", big)
     assert rc == 2 and "lies outside the 150x90 frames: a calibration for another image size" in user_error(err, big)
+
+
+def test_real_kitti_raw_calib_on_odometry_frames_is_rescaled_with_a_warning(tiny_ckpt, kitti_data, tmp_path, capsys, caplog):
+    """The real KITTI raw calib_cam_to_cam.txt states 1242x375 (S_rect_02); the odometry
+    frames of seq 06 are 1226x370, the same shape within 1 %: K is scaled, and the warning
+    says so (the user may have meant the odometry calib.txt, which states no size)."""
+    seq = kitti_data / "kitti_odometry" / "sequences" / "06"
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for f in sorted((seq / "image_0").glob("*.png"))[:3]:
+        (folder / f.name).symlink_to(f)
+    calib = kitti_data / "kitti_raw_calib" / "2011_09_26" / "calib_cam_to_cam.txt"
+    rc, err = _infer(capsys, tiny_ckpt, folder, tmp_path / "out", "--calib", calib)
+    assert rc == 0, err
+    assert "the calibration is for 1242x375 images, the frames are 1226x370: K scaled by 0.9871" in caplog.text
+    # The odometry calib.txt of the same frames states no image size: used as it is, no warning.
+    caplog.clear()
+    assert _infer(capsys, tiny_ckpt, folder, tmp_path / "out2", "--calib", seq / "calib.txt")[0] == 0
+    assert "the calibration is for" not in caplog.text

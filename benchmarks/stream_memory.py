@@ -10,10 +10,12 @@ frames done; the frames per second come from the ``wall_s`` of each record of
 
 Reports, for each run: RSS after the first 1000 frames and its largest growth after them
 (the end of the run included: the metric rewrite, the summary), the frames per second of
-the first 1000 and of the last 1000 frames and their ratio, and the process CPU time per
-frame of the same windows (a measure of the cost that other programs sharing the cores
-hardly move, unlike the wall clock). The targets of issue 41: growth at most 50 MB,
-last-1000 fps within 10 % of the first 1000's.
+the first 1000 and of the last 1000 frames and their ratio, the process CPU time per frame
+of the same windows, and the median ms of the engine step, the read and the writes of a
+frame in both windows (from the records: which stage, if any, slows). The targets of
+issue 41: growth at most 50 MB, last-1000 fps within 10 % of the first 1000's. On a machine
+shared with other programs the wall clock (and OpenCV's idle worker threads, the CPU time)
+move with their load: compare the medians of the stages.
 
 The model is an untrained one of the CPU preset at ``--size`` (random weights: speed and
 memory do not depend on them); the video a smooth random texture panning one pixel a frame
@@ -131,8 +133,14 @@ def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float
     wall = time.perf_counter() - t0
     sampler.done.set()
     sampler.join()
-    walls = np.asarray([json.loads(line)["wall_s"] for line in (out / "frames.jsonl").read_text().splitlines()])
+    records = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    walls = np.asarray([r["wall_s"] for r in records])
     n = len(walls)
+    stages = {}  # median ms of the engine step, the read and the writes, first and last 1000 frames
+    for k in ("total", "read", "write"):
+        ms = np.asarray([r["ms"][k] for r in records])
+        stages[f"ms_{k}_first_last_1000"] = [round(float(np.median(ms[1:WINDOW])), 2), round(float(np.median(ms[-WINDOW:])), 2)]
+    del records
     samples = np.asarray(sampler.samples)
     after = samples[samples[:, 0] >= WINDOW]
     rss_1k = float(after[0, 1]) if len(after) else float("nan")
@@ -150,6 +158,7 @@ def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float
         "cpu_ms_per_frame_first_1000": round(cpu_first, 2),
         "cpu_ms_per_frame_last_1000": round(cpu_last, 2),
         "cpu_last_over_first": round(cpu_last / cpu_first, 3),
+        **stages,
         "wall_s": round(wall, 1),
         "summary_throughput_fps": summary["throughput_fps"],
     }

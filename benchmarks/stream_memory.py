@@ -112,12 +112,13 @@ def fps_of(walls: np.ndarray, lo: int, hi: int) -> float:
 
 
 def cpu_ms_per_frame(samples: np.ndarray, lo: int, hi: int) -> float:
-    """Process CPU milliseconds per frame over frames lo..hi (interpolated between samples).
-    Unlike the wall clock, it hardly moves when other programs share the cores."""
+    """Process CPU milliseconds per frame over frames lo..hi: from the last sample at or
+    before ``lo`` frames to the first at or after ``hi`` (not the setup before the first
+    frame, nor the end of the run after the last)."""
     frames, cpu = samples[:, 0], samples[:, 2]
-    keep = np.concatenate([np.diff(frames) > 0, [True]])  # the last sample of each frame count (not the setup's first)
-    at = np.interp([lo, hi], frames[keep], cpu[keep])
-    return 1000.0 * (at[1] - at[0]) / (hi - lo)
+    a = np.flatnonzero(frames <= lo)[-1]
+    b = np.flatnonzero(frames >= hi)[0]
+    return 1000.0 * (cpu[b] - cpu[a]) / max(frames[b] - frames[a], 1)
 
 
 def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float | None) -> dict:
@@ -144,13 +145,15 @@ def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float
     samples = np.asarray(sampler.samples)
     after = samples[samples[:, 0] >= WINDOW]
     rss_1k = float(after[0, 1]) if len(after) else float("nan")
+    end_of_stream = np.flatnonzero(samples[:, 0] >= n)[0]  # the first sample once every frame is done
     first, last = fps_of(walls, 0, WINDOW), fps_of(walls, n - WINDOW, n)
     cpu_first, cpu_last = cpu_ms_per_frame(samples, 0, WINDOW), cpu_ms_per_frame(samples, n - WINDOW, n)
     return {
         "run": name,
         "frames": n,
         "rss_mb_at_1000": round(rss_1k, 1),
-        "rss_mb_end_of_stream": round(float(samples[-1, 1]), 1),
+        "rss_mb_end_of_stream": round(float(samples[end_of_stream, 1]), 1),
+        "rss_growth_mb_in_stream": round(float(samples[: end_of_stream + 1, 1].max() - rss_1k), 1),
         "rss_growth_mb_after_1000": round(float(after[:, 1].max() - rss_1k), 1) if len(after) else None,
         "fps_first_1000": round(first, 1),
         "fps_last_1000": round(last, 1),

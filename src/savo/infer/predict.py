@@ -352,6 +352,8 @@ class _Loop:
         self.files.write_info(StreamFiles.run_info(self.opts, self.source, native_hw, self.checkpoint))
         if self.opts.camera_height is not None:
             self._open_ground_scale()
+            if self.opts.colormap:
+                writers.load_colormap()  # drawn at the end only: its import belongs to the start
 
     def _open_ground_scale(self) -> None:
         """The ground fit and the depth spill; on resume the spilled depth maps are fitted again."""

@@ -44,6 +44,7 @@ from savo.utils.atomic import atomic_open, atomic_save_image, atomic_write_json,
 __all__ = [
     "frame_stem",
     "write_depth_frame",
+    "load_colormap",
     "write_trajectory_files",
     "write_calib",
     "plot_top_view",
@@ -68,6 +69,13 @@ def write_depth_frame(
             np.save(f, np.asarray(depth, dtype=np.float32))
     if colormap:
         atomic_save_image(out_dir / "depth_color" / f"{stem}.png", colorize_depth(np.asarray(depth)))
+
+
+def load_colormap() -> None:
+    """Import the colour-map code (matplotlib) now: with ``--camera-height`` the colour maps
+    are only drawn at the end, and the import (tens of MB) then lands outside the stream's
+    first frames, where its memory belongs."""
+    colorize_depth(np.ones((2, 2), dtype=np.float32))
 
 
 def write_trajectory_files(out_dir: str | Path, poses: np.ndarray, fps: float) -> dict[str, Path]:

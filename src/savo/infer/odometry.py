@@ -147,6 +147,8 @@ class FrameResult:
             learned depth), ``stationary`` (no parallax: identity), or ``fallback:REASON``
             (the geometric stage declined the frame and the network's pose was used).
         inliers: correspondences that supported the geometric pose (0 where it did not run).
+        length_source: where the step's length came from (``depth``, ``relative``, ``road``,
+            ``network``; ``none`` without a step or a translation: ``GeometricStep.length_source``).
     """
 
     index: int
@@ -160,6 +162,7 @@ class FrameResult:
     network_relative: np.ndarray | None = None
     pose_source: str = "network"
     inliers: int = 0
+    length_source: str = "none"
 
 
 def _to_uint8_rgb(image: Any) -> np.ndarray:
@@ -619,6 +622,7 @@ class Odometry:
             network_relative=network_relative,
             pose_source=source,
             inliers=inliers,
+            length_source=self._lengths[-1] if relative is not None else "none",
         )
         return self.last
 

@@ -84,7 +84,8 @@ class GeometricPoseSettings:
     """Settings of the geometric stage (pixels are at the geometry resolution).
 
     Attributes:
-        scale: geometry resolution as a fraction of the native frame (0.5: 613x185 for KITTI),
+        scale: geometry resolution as a fraction of the native frame (0.4: 490x148 for KITTI,
+            the finest that keeps the default path at 30 frames/s on a 2-core CPU),
             but never narrower than ``min_width`` pixels (nor wider than the frame).
         min_width: the narrowest geometry image (a small frame is used at its own size).
         flow_preset: the OpenCV DIS preset of both flows (forward and backward).
@@ -114,7 +115,7 @@ class GeometricPoseSettings:
             scale wanders from frame to frame on real video).
     """
 
-    scale: float = 0.5
+    scale: float = 0.4
     min_width: int = 320
     flow_preset: str = "medium"
     grid_step: int = 4
@@ -261,11 +262,8 @@ class GeometricPose:
             return grey_native
         return cv2.resize(grey_native, (w, h), interpolation=cv2.INTER_AREA)
 
-    def observe(self, grey_native: np.ndarray, executor=None) -> TwoViewObservation | None:
-        """Flow and essential matrix of (previous frame, this frame); None for the first frame.
-
-        ``executor`` (a ``concurrent.futures`` executor with a thread free): the backward flow
-        runs there while the forward flow runs here (OpenCV releases the GIL)."""
+    def observe(self, grey_native: np.ndarray) -> TwoViewObservation | None:
+        """Flow and essential matrix of (previous frame, this frame); None for the first frame."""
         t0 = time.perf_counter()
         grey = self.shrink(grey_native)
         prev, self._prev = self._prev, grey
@@ -277,9 +275,8 @@ class GeometricPose:
         if prev is None:
             return None
         st = self.settings
-        pending = None if executor is None else executor.submit(self._backward.calc, grey, prev, None)
         forward = self._forward.calc(prev, grey, None)
-        backward = self._backward.calc(grey, prev, None) if pending is None else pending.result()
+        backward = self._backward.calc(grey, prev, None)
         p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
         p_prev, p_new = self._textured(prev, grey, p_prev, p_new)
         median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0

@@ -510,8 +510,7 @@ class Odometry:
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
-            # Two: the geometric stage's forward and backward flows run side by side.
-            self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="savo-flow")
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-flow")
         return self._pool
 
     def process(self, image: Any) -> FrameResult:
@@ -535,8 +534,7 @@ class Odometry:
         geometry = self._geometric_stage(native_hw)
         # The geometric stage needs only the grey frames: it runs on the worker thread while
         # the networks run here (OpenCV and torch both release the GIL).
-        pool = self._worker()
-        observing = pool.submit(lambda: geometry.observe(to_grey(rgb), pool)) if geometry is not None else None
+        observing = self._worker().submit(lambda: geometry.observe(to_grey(rgb))) if geometry is not None else None
         small = self.prepare(rgb)
         grey = to_grey(small) if self.uses_flow else None
         with torch.inference_mode():

@@ -15,8 +15,9 @@ backwards, and leaves the height of the step free (roads go up and down).
 Why: a sideways step and a yaw move the image of points at one depth alike (the
 rotation-translation ambiguity of a narrow view), and the photometric loss rises only
 about 1 % when the translation leans 1 degree with the model's own depth
-(``docs/experiments/rounds.md``, third round). Trained models lean to one side on straight
-road, which is most of their snippet ATE there. The prior names the answer a car gives.
+(``docs/experiments/rounds.md``, the translation's direction). Trained models lean to one
+side on straight road, which is most of their snippet ATE there. The prior names the answer
+a car gives.
 
 What it assumes: the camera looks along the car's axis and sits at the point that does
 not slide (the rear axle's middle). A camera ahead of the axle by ``d`` moves sideways by

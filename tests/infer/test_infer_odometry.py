@@ -171,3 +171,19 @@ def test_geometric_pose_with_intrinsics_and_network_pose_one_flag_away(tiny_ckpt
     assert geometric.median_timings()["geometry"] > 0
     with pytest.raises(SavoError, match="pose must be one of geometric, network"):
         savo.Odometry.from_checkpoint(tiny_ckpt, pose="magic")
+
+
+def test_a_bounded_history_keeps_the_last_frames_and_counts_them_all(tiny_ckpt, frames):
+    """history=N (what savo infer uses): memory stays flat over an endless stream; the poses
+    are the same, only the last N are kept, and the counts cover every step."""
+    full = savo.Odometry.from_checkpoint(tiny_ckpt)
+    bounded = savo.Odometry.from_checkpoint(tiny_ckpt, history=3)
+    for f in frames:
+        full.step(f)
+        bounded.step(f)
+    assert bounded.frames == full.frames == len(frames) and bounded.last.index == len(frames) - 1
+    np.testing.assert_allclose(bounded.trajectory, full.trajectory[-3:], atol=1e-9)
+    assert len(bounded.timings["total"]) == 3 and len(full.timings["total"]) == len(frames)
+    assert bounded.source_counts == full.source_counts and sum(full.source_counts.values()) == len(frames) - 1
+    with pytest.raises(SavoError, match="history must be at least 2 frames"):
+        savo.Odometry.from_checkpoint(tiny_ckpt, history=1)

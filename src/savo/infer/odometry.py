@@ -68,7 +68,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict, deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -259,6 +259,11 @@ class Odometry:
             :meth:`from_checkpoint`, whose model is the engine's own.
         pose: ``geometric`` (default; step 4 of the module docstring) or ``network``.
         geometry: settings of the geometric stage (None: its defaults).
+        camera_height: metres above the road: the geometric steps come out in metres.
+        history: None (default): :attr:`trajectory`, the per-frame sources and the timings
+            hold every frame since :meth:`reset`. N: only the last N frames' (memory stays
+            flat over an endless stream, ``savo infer`` writes every frame to disk);
+            :attr:`frames` and the source counts still count them all.
     """
 
     def __init__(
@@ -278,7 +283,11 @@ class Odometry:
         pose: str = "geometric",
         geometry: GeometricPoseSettings | None = None,
         camera_height: float | None = None,
+        history: int | None = None,
     ):
+        if history is not None and history < 2:
+            raise ArgumentError(f"history must be at least 2 frames (or None), got {history}")
+        self.history = history
         self.camera_height = camera_height
         if pose not in POSE_MODES:
             raise ArgumentError(f"pose must be one of {', '.join(POSE_MODES)}, got {pose!r}")
@@ -321,7 +330,6 @@ class Odometry:
         if K is not None:
             self.set_intrinsics(K, K_image_hw)
         self._clock = _StageClock(self.model, self.device)
-        self.timings: dict[str, list[float]] = {s: [] for s in STAGES}
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -341,6 +349,7 @@ class Odometry:
         pose: str = "geometric",
         geometry: GeometricPoseSettings | None = None,
         camera_height: float | None = None,
+        history: int | None = None,
     ) -> "Odometry":
         """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
 
@@ -351,7 +360,7 @@ class Odometry:
             model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
             lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
             fold_batchnorm=fold_batchnorm, pose=pose, geometry=geometry,
-            camera_height=camera_height,
+            camera_height=camera_height, history=history,
         )
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
@@ -375,11 +384,16 @@ class Odometry:
         """Start a new stream: clears the LSTM state, the previous frame and the trajectory."""
         self._state = None
         self._prev_grey: np.ndarray | None = None
-        self._poses: list[np.ndarray] = []
-        self._relative: list[np.ndarray] = []
-        self._network_poses: list[np.ndarray] = []
-        self._sources: list[str] = []
-        self._lengths: list[str] = []
+        keep = self.history
+        self._frames = 0
+        self._poses: deque[np.ndarray] = deque(maxlen=keep)
+        self._relative: deque[np.ndarray] = deque(maxlen=keep)
+        self._network_poses: deque[np.ndarray] = deque(maxlen=keep)
+        self._sources: deque[str] = deque(maxlen=keep)
+        self._lengths: deque[str] = deque(maxlen=keep)
+        self.source_counts: Counter[str] = Counter()  # pose sources of every step since reset
+        self.length_counts: Counter[str] = Counter()  # length sources of every step since reset
+        self.timings: dict[str, deque[float]] = {s: deque(maxlen=keep) for s in STAGES}
         self.last: FrameResult | None = None
         self._native_hw: tuple[int, int] | None = None
         if getattr(self, "_geometry", None) is not None:
@@ -405,18 +419,18 @@ class Odometry:
     @property
     def frames(self) -> int:
         """Frames processed since the last reset."""
-        return len(self._poses)
+        return self._frames
 
     @property
     def trajectory(self) -> np.ndarray:
         """(N, 4, 4) float64 camera-to-world poses of the frames so far (pose[0] = identity)."""
-        return np.stack(self._poses) if self._poses else np.zeros((0, 4, 4))
+        return np.stack(list(self._poses)) if self._poses else np.zeros((0, 4, 4))
 
     @property
     def network_trajectory(self) -> np.ndarray:
-        """(N, 4, 4) float64 the trajectory of the network's own steps, before the step-length
-        refinement (equal to :attr:`trajectory` where the refinement is off)."""
-        return np.stack(self._network_poses) if self._network_poses else np.zeros((0, 4, 4))
+        """(N, 4, 4) float64 the trajectory of the network's own steps (equal to
+        :attr:`trajectory` with ``pose="network"``)."""
+        return np.stack(list(self._network_poses)) if self._network_poses else np.zeros((0, 4, 4))
 
     @property
     def pose_sources(self) -> list[str]:
@@ -455,12 +469,13 @@ class Odometry:
     @property
     def relative_poses(self) -> np.ndarray:
         """(N-1, 4, 4) float64 ``T_{t-1}_t`` of consecutive frames (translation times depth_scale)."""
-        return np.stack(self._relative) if self._relative else np.zeros((0, 4, 4))
+        return np.stack(list(self._relative)) if self._relative else np.zeros((0, 4, 4))
 
     def median_timings(self, skip_first: int = 1) -> dict[str, float]:
         """Median ms per frame of each stage, leaving out the first ``skip_first`` frames (warm-up)."""
         out = {}
-        for stage, values in self.timings.items():
+        for stage, kept in self.timings.items():
+            values = list(kept)
             v = values[skip_first:] if len(values) > skip_first else values
             out[stage] = float(np.median(v)) if v else 0.0
         return out
@@ -568,7 +583,7 @@ class Odometry:
 
         network_relative = None
         source, inliers = "first", 0
-        if not self._poses:
+        if self._frames == 0:
             pose, relative = np.eye(4), None
             self._network_poses.append(np.eye(4))
         else:
@@ -593,6 +608,10 @@ class Odometry:
             )
         self._poses.append(pose)
         self._sources.append(source)
+        self._frames += 1
+        if relative is not None:
+            self.source_counts[source] += 1
+            self.length_counts[self._lengths[-1]] += 1
         self._prev_grey = grey
 
         net_ms = 1000.0 * (t3 - t2)
@@ -609,7 +628,7 @@ class Odometry:
         for k in STAGES:
             self.timings[k].append(times[k])
         self.last = FrameResult(
-            index=len(self._poses) - 1,
+            index=self._frames - 1,
             image=small,
             depth=(depth_net * np.float32(self.depth_scale)).astype(np.float32, copy=False),
             disp=disp,

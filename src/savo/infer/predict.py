@@ -329,6 +329,7 @@ def _load_engine(opts: InferOptions):
     engine = _engine(
         checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision,
         pose=opts.pose, camera_height=opts.camera_height if opts.pose == "geometric" else None,
+        history=2,  # every frame goes to disk as it is done: the engine keeps only what the next step needs
     )
     if opts.pose == "geometric" and engine.device.type == "cpu":
         from savo.infer.odometry import give_geometry_a_core
@@ -529,18 +530,17 @@ def _run_stream(opts: InferOptions, out: Path, source, engine, checkpoint, stop:
 def _road_scale_summary(engine, camera_height: float) -> dict[str, Any]:
     """The ``ground_plane`` record of a geometric-pose run: the metres per depth unit from the
     road the two views triangulate, and how many steps took their length from it."""
-    sources = engine.length_sources
+    lengths = engine.length_counts
+    steps = sum(lengths.values())
     if engine.metric_factor is None:
-        log.warning(
-            "--camera-height: no road found in any of the %d steps; depth and trajectory stay in model units", len(sources)
-        )
+        log.warning("--camera-height: no road found in any of the %d steps; depth and trajectory stay in model units", steps)
     return {
         "method": "road triangulated by the geometric pose (savo.infer.geometric_pose)",
         "camera_height_m": camera_height,
         "scale": engine.metric_factor,
-        "frames": len(sources),
-        "frames_fitted": sum(1 for s in sources if s == "road"),
-        "step_lengths": dict(Counter(sources)),
+        "frames": steps,
+        "frames_fitted": lengths["road"],
+        "step_lengths": dict(lengths),
     }
 
 
@@ -610,8 +610,8 @@ def _pose_summary(engine) -> dict[str, Any]:
     return {
         "mode": engine.pose_mode,
         "geometric": engine.uses_geometry,
-        "sources": dict(Counter(engine.pose_sources[1:])),
-        "step_lengths": dict(Counter(engine.length_sources)),
+        "sources": dict(engine.source_counts),
+        "step_lengths": dict(engine.length_counts),
     }
 
 

@@ -47,6 +47,7 @@ Nothing here returns NaN: every non-finite intermediate is a fallback.
 
 from __future__ import annotations
 
+import bisect
 import logging
 import time
 from dataclasses import dataclass
@@ -227,7 +228,7 @@ class GeometricPose:
         self._prev: np.ndarray | None = None
         self._prev_road: np.ndarray | None = None
         self._last_rotation: np.ndarray | None = None
-        self._factors: list[float] = []
+        self._factors: list[float] = []  # kept sorted: the median of an endless stream in O(1)
         self._prev_backward: np.ndarray | None = None  # F(t -> t-1) of the last pair
         self._prev_pair: np.ndarray | None = None  # its T_prev_new (unit translation), None without one
         self._last_length: float | None = None  # the last geometric step's length (depth units)
@@ -236,7 +237,10 @@ class GeometricPose:
     def metric_factor(self) -> float | None:
         """Metres per depth unit (the median over the steps with a road fit), None before the
         first such step or without ``camera_height``."""
-        return float(np.median(self._factors)) if self._factors else None
+        f, n = self._factors, len(self._factors)
+        if n == 0:
+            return None
+        return f[n // 2] if n % 2 else 0.5 * (f[n // 2 - 1] + f[n // 2])
 
     def _road_step(self, road_prev: np.ndarray, road_new: np.ndarray, T_prev_new: np.ndarray) -> float | None:
         """The step's length in metres from the road plane triangulated in the crop, or None."""
@@ -408,7 +412,7 @@ class GeometricPose:
         factor = self.metric_factor
         if road_m is not None and length > 0:
             agrees = factor is None or 1.0 / ROAD_AGREEMENT <= road_m / (factor * length) <= ROAD_AGREEMENT
-            self._factors.append(road_m / length)
+            bisect.insort(self._factors, road_m / length)
             if agrees:
                 return road_m, "road"
             factor = self.metric_factor

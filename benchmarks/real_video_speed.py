@@ -60,9 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, help="torch intra-op threads (default: savo infer's, give_geometry_a_core)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
-    give_geometry_a_core()  # what savo infer does with the geometric pose on a CPU
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    with give_geometry_a_core():  # what savo infer does with the geometric pose on a CPU
+        if args.threads:
+            torch.set_num_threads(args.threads)
+        return _run(args)
+
+
+def _run(args) -> int:
     seq = data_root() / "sequences" / args.sequence
     files = sorted((seq / "image_0").glob("*.png"))[: args.frames + args.warmup]
     if not files:

@@ -187,3 +187,21 @@ def test_a_bounded_history_keeps_the_last_frames_and_counts_them_all(tiny_ckpt, 
     assert bounded.source_counts == full.source_counts and sum(full.source_counts.values()) == len(frames) - 1
     with pytest.raises(SavoError, match="history must be at least 2 frames"):
         savo.Odometry.from_checkpoint(tiny_ckpt, history=1)
+
+
+def test_give_geometry_a_core_puts_the_thread_counts_back():
+    """savo infer runs the geometric pose with torch on one core fewer and OpenCV on one
+    thread, and leaves the process's thread counts as it found them."""
+    import os
+
+    import cv2
+    import torch
+
+    from savo.infer.odometry import give_geometry_a_core
+
+    before = torch.get_num_threads(), cv2.getNumThreads()
+    with give_geometry_a_core():
+        assert torch.get_num_threads() == max(1, (os.cpu_count() or 2) - 1) and cv2.getNumThreads() == 1
+    assert (torch.get_num_threads(), cv2.getNumThreads()) == before
+    with give_geometry_a_core(enabled=False):
+        assert (torch.get_num_threads(), cv2.getNumThreads()) == before

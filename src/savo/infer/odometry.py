@@ -65,6 +65,7 @@ launch times.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import time
@@ -107,18 +108,25 @@ def choose_precision(requested: Precision, device: torch.device) -> tuple[Litera
     return ("bf16" if fast else "fp32"), f"auto: {why}"
 
 
-def give_geometry_a_core() -> None:
-    """Leave one CPU core to the geometric stage's thread: torch's intra-op threads one fewer
-    than the cores (at least one) and OpenCV's pool one thread, so the networks and the
-    geometry each keep a core instead of preempting each other. Process-wide, so it is for
-    programs that run the engine alone (``savo infer``, ``savo adapt``'s inference, the
-    benchmarks); a library caller sets its own threads."""
+@contextlib.contextmanager
+def give_geometry_a_core(enabled: bool = True):
+    """While the block runs, leave one CPU core to the geometric stage's thread: torch's
+    intra-op threads one fewer than the cores (at least one) and OpenCV's pool one thread,
+    so the networks and the geometry each keep a core instead of preempting each other.
+    The thread counts are process-wide; they are put back when the block ends."""
     import os
 
     import cv2
 
-    torch.set_num_threads(max(1, (os.cpu_count() or 2) - 1))
-    cv2.setNumThreads(1)
+    before = torch.get_num_threads(), cv2.getNumThreads()
+    if enabled:
+        torch.set_num_threads(max(1, (os.cpu_count() or 2) - 1))
+        cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before[0])
+        cv2.setNumThreads(before[1])
 
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.

@@ -278,7 +278,9 @@ def infer_to_folder(opts: InferOptions) -> dict[str, Any]:
     out = Path(opts.out)
     source = _open_input(opts, out)  # arguments, input, output folder and calib file first
     checkpoint, engine = _load_engine(opts)
-    with StopSignals() as stop:
+    from savo.infer.odometry import give_geometry_a_core
+
+    with StopSignals() as stop, give_geometry_a_core(opts.pose == "geometric" and engine.device.type == "cpu"):
         stream = _run_stream(opts, out, source, engine, checkpoint, stop)
         records = _read_records(out, stream.trajectory_scale)
         outputs = _write_outputs(opts, out, engine, stream, records)
@@ -331,10 +333,6 @@ def _load_engine(opts: InferOptions):
         pose=opts.pose, camera_height=opts.camera_height if opts.pose == "geometric" else None,
         history=2,  # every frame goes to disk as it is done: the engine keeps only what the next step needs
     )
-    if opts.pose == "geometric" and engine.device.type == "cpu":
-        from savo.infer.odometry import give_geometry_a_core
-
-        give_geometry_a_core()
     return checkpoint, engine
 
 

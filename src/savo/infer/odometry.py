@@ -398,13 +398,12 @@ class Odometry:
         self._relative: deque[np.ndarray] = deque(maxlen=keep)
         self._network_poses: deque[np.ndarray] = deque(maxlen=keep)
         self._sources: deque[str] = deque(maxlen=keep)
-        self._lengths: deque[str] = deque(maxlen=keep)
         self.source_counts: Counter[str] = Counter()  # pose sources of every step since reset
         self.length_counts: Counter[str] = Counter()  # length sources of every step since reset
         self.timings: dict[str, deque[float]] = {s: deque(maxlen=keep) for s in STAGES}
         self.last: FrameResult | None = None
         self._native_hw: tuple[int, int] | None = None
-        if getattr(self, "_geometry", None) is not None:
+        if self._geometry is not None:
             self._geometry.reset()
 
     def close(self) -> None:
@@ -444,12 +443,6 @@ class Odometry:
     def pose_sources(self) -> list[str]:
         """:attr:`FrameResult.pose_source` of every frame so far (``first`` for frame 0)."""
         return list(self._sources)
-
-    @property
-    def length_sources(self) -> list[str]:
-        """Where each step's length came from (:attr:`GeometricStep.length_source`; ``network``
-        for the network's pose)."""
-        return list(self._lengths)
 
     @property
     def metric_factor(self) -> float | None:
@@ -590,7 +583,7 @@ class Odometry:
         t4 = time.perf_counter()
 
         network_relative = None
-        source, inliers = "first", 0
+        source, inliers, length_source = "first", 0, "none"
         if self._frames == 0:
             pose, relative = np.eye(4), None
             self._network_poses.append(np.eye(4))
@@ -600,10 +593,10 @@ class Odometry:
             if observation is not None:
                 step = geometry.decide(observation, depth_net, T)
                 relative, source, inliers = step.T_prev_new.copy(), step.source, step.inliers
-                self._lengths.append(step.length_source)
+                length_source = step.length_source
             else:
                 relative, source = T.copy(), ("network" if self.pose_mode == "network" else "fallback:no_intrinsics")
-                self._lengths.append("network")
+                length_source = "network"
             relative[:3, 3] *= self.depth_scale
             network_relative = T.copy()
             network_relative[:3, 3] *= self.depth_scale
@@ -619,7 +612,7 @@ class Odometry:
         self._frames += 1
         if relative is not None:
             self.source_counts[source] += 1
-            self.length_counts[self._lengths[-1]] += 1
+            self.length_counts[length_source] += 1
         self._prev_grey = grey
 
         net_ms = 1000.0 * (t3 - t2)
@@ -647,7 +640,7 @@ class Odometry:
             network_relative=network_relative,
             pose_source=source,
             inliers=inliers,
-            length_source=self._lengths[-1] if relative is not None else "none",
+            length_source=length_source,
         )
         return self.last
 

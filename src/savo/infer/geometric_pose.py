@@ -56,6 +56,7 @@ import numpy as np
 
 from savo.geometry import resize_intrinsics
 from savo.geometry.two_view import (
+    Triangulation,
     TwoViewPose,
     backproject_points,
     derotated_parallax,
@@ -154,6 +155,7 @@ class TwoViewObservation:
     road_step_m: float | None = None  # the step's metric length from the road's height (camera_height)
     relative_length: float | None = None  # this step's length over the previous pair's (shared frame's depths)
     rotation_only: np.ndarray | None = None  # T_prev_new of a pure rotation (no parallax left without it)
+    inliers_3d: Triangulation | None = None  # the pose's inliers triangulated with its unit step
 
 
 @dataclass
@@ -226,6 +228,7 @@ class GeometricPose:
 
     def reset(self) -> None:
         self._prev: np.ndarray | None = None
+        self._prev_gradient: np.ndarray | None = None  # the previous frame's, for the texture test
         self._prev_road: np.ndarray | None = None
         self._last_rotation: np.ndarray | None = None
         self._factors: list[float] = []  # kept sorted: the median of an endless stream in O(1)
@@ -271,6 +274,8 @@ class GeometricPose:
         t0 = time.perf_counter()
         grey = self.shrink(grey_native)
         prev, self._prev = self._prev, grey
+        gradient = self._gradient(grey)
+        prev_gradient, self._prev_gradient = self._prev_gradient, gradient
         road = road_prev = None
         if self.camera_height is not None:
             top, bottom, left, right = self.road_window
@@ -282,7 +287,7 @@ class GeometricPose:
         forward = self._forward.calc(prev, grey, None)
         backward = self._backward.calc(grey, prev, None)
         p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
-        p_prev, p_new = self._textured(prev, grey, p_prev, p_new)
+        p_prev, p_new = self._textured(prev_gradient, gradient, p_prev, p_new)
         median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0
         pose = rotation = None
         if len(p_prev) >= st.min_points and median >= st.stationary_px:
@@ -290,35 +295,43 @@ class GeometricPose:
             if np.median(derotated_parallax(p_prev, p_new, self.K, rotation)) >= st.rotation_only_px:
                 rotation = None
                 pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
-        road_step = relative = None
-        if road_prev is not None and pose is not None:
-            road_step = self._road_step(road_prev, road, pose.T_prev_new)
-        if pose is not None and self._prev_pair is not None:
-            relative = self._relative_length(p_prev[pose.inliers], p_new[pose.inliers], pose.T_prev_new)
+        road_step = relative = tri = None
+        if pose is not None:
+            tri = triangulate_depth(p_prev[pose.inliers], p_new[pose.inliers], self.K, pose.T_prev_new)
+            if road_prev is not None:
+                road_step = self._road_step(road_prev, road, pose.T_prev_new)
+            if self._prev_pair is not None:
+                relative = self._relative_length(p_prev[pose.inliers], tri)
         self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
         ms = 1000.0 * (time.perf_counter() - t0)
-        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative, rotation)
+        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative, rotation, tri)
 
-    def _textured(
-        self, prev: np.ndarray, new: np.ndarray, p_prev: np.ndarray, p_new: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The correspondences that lie where both images have texture."""
+    @staticmethod
+    def _gradient(image: np.ndarray) -> np.ndarray:
+        """(H, W) float32 gradient magnitude (Sobel, in grey levels a pixel)."""
         import cv2
 
+        gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=3)
+        return cv2.magnitude(gx, gy) / 8.0
+
+    def _textured(
+        self, prev_gradient: np.ndarray, gradient: np.ndarray, p_prev: np.ndarray, p_new: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The correspondences that lie where both images have texture (gradients of
+        :meth:`_gradient`; each frame's is computed once and kept for the next pair)."""
         keep = np.ones(len(p_prev), dtype=bool)
-        for image, p in ((prev, p_prev), (new, p_new)):
-            gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=3)
-            gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=3)
+        for g, p in ((prev_gradient, p_prev), (gradient, p_new)):
             cols, rows = np.rint(p[:, 0]).astype(np.int64), np.rint(p[:, 1]).astype(np.int64)
-            keep &= np.hypot(gx[rows, cols], gy[rows, cols]) / 8.0 >= self.settings.min_gradient
+            keep &= g[rows, cols] >= self.settings.min_gradient
         return p_prev[keep], p_new[keep]
-    def _relative_length(self, p_prev: np.ndarray, p_new: np.ndarray, T_prev_new: np.ndarray) -> float | None:
+
+    def _relative_length(self, p_prev: np.ndarray, here: Triangulation) -> float | None:
         """This pair's step length over the previous pair's: both triangulate the frame they
-        share (this pair's previous, that pair's new frame) at this pair's grid points, the
-        previous pair through its backward flow; one scene, so the depths' ratio is the
-        steps' ratio."""
+        share (this pair's previous, that pair's new frame) at this pair's grid points
+        ``p_prev`` (``here``: this pair's triangulation of them), the previous pair through
+        its backward flow; one scene, so the depths' ratio is the steps' ratio."""
         st = self.settings
-        here = triangulate_depth(p_prev, p_new, self.K, T_prev_new)
         cols, rows = p_prev[:, 0].astype(np.int64), p_prev[:, 1].astype(np.int64)  # grid points: integers
         before = p_prev + self._prev_backward[rows, cols].astype(np.float64)
         there = triangulate_depth(before, p_prev, self.K, self._prev_pair)
@@ -336,7 +349,7 @@ class GeometricPose:
 
         st = self.settings
         inl = obs.pose.inliers
-        tri = triangulate_depth(obs.p_prev[inl], obs.p_new[inl], self.K, obs.pose.T_prev_new)
+        tri = obs.inliers_3d
         z_tri = tri.depth_new
         good = np.isfinite(z_tri) & (tri.parallax_deg >= st.min_parallax_deg)
         if good.sum() < st.min_length_points:

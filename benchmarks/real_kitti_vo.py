@@ -57,6 +57,7 @@ import numpy as np
 from savo.eval.kitti_odometry_metrics import kitti_odometry_errors, trajectory_distances
 from savo.eval.motion_diagnostics import motion_diagnostics
 from savo.eval.pose_metrics import absolute_trajectory_error, evaluate_pose
+from savo.geometry.two_view import rotation_angle_deg
 from savo.io.kitti import intrinsics_from_calib
 from savo.io.poses import Trajectory, read_trajectory
 
@@ -101,8 +102,7 @@ def classical_vo(images: list[Path], K: np.ndarray) -> tuple[np.ndarray, float]:
                     T_new_prev = np.eye(4)
                     T_new_prev[:3, :3], T_new_prev[:3, 3] = R, t[:, 0]
                     rel = np.linalg.inv(T_new_prev)
-                    angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
-                    rel = last if angle > MAX_ROTATION_DEG else rel
+                    rel = last if rotation_angle_deg(R) > MAX_ROTATION_DEG else rel
         last = rel
         ms.append(1000.0 * (time.perf_counter() - t0))
         poses.append(poses[-1] @ rel)
@@ -113,7 +113,7 @@ def classical_vo(images: list[Path], K: np.ndarray) -> tuple[np.ndarray, float]:
 def evo_ape(gt: np.ndarray, pred: np.ndarray) -> float | None:
     """evo's APE RMSE (translation, Sim(3) alignment), None without evo."""
     try:
-        from evo.core import metrics, sync  # noqa: F401
+        from evo.core import metrics
         from evo.core.trajectory import PoseTrajectory3D
     except ImportError:
         return None

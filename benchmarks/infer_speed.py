@@ -5,7 +5,7 @@ previous frame (``flow``), FlowEncoder (``encoder``), one CodeLSTM step and the 
 (``lstm``), DepthNet (``depth``), PoseMaskNet pose head on (previous, new) RGBD
 (``pose``), the geometric pose stage on its own thread (``geometry``: DIS flow at half the
 native resolution and the essential matrix, beside the networks; ``scale``: the step's
-length from the depth; only in the ``auto`` variant, :mod:`savo.infer.geometric_pose`);
+length from the depth; only in the ``auto`` variant, :mod:`savo.infer.engine.geometric_pose`);
 ``total`` is the whole step, batch 1, under ``torch.inference_mode()``. The default
 ``savo infer`` path with the shipped weights, beside the classical pipeline, is timed by
 ``benchmarks/real_video_speed.py``.
@@ -48,7 +48,8 @@ import numpy as np
 import torch
 
 from savo.config import load_config
-from savo.infer.odometry import STAGES, Odometry
+from savo.infer.engine.frame import STAGES
+from savo.infer.engine.odometry import Odometry
 from savo.models.sequence_model import SequenceModel
 
 REPO = Path(__file__).resolve().parents[1]

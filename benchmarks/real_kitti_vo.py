@@ -15,10 +15,10 @@ Rows, per sequence:
 - **savo, --pose network**: ``savo infer`` with the shipped weights and the paper's
   PoseMaskNet pose;
 - **savo (default)**: ``savo infer`` with the shipped weights and its defaults (the
-  geometric pose: :mod:`savo.infer.geometric_pose`);
+  geometric pose: :mod:`savo.infer.engine.geometric_pose`);
 - **savo, --camera-height 1.65**: the default pose in metres (KITTI's camera height).
 
-savo runs through :func:`savo.infer.predict.infer_to_folder`, the code of ``savo infer``,
+savo runs through :func:`savo.infer.stream.run.infer_to_folder`, the code of ``savo infer``,
 with the sequence's ``calib.txt``; its outputs go to ``--out`` (a temporary folder by
 default). The ground truth is read only to evaluate.
 
@@ -148,7 +148,8 @@ def evaluate(gt: np.ndarray, pred: np.ndarray, metric: bool) -> dict:
 
 def run_savo(images_dir: Path, calib: Path, out: Path, **options) -> tuple[np.ndarray, dict]:
     """(trajectory, summary.json) of ``savo infer`` over a sequence, with the shipped weights."""
-    from savo.infer.predict import InferOptions, infer_to_folder
+    from savo.infer.stream.options import InferOptions
+    from savo.infer.stream.run import infer_to_folder
 
     summary = infer_to_folder(
         InferOptions(checkpoint=None, input=images_dir, out=out, calib=calib, colormap=False, plot=False,

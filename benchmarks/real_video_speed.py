@@ -2,7 +2,7 @@
 beside the classical pipeline in the same run.
 
 The default path: the shipped weights (:func:`savo.weights.default_checkpoint`), the
-geometric pose (:mod:`savo.infer.geometric_pose`: DIS flow at half resolution and the
+geometric pose (:mod:`savo.infer.engine.geometric_pose`: DIS flow at half resolution and the
 essential matrix on a second thread beside the networks), the precision ``savo infer``
 picks on this machine, BatchNorm folded. Frames: the real KITTI odometry images of
 ``../shared/data`` (seq 07, 1226x370 grey as RGB), decoded before the clock starts (a camera
@@ -29,7 +29,9 @@ import numpy as np
 import torch
 
 from savo import weights
-from savo.infer.odometry import STAGES, Odometry, give_geometry_a_core
+from savo.infer.engine.frame import STAGES
+from savo.infer.engine.odometry import Odometry
+from savo.infer.engine.threads import give_geometry_a_core
 from savo.io.kitti import intrinsics_from_calib, read_image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -1,6 +1,6 @@
 """Memory and speed of ``savo infer`` over a long input: do they stay constant?
 
-Runs the whole ``savo infer`` pipeline (:func:`savo.infer.predict.infer_to_folder`: the
+Runs the whole ``savo infer`` pipeline (:func:`savo.infer.stream.run.infer_to_folder`: the
 engine, the depth maps, the per-frame records and trajectories appended as it goes) over a
 synthetic video of ``--frames`` small frames, once as it is and once with
 ``--camera-height`` (the depth maps wait in ``depth_spill.f32`` for the scale, then are
@@ -122,7 +122,8 @@ def cpu_ms_per_frame(samples: np.ndarray, lo: int, hi: int) -> float:
 
 
 def run_once(name: str, ckpt: Path, video: Path, out: Path, camera_height: float | None) -> dict:
-    from savo.infer.predict import InferOptions, infer_to_folder
+    from savo.infer.stream.options import InferOptions
+    from savo.infer.stream.run import infer_to_folder
 
     sampler = Sampler(out / "frames.jsonl")
     sampler.start()

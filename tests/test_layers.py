@@ -188,15 +188,15 @@ def test_the_resolver_sees_lazy_and_relative_imports():
     graph = _graph()
     # A function-level import (savo.geometry loads torch, so the eval metrics import it on use).
     assert "savo.geometry.alignment" in graph["savo.eval.kitti_odometry_metrics"]
-    # ``from savo.infer import writers`` is the module savo.infer.writers.
-    assert "savo.infer.writers" in graph["savo.infer.predict"]
+    # ``from savo.infer.stream import writers`` is the module savo.infer.stream.writers.
+    assert "savo.infer.stream.writers" in graph["savo.infer.stream.run"]
 
 
 def test_light_modules_do_not_load_torch():
     """The CLI parses its arguments, and the eval and io modules load, without torch (the
     lazy imports that keep it so are commented where they are)."""
     light = ["savo", "savo.cli.main", "savo.config", "savo.eval.pose_metrics", "savo.eval.depth_metrics",
-             "savo.eval.velodyne", "savo.io.velodyne", "savo.infer.predict", "savo.infer.writers"]
+             "savo.eval.velodyne", "savo.io.velodyne", "savo.infer.stream.run", "savo.infer.evaluation", "savo.infer.stream.writers"]
     code = (
         "import importlib, sys\n"
         f"for m in {light!r}: importlib.import_module(m)\n"

@@ -11,7 +11,7 @@ from savo.version import __version__ as __version__  # (the redundant alias mark
 def __getattr__(name: str):
     # Lazy so that `import savo` stays cheap (no torch import for the CLI's --help).
     if name == "Odometry":
-        from savo.infer.odometry import Odometry
+        from savo.infer.engine.odometry import Odometry
 
         return Odometry
     raise AttributeError(f"module 'savo' has no attribute {name!r}")

@@ -1,4 +1,4 @@
-"""savo.infer.geometric_pose: the geometric pose stage on rendered scenes and on real KITTI frames."""
+"""savo.infer.engine.geometric_pose: the geometric pose stage on rendered scenes and on real KITTI frames."""
 
 import os
 from pathlib import Path
@@ -8,7 +8,7 @@ import pytest
 
 import savo
 from savo.geometry.two_view import rotation_angle_deg
-from savo.infer.geometric_pose import GeometricPose, GeometricPoseSettings
+from savo.infer.engine.geometric_pose import GeometricPose, GeometricPoseSettings
 from two_view_scenes import CAMERA_HEIGHT, HW, K, depth_of, pose, render
 
 NETWORK_T = np.eye(4)  # what the network would say: only used where the stage falls back

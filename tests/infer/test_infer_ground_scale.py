@@ -1,4 +1,4 @@
-"""``savo infer --camera-height`` (savo.infer.ground_scale) and the default weights of ``savo infer``.
+"""``savo infer --camera-height`` (savo.infer.stream.ground_scale) and the default weights of ``savo infer``.
 
 The plumbing is checked with a stand-in model whose depth is an exact ground plane
 ``MODEL_HEIGHT`` below the camera and whose motion is a fixed step forward, so the metric
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-import savo.infer.predict as predict
+import savo.infer.stream.run as stream_run
 from infer_fixtures import TINY, scene_frames, write_folder
 from savo.cli.main import main
 
@@ -66,11 +66,11 @@ class PlaneModel(torch.nn.Module):
 def plane_engine(monkeypatch):
     """``savo infer`` runs the PlaneModel (whatever --checkpoint says); returns its depth map."""
     from savo.config import load_config
-    from savo.infer.odometry import Odometry
+    from savo.infer.engine.odometry import Odometry
 
     cfg = load_config("cpu", TINY)
     depth = plane_depth(_K_net(cfg), (cfg.data.height, cfg.data.width), MODEL_HEIGHT)
-    monkeypatch.setattr(predict, "_engine", lambda checkpoint, device, **kw: Odometry(PlaneModel(depth), cfg, **kw))
+    monkeypatch.setattr(stream_run, "load_engine", lambda checkpoint, device, **kw: Odometry(PlaneModel(depth), cfg, **kw))
     return depth
 
 
@@ -133,11 +133,11 @@ def plane_depth_at(summary: dict) -> np.ndarray:
 def test_no_ground_in_view_warns_and_stays_in_model_units(monkeypatch, tiny_ckpt, tmp_path, capsys):
     """A wall in front of the camera (constant depth): no ground plane; a warning, unscaled outputs."""
     from savo.config import load_config
-    from savo.infer.odometry import Odometry
+    from savo.infer.engine.odometry import Odometry
 
     cfg = load_config("cpu", TINY)
     wall = np.full((cfg.data.height, cfg.data.width), 5.0)
-    monkeypatch.setattr(predict, "_engine", lambda checkpoint, device, **kw: Odometry(PlaneModel(wall), cfg, **kw))
+    monkeypatch.setattr(stream_run, "load_engine", lambda checkpoint, device, **kw: Odometry(PlaneModel(wall), cfg, **kw))
     folder = write_folder(tmp_path / "in", scene_frames(3, NATIVE_HW))
     rc, stdout, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--fx", FX, "--out", tmp_path / "o", "--camera-height", 1.5, "--pose", "network")
     assert rc == 0, err
@@ -166,7 +166,7 @@ def test_camera_height_argument_errors(tiny_ckpt, tmp_path, capsys):
 
 
 def test_ground_scale_median_and_spill(tmp_path):
-    from savo.infer.ground_scale import DepthSpill, GroundScale
+    from savo.infer.stream.ground_scale import DepthSpill, GroundScale
 
     K = np.array([[60.0, 0.0, 47.5], [0.0, 60.0, 31.5], [0.0, 0.0, 1.0]])
     gs = GroundScale(2.0)
@@ -216,13 +216,13 @@ def test_missing_default_weights_is_one_line(monkeypatch, tmp_path, capsys):
 
 
 def test_ground_scale_warns_when_the_scale_is_uncertain(caplog):
-    from savo.infer.ground_scale import GroundScale
+    from savo.infer.stream.ground_scale import GroundScale
 
     K = np.array([[60.0, 0.0, 47.5], [0.0, 60.0, 31.5], [0.0, 0.0, 1.0]])
     gs = GroundScale(1.65)
     for h in (0.3, 0.5, 0.8, None, None, None, None):  # heights all over the place; most frames without ground
         gs.add(np.full((64, 96), 3.0) if h is None else plane_depth(K, (64, 96), h), K)
-    with caplog.at_level("WARNING", logger="savo.infer.ground_scale"):
+    with caplog.at_level("WARNING", logger="savo.infer.stream.ground_scale"):
         result = gs.result()
     assert result["frames_fitted"] == 3 and result["scale"] == pytest.approx(1.65 / 0.5, rel=1e-6)
     text = caplog.text

@@ -197,7 +197,7 @@ def test_give_geometry_a_core_puts_the_thread_counts_back():
     import cv2
     import torch
 
-    from savo.infer.odometry import give_geometry_a_core
+    from savo.infer.engine.threads import give_geometry_a_core
 
     before = torch.get_num_threads(), cv2.getNumThreads()
     with give_geometry_a_core():

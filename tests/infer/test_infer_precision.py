@@ -10,7 +10,7 @@ import torch
 import savo
 from infer_fixtures import scene_frames
 from savo.errors import ArgumentError
-from savo.infer.odometry import choose_precision
+from savo.infer.engine.precision import choose_precision
 
 
 def _run(ckpt, frames, **kw):

@@ -52,7 +52,7 @@ def test_full_disk_while_saving_a_checkpoint_keeps_last_pt(tmp_path, monkeypatch
 
 
 def test_full_disk_while_writing_a_trajectory(tmp_path, monkeypatch):
-    from savo.infer.writers import write_trajectory_files
+    from savo.infer.stream.writers import write_trajectory_files
     from savo.io.poses import read_trajectory
 
     poses = np.tile(np.eye(4), (50, 1, 1))

@@ -43,18 +43,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _predictor():
-    # The model side lives in savo.infer.predict (imported only when a checkpoint is used).
+    # The model side lives in savo.infer.evaluation (imported only when a checkpoint is used).
     # Contract: predict_split_depths(checkpoint, data_root, split, device=...) returns
     # disparities (N, h, w), one per line of the split's test-file list, in order, in the
     # model's unknown scale (median scaling applies).
     from savo.errors import SavoError
 
     try:
-        from savo.infer.predict import predict_split_depths
+        from savo.infer.evaluation import predict_split_depths
     except ModuleNotFoundError as e:
-        if e.name not in ("savo.infer", "savo.infer.predict"):
+        if e.name not in ("savo.infer", "savo.infer.evaluation"):
             raise
-        raise SavoError("evaluating a --checkpoint needs savo.infer.predict, which this installation lacks; "
+        raise SavoError("evaluating a --checkpoint needs savo.infer.evaluation, which this installation lacks; "
                         "pass saved predictions with --pred-npy instead") from None
     return predict_split_depths
 
@@ -85,8 +85,8 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint is not None:
         # Load the checkpoint before the ground truth: a damaged file fails in a second, not
         # after the velodyne projection.
-        from savo.infer.odometry import Odometry
-        from savo.infer.predict import check_device
+        from savo.infer.engine.odometry import Odometry
+        from savo.infer.stream.options import check_device
 
         check_device(args.device)
         engine = Odometry.from_checkpoint(args.checkpoint, device=args.device)

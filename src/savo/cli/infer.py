@@ -1,4 +1,4 @@
-"""``savo infer``: run a checkpoint online over a video or an image folder (see :mod:`savo.infer.predict`)."""
+"""``savo infer``: run a checkpoint online over a video or an image folder (see :mod:`savo.infer.stream.run`)."""
 
 from __future__ import annotations
 
@@ -70,7 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from savo.infer.predict import InferOptions, infer_to_folder
+    from savo.infer.stream.options import InferOptions
+    from savo.infer.stream.run import infer_to_folder
 
     summary = infer_to_folder(
         InferOptions(

@@ -9,7 +9,7 @@ Phases (each timed; the report lists the wall times):
 2. **init**: a zero-step training run writes the initial weights of the run
    (``OUT/untrained.pt``): the untrained baseline is exactly the network training starts from.
 3. **evaluate untrained**: online inference over both test sequences (LSTM state carried
-   from the first frame; :func:`savo.infer.predict.predict_sequence`). Its duration is
+   from the first frame; :func:`savo.infer.evaluation.predict_sequence`). Its duration is
    also the estimate of phase 5's.
 4. **train**: the run resumes from step 0 with the wall-clock limit ``train.max_minutes``
    set to what the budget has left after the evaluation still to come (progress bars,
@@ -53,7 +53,7 @@ from savo.errors import ArgumentError, ConfigError, DataError, SavoError
 
 if TYPE_CHECKING:  # annotations only (the engine loads torch)
     from savo.config import Config
-    from savo.infer.odometry import Precision
+    from savo.infer.engine.precision import Precision
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +78,7 @@ MIN_DEPTH = 1e-3
 SNIPPET_LENGTH = 5
 #: Rows of report.json: the trained model and its baselines. ``trained`` is the network's own
 #: pose (PoseMaskNet: what the verdict judges, the learning); ``trained_geometric`` the same
-#: model through ``savo infer``'s default geometric pose (:mod:`savo.infer.geometric_pose`),
+#: model through ``savo infer``'s default geometric pose (:mod:`savo.infer.engine.geometric_pose`),
 #: pose only and outside the verdict.
 METHODS = ("trained", "trained_geometric", "untrained", "train_mean_depth", "zero_motion", "constant_velocity")
 MARKER = ".savo-demo"  # marks a folder this command wrote (so a rerun may clear it)
@@ -143,7 +143,7 @@ class DemoOptions:
     depth_examples: int = 3
     world_seed: int | None = None  # seed of the rendered world (None: ``seed``)
     checkpoint: str = "last"  # which checkpoint is evaluated: last | best (validation abs_rel)
-    precision: Precision = "auto"  # inference precision of the evaluation (savo.infer.odometry.choose_precision)
+    precision: Precision = "auto"  # inference precision of the evaluation (savo.infer.engine.odometry.choose_precision)
     data_dir: str | Path | None = None  # where the world is rendered (None: OUT/data; may be shared)
     extra_train: int | None = None  # the world's extra training sequences (None: the world's own)
 
@@ -170,7 +170,7 @@ class TestSequence:
 
     @property
     def path_length(self) -> float:
-        from savo.infer.writers import path_length
+        from savo.infer.stream.writers import path_length
 
         return path_length(self.poses)
 
@@ -345,8 +345,8 @@ def _predict(
     trajectory of the geometric pose (N, 4, 4)), online from frame 0, through the same engine
     and defaults as ``savo infer`` (the second as ``savo infer --calib``, the first as
     ``--pose network``, from the same pass)."""
-    from savo.infer.odometry import Odometry
-    from savo.infer.predict import predict_sequence
+    from savo.infer.engine.odometry import Odometry
+    from savo.infer.evaluation import predict_sequence
 
     engine = Odometry.from_checkpoint(checkpoint, device=device, precision=precision, pose="geometric")
     try:

@@ -431,7 +431,7 @@ def render_markdown(report: dict) -> str:
         "carried along (`savo.infer.predict_sequence`), as `savo infer` does. *Trained* is the network's own pose "
         "(`savo infer --pose network`), which the verdict judges; *Trained, geometric pose* is the same pass with "
         "`savo infer`'s default pose: rotation and direction from the essential matrix of a dense flow, each step's "
-        "length from the network's depth (`savo.infer.geometric_pose`); it is not part of the verdict.",
+        "length from the network's depth (`savo.infer.engine.geometric_pose`); it is not part of the verdict.",
         "",
         "## Figures",
         "",

@@ -1,16 +1,14 @@
-"""Online inference, export and prediction for evaluation.
+"""Online inference, export, test-time adaptation and prediction for evaluation.
 
-- :class:`savo.infer.odometry.Odometry` (also ``savo.Odometry``): frame-by-frame depth and
-  camera trajectory from a checkpoint;
-- :mod:`savo.infer.predict`: ``infer_to_folder`` (``savo infer``), ``predict_split_depths``
-  (``savo eval-depth --checkpoint``), ``predict_sequence``;
+- :mod:`savo.infer.engine`: the per-frame engine :class:`~savo.infer.engine.odometry.Odometry`
+  (also ``savo.Odometry``) and its stages (networks, geometric pose, road scale, ...);
+- :mod:`savo.infer.stream`: the ``savo infer`` run (:func:`~savo.infer.stream.run.infer_to_folder`):
+  sources, the loop, per-frame records and files, resume, the summary;
+- :mod:`savo.infer.evaluation`: ``predict_split_depths`` (``savo eval-depth --checkpoint``),
+  ``predict_sequence``;
 - :mod:`savo.infer.export`: ``export_model`` (``savo export``, ONNX / TorchScript);
 - :mod:`savo.infer.adapt`: ``adapt_to_folder`` (``savo adapt``: a few minutes of
-  self-supervised training on one video, then inference over it);
-- :mod:`savo.infer.ground_scale`: metric scale from a known camera height (``--camera-height``);
-- :mod:`savo.infer.geometric_pose`: the engine's geometric pose stage (essential matrix of a
-  dense flow, step length from the learned depth, metric length from the road);
-- :mod:`savo.infer.video_source`, :mod:`savo.infer.writers`: input streams, output files.
+  self-supervised training on one video, then inference over it).
 
 Names are imported lazily so that ``import savo.infer`` stays cheap.
 """
@@ -20,17 +18,17 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "Odometry": "odometry",
-    "FrameResult": "odometry",
-    "InferOptions": "predict",
-    "infer_to_folder": "predict",
-    "predict_split_depths": "predict",
-    "predict_sequence": "predict",
+    "Odometry": "engine.odometry",
+    "FrameResult": "engine.frame",
+    "GeometricPoseSettings": "engine.geometric_pose",
+    "InferOptions": "stream.options",
+    "infer_to_folder": "stream.run",
+    "open_source": "stream.sources",
+    "predict_split_depths": "evaluation",
+    "predict_sequence": "evaluation",
     "export_model": "export",
     "AdaptOptions": "adapt",
     "adapt_to_folder": "adapt",
-    "open_source": "video_source",
-    "GeometricPoseSettings": "geometric_pose",
 }
 
 __all__ = sorted(_EXPORTS)

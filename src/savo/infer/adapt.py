@@ -18,7 +18,7 @@
    step 0) into ``OUT`` for at most ``--minutes`` (``train.max_minutes``; ``optim.max_steps``
    is only a cap, ``--max-steps``), on the GPU when there is one (``--device auto``);
 5. the photometric error is measured again on the same clips with the adapted weights;
-6. :func:`savo.infer.predict.infer_to_folder` runs the adapted checkpoint over every frame
+6. :func:`savo.infer.stream.run.infer_to_folder` runs the adapted checkpoint over every frame
    of the input (optionally with ``--camera-height`` for metric outputs).
 
 ``OUT`` then holds what ``savo infer`` writes (``depth/``, ``depth_color/``,
@@ -41,14 +41,10 @@ from typing import Any
 from savo import weights
 from savo.config import apply_overrides, save_config
 from savo.errors import ArgumentError, DataError, SavoError
-from savo.infer import writers
-from savo.infer.predict import (
-    InferOptions,
-    check_camera_height,
-    check_device,
-    infer_to_folder,
-    resolve_intrinsics,
-)
+from savo.infer.stream import writers
+from savo.infer.stream.intrinsics import resolve_intrinsics
+from savo.infer.stream.options import InferOptions, check_camera_height, check_device
+from savo.infer.stream.run import infer_to_folder
 
 # The modules that load torch (datasets, training) are imported where they are used:
 # importing this module stays cheap.
@@ -203,7 +199,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     import torch
 
     from savo.data.factory import build_dataset
-    from savo.infer.video_source import open_source
+    from savo.infer.stream.sources import open_source
     from savo.train import checkpoint as ckpt_io
     from savo.train.distributed import resolve_device
     from savo.train.trainer import TrainOptions, train

@@ -12,7 +12,7 @@ Layout of the output folder::
     summary.json               frames, fps, ms/frame by stage, path length, checkpoint, config,
                                how the run ended (stopped, input_end), frames skipped
     frames.jsonl               one JSON line per frame done (source, pose_source, inliers, ms,
-                               pose) and per input frame skipped (savo.infer.stream_log)
+                               pose) and per input frame skipped (savo.infer.stream.records)
     stream.json                the run's settings, checked by --resume
     depth_spill.f32            (--camera-height, while the input is not done) model-unit depth
                                maps waiting for the scale, kept for --resume
@@ -23,7 +23,7 @@ processed; skipped input frames leave no gap), not by the source names; ``frames
 gives each one's source and ``summary.json`` lists the first 1000 sources.
 
 The depth maps, ``frames.jsonl`` and both trajectories are written as the frames finish
-(:mod:`savo.infer.stream_run`); with ``--camera-height`` the depth maps and trajectories
+(:mod:`savo.infer.stream.run_files`); with ``--camera-height`` the depth maps and trajectories
 are written in metres once the scale is known (at the end, or when the run is stopped),
 the trajectories holding the model-unit poses until then.
 """

@@ -2,7 +2,7 @@
 matrix of a dense optical flow, the step's length from the learned depth.
 
 Per frame pair (``prev``, ``new``), in two halves so that the first can run beside the
-networks (:class:`savo.infer.odometry.Odometry` puts it on a second thread):
+networks (:class:`savo.infer.engine.odometry.Odometry` puts it on a second thread):
 
 1. :meth:`GeometricPose.observe` (no depth needed): both grey frames at the geometry
    resolution (``scale`` of the native size; the networks' 64x192 is too coarse, a 0.3 deg
@@ -18,14 +18,8 @@ networks (:class:`savo.infer.odometry.Odometry` puts it on a second thread):
    keeps the learned depth's scale without taking its frame-to-frame wobble.
 
 **Metric scale** (``camera_height`` H metres): :meth:`observe` also triangulates the road in
-front of the car (a crop below the principal point, at the native resolution: at half
-resolution the road's large near flow is smoothed, which biases its height) with the
-pair's unit-length pose and fits its plane (:func:`savo.geometry.two_view.fit_road_plane`);
-its height ``h`` in units of the step gives the step's length in metres, ``H / h``. The
-ratio of that length to the depth's length is the metres per depth unit,
-:attr:`GeometricPose.metric_factor` (the running median over the stream); a step whose road
-fit fails or disagrees with the factor by more than :data:`ROAD_AGREEMENT` takes the depth's
-length times the factor (``length_source``: ``road`` or ``depth``).
+front of the car with the pair's unit-length pose (:class:`savo.infer.engine.road_scale.RoadScale`),
+and :meth:`decide` takes the step's length in metres from it.
 
 Each frame gets one source (:attr:`GeometricStep.source`):
 
@@ -47,7 +41,6 @@ Nothing here returns NaN: every non-finite intermediate is a fallback.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import time
 from dataclasses import dataclass
@@ -58,29 +51,21 @@ from savo.geometry import resize_intrinsics
 from savo.geometry.two_view import (
     Triangulation,
     TwoViewPose,
-    backproject_points,
     derotated_parallax,
     essential_pose,
-    fit_road_plane,
     flow_correspondences,
     rotation_angle_deg,
     rotation_between_rays,
     triangulate_depth,
 )
+from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, dis_flow
 
-__all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "ROAD_AGREEMENT"]
+__all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES"]
 
 log = logging.getLogger(__name__)
 
 #: ``pose`` values of the engine: where each step's pose comes from.
 POSE_MODES = ("geometric", "network")
-#: A road-height step length within this factor of the depth's length times the running
-#: metric factor is accepted; further off, the fit is taken for a failure (a car in front).
-ROAD_AGREEMENT = 1.4
-
-_DIS_PRESETS = {"ultrafast": "DISOPTICAL_FLOW_PRESET_ULTRAFAST", "fast": "DISOPTICAL_FLOW_PRESET_FAST", "medium": "DISOPTICAL_FLOW_PRESET_MEDIUM"}
-
-
 @dataclass(frozen=True)
 class GeometricPoseSettings:
     """Settings of the geometric stage (pixels are at the geometry resolution).
@@ -139,8 +124,8 @@ class GeometricPoseSettings:
     def __post_init__(self):
         if not 0.05 <= self.scale <= 1.0:
             raise ValueError(f"geometry scale must be in [0.05, 1], got {self.scale}")
-        if self.flow_preset not in _DIS_PRESETS:
-            raise ValueError(f"flow_preset must be one of {', '.join(_DIS_PRESETS)}, got {self.flow_preset!r}")
+        if self.flow_preset not in DIS_PRESETS:
+            raise ValueError(f"flow_preset must be one of {', '.join(DIS_PRESETS)}, got {self.flow_preset!r}")
 
 
 @dataclass
@@ -176,16 +161,6 @@ class GeometricStep:
     length_source: str
 
 
-def _dis(preset: str, *, finest_scale: int | None = None):
-    """An OpenCV DIS instance of ``preset`` (its finest pyramid level ``finest_scale`` if given)."""
-    import cv2
-
-    dis = cv2.DISOpticalFlow_create(getattr(cv2, _DIS_PRESETS[preset]))
-    if finest_scale is not None:
-        dis.setFinestScale(finest_scale)
-    return dis
-
-
 class GeometricPose:
     """The stateful geometric stage of one stream (the previous frame, the last accepted step).
 
@@ -213,52 +188,26 @@ class GeometricPose:
         self.geometry_hw = (max(8, round(h0 * scale)), max(8, round(w0 * scale)))
         self.K_native = np.asarray(K_native, dtype=np.float64)
         self.K = np.asarray(resize_intrinsics(self.K_native, (h0, w0), self.geometry_hw))
-        cx, cy = self.K_native[0, 2], self.K_native[1, 2]
-        top = int(np.clip(round(cy + st.road_below_centre * h0), 0, h0 - 16))
-        left = int(np.clip(round(cx - st.road_half_width * w0), 0, w0 - 16))
-        right = int(np.clip(round(cx + st.road_half_width * w0), left + 16, w0))
-        self.road_window = (top, h0, left, right)  # rows, columns of the native frame
+        self.road = None if camera_height is None else RoadScale(self.K_native, (h0, w0), st, camera_height)
         # One DIS instance per direction: observe() runs on one thread at a time.
-        self._forward, self._backward = _dis(st.flow_preset), _dis(st.flow_preset)
-        # The road's flow at full resolution (the presets stop one pyramid level above it):
-        # its height sets the metric scale, and a smoothed large flow reads as a higher road.
-        self._road_forward = _dis(st.flow_preset, finest_scale=0)
-        self._road_backward = _dis(st.flow_preset, finest_scale=0)
+        self._forward, self._backward = dis_flow(st.flow_preset), dis_flow(st.flow_preset)
         self.reset()
 
     def reset(self) -> None:
         self._prev: np.ndarray | None = None
         self._prev_gradient: np.ndarray | None = None  # the previous frame's, for the texture test
-        self._prev_road: np.ndarray | None = None
         self._last_rotation: np.ndarray | None = None
-        self._factors: list[float] = []  # kept sorted: the median of an endless stream in O(1)
         self._prev_backward: np.ndarray | None = None  # F(t -> t-1) of the last pair
         self._prev_pair: np.ndarray | None = None  # its T_prev_new (unit translation), None without one
         self._last_length: float | None = None  # the last geometric step's length (depth units)
+        if self.road is not None:
+            self.road.reset()
 
     @property
     def metric_factor(self) -> float | None:
         """Metres per depth unit (the median over the steps with a road fit), None before the
         first such step or without ``camera_height``."""
-        f, n = self._factors, len(self._factors)
-        if n == 0:
-            return None
-        return f[n // 2] if n % 2 else 0.5 * (f[n // 2 - 1] + f[n // 2])
-
-    def _road_step(self, road_prev: np.ndarray, road_new: np.ndarray, T_prev_new: np.ndarray) -> float | None:
-        """The step's length in metres from the road plane triangulated in the crop, or None."""
-        st = self.settings
-        top, _, left, _ = self.road_window
-        forward = self._road_forward.calc(road_prev, road_new, None)
-        backward = self._road_backward.calc(road_new, road_prev, None)
-        p_prev, p_new = flow_correspondences(forward, backward, step=st.road_grid_step, max_fb_error=st.max_fb_error_px)
-        offset = np.array([left, top], dtype=np.float64)
-        p_prev, p_new = p_prev + offset, p_new + offset
-        tri = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
-        z = tri.depth_new
-        good = np.isfinite(z) & (tri.parallax_deg >= st.min_parallax_deg)
-        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native))
-        return None if fit is None else self.camera_height / fit[0]
+        return None if self.road is None else self.road.metric_factor
 
     def shrink(self, grey_native: np.ndarray) -> np.ndarray:
         """(h0, w0) uint8 grey -> the geometry resolution (area interpolation)."""
@@ -276,11 +225,7 @@ class GeometricPose:
         prev, self._prev = self._prev, grey
         gradient = self._gradient(grey)
         prev_gradient, self._prev_gradient = self._prev_gradient, gradient
-        road = road_prev = None
-        if self.camera_height is not None:
-            top, bottom, left, right = self.road_window
-            road = np.ascontiguousarray(grey_native[top:bottom, left:right])
-            road_prev, self._prev_road = self._prev_road, road
+        road_prev, road = (None, None) if self.road is None else self.road.advance(grey_native)
         if prev is None:
             return None
         st = self.settings
@@ -299,7 +244,7 @@ class GeometricPose:
         if pose is not None:
             tri = triangulate_depth(p_prev[pose.inliers], p_new[pose.inliers], self.K, pose.T_prev_new)
             if road_prev is not None:
-                road_step = self._road_step(road_prev, road, pose.T_prev_new)
+                road_step = self.road.step_metres(road_prev, road, pose.T_prev_new)
             if self._prev_pair is not None:
                 relative = self._relative_length(p_prev[pose.inliers], tri)
         self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
@@ -401,7 +346,7 @@ class GeometricPose:
             length, length_source = float(np.linalg.norm(np.asarray(network_T)[:3, 3])), "network"
         self._last_length = length
         if self.camera_height is not None:
-            length, length_source = self._metric_length(length, length_source, obs.road_step_m)
+            length, length_source = self.road.metric_length(length, length_source, obs.road_step_m)
         T[:3, 3] *= length
         if not np.all(np.isfinite(T)):
             return fallback("no_essential", n)
@@ -419,14 +364,3 @@ class GeometricPose:
             return from_depth, "depth"
         a = self.settings.length_anchor
         return float(np.exp((1.0 - a) * np.log(carried) + a * np.log(from_depth))), "depth"
-
-    def _metric_length(self, length: float, source: str, road_m: float | None) -> tuple[float, str]:
-        """(metres, ``road`` | ``depth`` | ``network``) of a step whose length in depth units is ``length``."""
-        factor = self.metric_factor
-        if road_m is not None and length > 0:
-            agrees = factor is None or 1.0 / ROAD_AGREEMENT <= road_m / (factor * length) <= ROAD_AGREEMENT
-            bisect.insort(self._factors, road_m / length)
-            if agrees:
-                return road_m, "road"
-            factor = self.metric_factor
-        return (length * factor, source) if factor is not None else (length, source)

@@ -41,7 +41,7 @@ def _reference(ckpt, folder, first, length, with_predecessor):
 
 
 def test_context_clip_of_a_test_image(raw_root):
-    from savo.infer.predict import context_clip
+    from savo.infer.evaluation import context_clip
 
     folder = raw_root / DRIVE / "image_02" / "data"
     paths = lambda ids: [folder / f"{i:010d}.png" for i in ids]  # noqa: E731
@@ -55,7 +55,7 @@ def test_context_clip_of_a_test_image(raw_root):
 
 
 def test_clip_disparity_is_the_training_forward(tiny_ckpt, raw_root):
-    from savo.infer.predict import clip_disparity, context_clip
+    from savo.infer.evaluation import clip_disparity, context_clip
 
     engine = savo.Odometry.from_checkpoint(tiny_ckpt)
     folder = raw_root / DRIVE / "image_02" / "data"
@@ -73,7 +73,7 @@ def test_clip_disparity_is_the_training_forward(tiny_ckpt, raw_root):
 
 
 def test_split_depths_follow_the_split_file(tiny_ckpt, raw_root, tmp_path):
-    from savo.infer.predict import clip_disparity, context_clip, predict_split_depths
+    from savo.infer.evaluation import clip_disparity, context_clip, predict_split_depths
 
     split = tmp_path / "test_files.txt"
     split.write_text(f"{DRIVE} 0000000008 l\n{DRIVE} 0000000002 l\n{DRIVE} 0000000005 l\n")
@@ -87,7 +87,7 @@ def test_split_depths_follow_the_split_file(tiny_ckpt, raw_root, tmp_path):
 
 
 def test_split_depths_name_missing_images(tiny_ckpt, raw_root, tmp_path):
-    from savo.infer.predict import predict_split_depths
+    from savo.infer.evaluation import predict_split_depths
 
     split = tmp_path / "test_files.txt"
     split.write_text(f"{DRIVE} 0000000008 l\n{DRIVE} 0000000042 l\n{DRIVE} 0000000003 r\n")
@@ -96,7 +96,7 @@ def test_split_depths_name_missing_images(tiny_ckpt, raw_root, tmp_path):
 
 
 def test_predict_sequence_is_the_online_engine(tiny_ckpt, raw_root):
-    from savo.infer.predict import predict_sequence
+    from savo.infer.evaluation import predict_sequence
 
     folder = raw_root / DRIVE / "image_02" / "data"
     disps, traj = predict_sequence(tiny_ckpt, folder)
@@ -114,7 +114,7 @@ def test_predict_sequence_is_the_online_engine(tiny_ckpt, raw_root):
 
 def test_clip_disparity_of_the_single_view_baseline(baseline_ckpt, raw_root):
     """Without codes the context cannot matter: the disparity is DepthNet's on the image alone."""
-    from savo.infer.predict import clip_disparity, context_clip
+    from savo.infer.evaluation import clip_disparity, context_clip
     from savo.io.kitti import read_image
 
     engine = savo.Odometry.from_checkpoint(baseline_ckpt)

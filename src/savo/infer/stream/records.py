@@ -1,7 +1,7 @@
 """Append-only line files of a ``savo infer`` stream: nothing lost when the run is stopped.
 
 ``savo infer`` writes three files as the frames finish (the layout is in
-:mod:`savo.infer.writers`):
+:mod:`savo.infer.stream.writers`):
 
 - ``frames.jsonl``: one JSON object a line (:func:`frame_record`, :func:`skip_record`):
   each frame done (output index, source, pose source, inliers, ms timings, the 12 numbers
@@ -158,7 +158,7 @@ def frame_record(index: int, source_index: int, name: str, result, pose: np.ndar
                  ms: dict[str, float]) -> dict[str, Any]:
     """The ``frames.jsonl`` line of one frame done: ``frame`` (output index, the depth map's
     number), ``source_index`` / ``source`` (where it came from), ``t`` (TUM timestamp, s),
-    ``pose_source``, ``length_source`` and ``inliers`` (:class:`~savo.infer.odometry.FrameResult`),
+    ``pose_source``, ``length_source`` and ``inliers`` (:class:`~savo.infer.engine.odometry.FrameResult`),
     ``ms`` (stage timings) and ``pose`` (12 numbers, as the engine gave them, exact).
     ``savo infer`` adds ``wall_s``: seconds since this run (or this resume) started."""
     return {

@@ -5,7 +5,7 @@ files, and where ``--resume`` picks up.
   stream loop ends after the frame in hand, and the outputs and the summary are written.
   A second signal interrupts at once (KeyboardInterrupt).
 - :class:`StreamFiles`: ``frames.jsonl``, ``trajectory_kitti.txt``, ``trajectory_tum.txt``
-  appended frame by frame (:mod:`savo.infer.stream_log`), and ``stream.json``, the
+  appended frame by frame (:mod:`savo.infer.stream.records`), and ``stream.json``, the
   settings of the run that ``--resume`` checks.
 - :func:`resume_point`: what a stopped run left (frames done, the last pose, the source
   position to start from, skips so far), after cutting its files back to whole records.
@@ -29,11 +29,11 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from savo.errors import ArgumentError, DataError
-from savo.infer.stream_log import TUM_HEADER, AppendLog, dumps, iter_records, kitti_line, tum_line
+from savo.errors import ArgumentError, DataError, SavoError
+from savo.infer.stream.records import TUM_HEADER, AppendLog, dumps, iter_records, kitti_line, tum_line
 from savo.utils.atomic import atomic_open, atomic_write_json
 
-__all__ = ["StopSignals", "StreamFiles", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL"]
+__all__ = ["StopSignals", "StreamFiles", "StreamState", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL"]
 
 log = logging.getLogger(__name__)
 
@@ -204,3 +204,21 @@ class StreamFiles:
     def close(self) -> None:
         for f in (self.kitti, self.tum, self.records):
             f.close()
+
+
+@dataclass
+class StreamState:
+    """What :func:`_run_stream` did: frames done (this run and before a resume), why it
+    stopped, skips, the ground fit, timings."""
+
+    frames: int = 0  # frames done in OUT (including those of the run resumed)
+    new_frames: int = 0  # frames done by this run
+    native_hw: tuple[int, int] | None = None
+    skipped: Counter = field(default_factory=Counter)
+    stopped: str | None = None  # SIGINT | SIGTERM | max_seconds | max_frames | error
+    resumed_from: int | None = None
+    ground_fit: dict[str, Any] | None = None
+    metric: float | None = None  # the metric scale applied to the depth maps (None: model units)
+    trajectory_scale: float = 1.0  # applied to the recorded trajectory (the geometric pose's road steps are metres already)
+    error: SavoError | None = None
+    wall_s: float = 0.0  # seconds of the stream loop (and of the rescaled depth writes)

@@ -1,0 +1,427 @@
+"""Online visual odometry with a trained savo model: one frame in, depth and pose out.
+
+>>> vo = savo.Odometry.from_checkpoint("run/checkpoints/best.pt", device="cpu")
+>>> for rgb in frames:                      # (H, W, 3) uint8 RGB at any resolution
+...     depth, pose = vo.step(rgb)          # (h, w) float32, (4, 4) float64
+>>> vo.trajectory                           # (N, 4, 4) camera-to-world, pose[0] = I
+
+:meth:`Odometry.process` is the composition of the engine's stages, each in its own module:
+
+1. the frame is checked against the stream (:mod:`savo.infer.engine.frame`: every frame of
+   a stream has the size of the first);
+2. with ``pose="geometric"`` (the default) and the intrinsics known, the geometric stage
+   (:mod:`savo.infer.engine.geometric_pose`) observes the native-size grey frame on the
+   worker thread (:mod:`savo.infer.engine.threads`): the essential matrix of a dense flow
+   at a finer resolution gives the rotation and the direction;
+3. meanwhile the networks run here (:mod:`savo.infer.engine.networks`: the training resize,
+   the optical flow, FlowEncoder, CodeLSTM, DepthNet, PoseMaskNet's pose head);
+4. the step's pose: the geometric stage decides with the new frame's predicted depth (the
+   step's length) and the network's pose (its fallback where it declines a pair,
+   ``fallback:REASON``); ``pose="network"`` is the paper's PoseMaskNet pose for every step;
+5. the trajectory accumulates as ``pose[t] = pose[t-1] @ T_{t-1}_t`` (float64) in the
+   stream's history (:mod:`savo.infer.engine.history`);
+   :attr:`Odometry.network_trajectory` is the chain of the network's own steps (equal to
+   :attr:`Odometry.trajectory` with ``pose="network"``).
+
+**Precision** (``precision``, :mod:`savo.infer.engine.precision`): ``fp32``; ``bf16``
+(autocast to bfloat16 for the convolutions, channels-last memory; depth, poses and the
+trajectory stay float32/64); ``auto`` (the default) picks bf16 where the hardware makes it
+faster; :attr:`Odometry.precision` says what was chosen and why.
+
+**Scale.** A monocular model recovers depth and translation only up to one unknown
+global scale: the returned depth is the network's depth in [min_depth, max_depth] "metres"
+of the training data, and translations are in the same units (view synthesis ties the two
+together during training). Over a stream the scale may also drift. Give ``depth_scale``
+(e.g. from a known camera height or a ground-truth median ratio) to multiply both the depth
+and the translations; the rotations are scale-free. With ``camera_height`` the geometric
+steps come out in metres (the road's plane, :mod:`savo.infer.engine.road_scale`).
+
+**Intrinsics.** The networks take no camera intrinsics: depth and pose are predicted from
+the images alone. K is needed by the geometric pose (without it every step is
+``fallback:no_intrinsics``), to write calibrated outputs (``calib.txt`` of ``savo infer``)
+and to back-project the depth into points; pass the intrinsics of the input images at
+their native size as ``K`` and :attr:`Odometry.intrinsics` gives them at the network size
+(:func:`savo.geometry.resize_intrinsics`).
+
+Stage timings (ms per frame; :attr:`Odometry.timings`): ``preprocess`` (resize, grey,
+tensor), ``flow`` (the optical flow; with ``overlap_flow``, its wall time on a second
+thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
+decoder only when the encoder overlapped the flow), ``pose``
+(PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
+pose-vector-to-matrix glue), ``geometry`` (the geometric stage's flow and essential matrix,
+on its own thread: wall time beside the networks; 0 with ``pose="network"``), ``scale``
+(the geometric step's length from the depth and its checks), ``total``. Network stages are measured with forward hooks on the model's components; on
+CUDA each boundary synchronises the device, so the stage times are the GPU's, not the
+launch times.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from savo.checkpoint_io import load_model
+from savo.data.flow import to_grey
+from savo.errors import ArgumentError, DataError
+from savo.geometry import resize_intrinsics
+from savo.infer.engine.frame import STAGES, FrameResult, to_uint8_rgb
+from savo.infer.engine.geometric_pose import POSE_MODES, GeometricPose, GeometricPoseSettings, TwoViewObservation
+from savo.infer.engine.history import StreamHistory
+from savo.infer.engine.networks import NetworkFrame, NetworkStage
+from savo.infer.engine.precision import PRECISIONS, Precision, choose_precision
+from savo.infer.engine.threads import Worker, give_geometry_a_core
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision", "POSE_MODES", "give_geometry_a_core",
+]
+
+
+class Odometry:
+    """Streaming depth + visual odometry engine around a :class:`SequenceModel`.
+
+    Args:
+        model: a SequenceModel (put in eval mode and moved to ``device`` here).
+        cfg: its Config (network size ``cfg.data.height x cfg.data.width``).
+        device: torch device; None: the model's.
+        K: (3, 3) intrinsics of the input frames at their native size, or None.
+        K_image_hw: (h0, w0) size K belongs to; None: the size of the first frame.
+        depth_scale: multiplies the depth and the translations (monocular scale).
+        lstm_window: None (default): the CodeLSTM state is carried over the whole stream.
+            N: the LSTM state is reset to zeros every N frames (the flow and the pose chain
+            continue), so the LSTM never sees longer histories than in training
+            (``cfg.data.seq_len`` frames a clip).
+        checkpoint: where the model came from (for summaries).
+        fold_batchnorm: fold the model's BatchNorm layers into the convolutions before them
+            (:func:`savo.models.layers.fold_batchnorm`; same outputs up to rounding, faster).
+            It changes ``model`` in place, so it is off here by default and on in
+            :meth:`from_checkpoint`, whose model is the engine's own.
+        pose: ``geometric`` (default; step 4 of the module docstring) or ``network``.
+        geometry: settings of the geometric stage (None: its defaults).
+        camera_height: metres above the road: the geometric steps come out in metres.
+        history: None (default): :attr:`trajectory`, the per-frame sources and the timings
+            hold every frame since :meth:`reset`. N: only the last N frames' (memory stays
+            flat over an endless stream, ``savo infer`` writes every frame to disk);
+            :attr:`frames` and the source counts still count them all.
+    """
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        cfg,
+        *,
+        device: str | torch.device | None = None,
+        K: np.ndarray | None = None,
+        K_image_hw: tuple[int, int] | None = None,
+        depth_scale: float = 1.0,
+        lstm_window: int | None = None,
+        checkpoint: str | Path | None = None,
+        precision: Precision = "auto",
+        overlap_flow: bool = True,
+        fold_batchnorm: bool = False,
+        pose: str = "geometric",
+        geometry: GeometricPoseSettings | None = None,
+        camera_height: float | None = None,
+        history: int | None = None,
+    ):
+        if history is not None and history < 2:
+            raise ArgumentError(f"history must be at least 2 frames (or None), got {history}")
+        self.history = history
+        self.camera_height = camera_height
+        if pose not in POSE_MODES:
+            raise ArgumentError(f"pose must be one of {', '.join(POSE_MODES)}, got {pose!r}")
+        self.pose_mode = pose
+        self.geometry_settings = geometry or GeometricPoseSettings()
+        if lstm_window is not None and lstm_window < 1:
+            raise ArgumentError(f"lstm_window must be at least 1 (or None), got {lstm_window}")
+        if not (np.isfinite(depth_scale) and depth_scale > 0):
+            raise ArgumentError(f"depth_scale must be a positive number, got {depth_scale}")
+        if device is None:
+            param = next(model.parameters(), None)
+            device = param.device if param is not None else "cpu"
+        self.device = torch.device(device)
+        self.networks = NetworkStage(model, cfg, self.device, precision=precision, overlap_flow=overlap_flow,
+                                     fold_batchnorm=fold_batchnorm, lstm_window=lstm_window)
+        self.depth_scale = float(depth_scale)
+        self.checkpoint = None if checkpoint is None else str(checkpoint)
+        self._worker = Worker()
+        self._geometry: GeometricPose | None = None
+        self._warned_no_K = False
+        self._K_native: np.ndarray | None = None
+        self._K_hw: tuple[int, int] | None = None
+        self._K_net: np.ndarray | None = None
+        if K is not None:
+            self.set_intrinsics(K, K_image_hw)
+        self.reset()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        device: str | torch.device = "cpu",
+        *,
+        K: np.ndarray | None = None,
+        K_image_hw: tuple[int, int] | None = None,
+        depth_scale: float = 1.0,
+        lstm_window: int | None = None,
+        precision: Precision = "auto",
+        overlap_flow: bool = True,
+        fold_batchnorm: bool = True,
+        pose: str = "geometric",
+        geometry: GeometricPoseSettings | None = None,
+        camera_height: float | None = None,
+        history: int | None = None,
+    ) -> "Odometry":
+        """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
+
+        Raises SavoError naming the file when it is missing, corrupt or does not fit its config.
+        """
+        model, cfg = load_model(path, device)
+        return cls(
+            model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
+            lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
+            fold_batchnorm=fold_batchnorm, pose=pose, geometry=geometry,
+            camera_height=camera_height, history=history,
+        )
+
+    def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
+        """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's)."""
+        K = np.asarray(K, dtype=np.float64)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise ArgumentError(f"intrinsics must be a finite 3x3 matrix with fx, fy > 0, got {K.tolist()}")
+        self._K_native = K
+        self._K_hw = None if image_hw is None else (int(image_hw[0]), int(image_hw[1]))
+        self._K_net = None
+        self._geometry = None
+        if self._K_hw is not None:
+            self._update_net_K(self._K_hw)
+
+    def _update_net_K(self, native_hw: tuple[int, int]) -> None:
+        self._K_hw = native_hw
+        self._K_net = np.asarray(resize_intrinsics(self._K_native, native_hw, (self.height, self.width)), dtype=np.float64)
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Start a new stream: clears the LSTM state, the previous frame and the trajectory."""
+        self.networks.reset()
+        self._history = StreamHistory(self.history)
+        self.last: FrameResult | None = None
+        self._native_hw: tuple[int, int] | None = None
+        if self._geometry is not None:
+            self._geometry.reset()
+
+    def close(self) -> None:
+        """Remove the timing hooks from the model (only needed when the model is reused)
+        and stop the worker thread."""
+        self.networks.close()
+        self._worker.close()
+
+    # The networks' settings, read where the engine is used (savo infer, evaluation, export).
+    model = property(lambda self: self.networks.model)
+    cfg = property(lambda self: self.networks.cfg)
+    height = property(lambda self: self.networks.height)
+    width = property(lambda self: self.networks.width)
+    precision = property(lambda self: self.networks.precision)
+    precision_reason = property(lambda self: self.networks.precision_reason)
+    uses_flow = property(lambda self: self.networks.uses_flow)
+    flow_params = property(lambda self: self.networks.flow_params)
+    overlap_flow = property(lambda self: self.networks.overlap_flow)
+    folded_batchnorms = property(lambda self: self.networks.folded_batchnorms)
+    lstm_window = property(lambda self: self.networks.lstm_window)
+
+    @property
+    def network_hw(self) -> tuple[int, int]:
+        return self.height, self.width
+
+    @property
+    def intrinsics(self) -> np.ndarray | None:
+        """(3, 3) K at the network size, or None (no K given, or its image size not yet known)."""
+        return None if self._K_net is None else self._K_net.copy()
+
+    @property
+    def frames(self) -> int:
+        """Frames processed since the last reset."""
+        return self._history.frames
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """(N, 4, 4) float64 camera-to-world poses of the frames so far (pose[0] = identity)."""
+        return self._history.trajectory
+
+    @property
+    def network_trajectory(self) -> np.ndarray:
+        """(N, 4, 4) float64 the trajectory of the network's own steps (equal to
+        :attr:`trajectory` with ``pose="network"``)."""
+        return self._history.network_trajectory
+
+    @property
+    def relative_poses(self) -> np.ndarray:
+        """(N-1, 4, 4) float64 ``T_{t-1}_t`` of consecutive frames (translation times depth_scale)."""
+        return self._history.relative_poses
+
+    @property
+    def pose_sources(self) -> list[str]:
+        """:attr:`FrameResult.pose_source` of every frame so far (``first`` for frame 0)."""
+        return list(self._history.sources)
+
+    @property
+    def source_counts(self):
+        """Counter of the pose sources of every step since the reset."""
+        return self._history.source_counts
+
+    @property
+    def length_counts(self):
+        """Counter of the length sources of every step since the reset."""
+        return self._history.length_counts
+
+    @property
+    def timings(self) -> dict:
+        """Each stage's ms of the frames kept (:data:`STAGES`)."""
+        return self._history.timings
+
+    def median_timings(self, skip_first: int = 1) -> dict[str, float]:
+        """Median ms per frame of each stage, leaving out the first ``skip_first`` frames (warm-up)."""
+        return self._history.median_timings(skip_first)
+
+    @property
+    def metric_factor(self) -> float | None:
+        """With ``camera_height``: metres per unit of the network's depth, from the road
+        triangulated by the geometric stage (its running median; None before the first road
+        fit, or without the stage). The steps of :attr:`trajectory` are already in metres."""
+        return None if self._geometry is None else self._geometry.metric_factor
+
+    @property
+    def uses_geometry(self) -> bool:
+        """Whether the geometric stage runs: ``pose="geometric"`` and the intrinsics given."""
+        return self.pose_mode == "geometric" and self._K_native is not None
+
+    def _geometric_stage(self, native_hw: tuple[int, int]) -> GeometricPose | None:
+        """The stream's geometric stage (made at its first frame), None where it does not run."""
+        if not self.uses_geometry:
+            return None
+        if self._geometry is None:
+            K = self._K_native
+            if self._K_hw is not None and self._K_hw != native_hw:
+                K = np.asarray(resize_intrinsics(K, self._K_hw, native_hw), dtype=np.float64)
+            self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height)
+        return self._geometry
+
+    # ------------------------------------------------------------------ per frame
+    def prepare(self, image: Any) -> np.ndarray:
+        """Any accepted image -> (h, w, 3) uint8 RGB at the network size (the training resize)."""
+        return self.networks.prepare(to_uint8_rgb(image))
+
+    def flow_tensor(self, prev_grey: np.ndarray | None, grey: np.ndarray) -> torch.Tensor | None:
+        """(1, 2, h, w) normalised optical flow F(prev, new) on the device; None = zeros."""
+        return self.networks.flow_tensor(prev_grey, grey)
+
+    def image_tensor(self, small: np.ndarray) -> torch.Tensor:
+        """(h, w, 3) uint8 -> (1, 3, h, w) float32 in [0, 1] on the device (as the data loader)."""
+        return self.networks.image_tensor(small)
+
+    def step(self, image: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Process the next frame; returns (depth (h, w) float32, camera-to-world pose (4, 4) float64).
+
+        ``image``: (H, W, 3) uint8 RGB numpy at any size (grey (H, W) is replicated), a
+        float array in [0, 1], or a torch tensor (3, H, W) / (1, 3, H, W). Every frame of a
+        stream must have the same native size (call :meth:`reset` between streams).
+        The other outputs of this frame are in :attr:`last` (a :class:`FrameResult`).
+        """
+        result = self.process(image)
+        return result.depth, result.pose
+
+    def process(self, image: Any) -> FrameResult:
+        """:meth:`step`, returning the whole :class:`FrameResult` (the stages of the module docstring)."""
+        t0 = time.perf_counter()
+        rgb = to_uint8_rgb(image)
+        native_hw = self._check_stream(rgb)
+        geometry = self._geometric_stage(native_hw)
+        observing = None if geometry is None else self._worker.submit(geometry.observe, to_grey(rgb))
+        t_net = time.perf_counter()
+        net = self.networks.run(rgb, self.frames, worker=self._worker if observing is None else None)
+        observation = None if observing is None else observing.result()
+        t_pose = time.perf_counter()
+        relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation)
+        history = self._history
+        if relative is None:
+            pose, network_pose = np.eye(4), np.eye(4)
+        else:
+            pose, network_pose = history.poses[-1] @ relative, history.network_poses[-1] @ network_relative
+        if not np.all(np.isfinite(pose)) or not np.all(np.isfinite(net.depth)):
+            raise DataError(
+                self.checkpoint, f"the network produced NaN or infinite values at frame {self.frames} (diverged weights?)"
+            )
+        ms = {
+            **net.ms,
+            "preprocess": net.ms["preprocess"] + 1000.0 * (t_net - t0),
+            "geometry": 0.0 if observation is None else observation.ms,
+            "scale": 1000.0 * (time.perf_counter() - t_pose),
+        }
+        ms["total"] = 1000.0 * (time.perf_counter() - t0)
+        history.add(pose, network_pose, relative, source, length_source, ms)
+        self.last = FrameResult(
+            index=history.frames - 1,
+            image=net.small,
+            depth=(net.depth * np.float32(self.depth_scale)).astype(np.float32, copy=False),
+            disp=net.disp,
+            pose=pose,
+            relative=relative,
+            pose_vec=net.pose_vec,
+            code=net.code,
+            network_relative=network_relative,
+            pose_source=source,
+            inliers=inliers,
+            length_source=length_source,
+        )
+        return self.last
+
+    def _check_stream(self, rgb: np.ndarray) -> tuple[int, int]:
+        """The frame's native (h, w): the first frame of a stream sets it (and K's size where
+        none was given); a later frame of another size is a DataError."""
+        native_hw = rgb.shape[:2]
+        if self._native_hw is None:
+            self._native_hw = native_hw
+            if self._K_native is not None and (self._K_net is None or self._K_hw is None):
+                self._update_net_K(self._K_hw or native_hw)
+            if self.pose_mode == "geometric" and self._K_native is None and not self._warned_no_K:
+                log.info("geometric pose needs the camera intrinsics: without them every step is the network's")
+                self._warned_no_K = True
+        elif native_hw != self._native_hw:
+            raise DataError(
+                None,
+                f"frame {self.frames} is {native_hw[1]}x{native_hw[0]} but the stream started at "
+                f"{self._native_hw[1]}x{self._native_hw[0]}; call reset() to start a new stream",
+            )
+        return native_hw
+
+    def _pose_step(self, net: NetworkFrame, geometry: GeometricPose | None, observation: TwoViewObservation | None):
+        """(relative, network_relative, source, inliers, length_source) of the new frame: the
+        geometric stage's decision where it observed the pair, the network's pose otherwise;
+        translations times ``depth_scale``. The first frame of a stream has no step."""
+        if self.frames == 0:
+            return None, None, "first", 0, "none"
+        if net.T is None:
+            raise RuntimeError("SequenceModel.step returned no pose for a frame with a predecessor")
+        if observation is not None:
+            step = geometry.decide(observation, net.depth, net.T)
+            relative, source, inliers, length_source = step.T_prev_new.copy(), step.source, step.inliers, step.length_source
+        else:
+            relative, source, inliers = net.T.copy(), ("network" if self.pose_mode == "network" else "fallback:no_intrinsics"), 0
+            length_source = "network"
+        relative[:3, 3] *= self.depth_scale
+        network_relative = net.T.copy()
+        network_relative[:3, 3] *= self.depth_scale
+        return relative, network_relative, source, inliers, length_source
+
+    def __repr__(self) -> str:
+        return (
+            f"Odometry(checkpoint={self.checkpoint!r}, size={self.height}x{self.width}, device={self.device}, "
+            f"frames={self.frames}, depth_scale={self.depth_scale:g})"
+        )

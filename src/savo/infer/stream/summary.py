@@ -1,0 +1,183 @@
+"""What a finished ``savo infer`` run writes last: ``calib.txt``, the top-view plot and
+``summary.json``, from the per-frame records (read in one pass) and the engine's counts."""
+
+from __future__ import annotations
+
+import logging
+from array import array
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from savo.infer.stream import writers
+from savo.infer.stream.records import iter_records
+from savo.infer.stream.run_files import RECORDS, SPILL, StreamState
+
+if TYPE_CHECKING:  # annotations only
+    from savo.infer.stream.options import InferOptions
+
+__all__ = ["RecordDigest", "read_records", "write_outputs", "road_scale_summary", "run_summary", "SUMMARY_SOURCES"]
+
+log = logging.getLogger(__name__)
+
+
+def road_scale_summary(engine, camera_height: float) -> dict[str, Any]:
+    """The ``ground_plane`` record of a geometric-pose run: the metres per depth unit from the
+    road the two views triangulate, and how many steps took their length from it."""
+    lengths = engine.length_counts
+    steps = sum(lengths.values())
+    if engine.metric_factor is None:
+        log.warning("--camera-height: no road found in any of the %d steps; depth and trajectory stay in model units", steps)
+    return {
+        "method": "road triangulated by the geometric pose (savo.infer.engine.geometric_pose)",
+        "camera_height_m": camera_height,
+        "scale": engine.metric_factor,
+        "frames": steps,
+        "frames_fitted": lengths["road"],
+        "step_lengths": dict(lengths),
+    }
+
+
+
+@dataclass
+class RecordDigest:
+    """What the summary and the plot need of ``frames.jsonl``, read in one pass (compact
+    arrays, not the records: the memory of a long run's end stays small)."""
+
+    poses: np.ndarray  # (N, 4, 4) positions only (identity rotations), metres when scaled
+    ms: dict[str, np.ndarray]  # each stage's ms of every frame done
+    sources: list[str]  # the first SUMMARY_SOURCES sources
+    frames: int
+
+
+def read_records(out: Path, metric: float | None) -> RecordDigest:
+    xyz: array = array("d")
+    ms: dict[str, array] = {}
+    sources: list[str] = []
+    frames = 0
+    for rec in iter_records(out / RECORDS):
+        if "frame" not in rec:
+            continue
+        frames += 1
+        pose = rec["pose"]
+        xyz.extend((pose[3], pose[7], pose[11]))
+        for k, v in rec["ms"].items():
+            ms.setdefault(k, array("d")).append(v)
+        if len(sources) < SUMMARY_SOURCES:
+            sources.append(rec["source"])
+    poses = np.tile(np.eye(4), (frames, 1, 1))
+    poses[:, :3, 3] = np.frombuffer(xyz, dtype=np.float64).reshape(frames, 3) * (metric or 1.0)
+    return RecordDigest(poses, {k: np.frombuffer(v, dtype=np.float64) for k, v in ms.items()}, sources, frames)
+
+
+def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, records: RecordDigest) -> dict[str, str]:
+    """calib.txt and the top-view plot (the trajectories are written already); the names
+    of the outputs in OUT by kind."""
+    outputs = {"depth": "depth/", "trajectory_kitti": "trajectory_kitti.txt", "trajectory_tum": "trajectory_tum.txt",
+               "records": RECORDS}
+    if opts.save_npy:
+        outputs["depth_npy"] = "depth_npy/"
+    if opts.colormap:
+        outputs["depth_color"] = "depth_color/"
+    if engine.intrinsics is not None:
+        writers.write_calib(out / "calib.txt", engine.intrinsics)
+        outputs["calib"] = "calib.txt"
+    if opts.plot and records.frames:
+        title = f"{Path(str(opts.input)).name}: {records.frames} frames"
+        writers.plot_top_view(out / "trajectory_top.png", records.poses, title=title)
+        outputs["trajectory_plot"] = "trajectory_top.png"
+    if stream.stopped is not None and opts.camera_height is not None:
+        outputs["depth_spill"] = SPILL
+    return outputs
+
+
+def _pose_summary(engine) -> dict[str, Any]:
+    """Where the steps' poses came from: the mode asked for and a count per source."""
+    return {
+        "mode": engine.pose_mode,
+        "geometric": engine.uses_geometry,
+        "sources": dict(engine.source_counts),
+        "step_lengths": dict(engine.length_counts),
+    }
+
+
+#: Source names listed in summary.json at most (every one is in frames.jsonl).
+SUMMARY_SOURCES = 1000
+
+
+def _record_medians(records: RecordDigest) -> dict[str, float]:
+    """Median ms of each stage over the frames done after the first (the warm-up)."""
+    return {k: float(np.median(v[1:] if len(v) > 1 else v)) for k, v in sorted(records.ms.items())}
+
+
+def _stream_summary(source, stream: StreamState, records: RecordDigest) -> dict[str, Any]:
+    """The entries of the summary about the stream: how it ended, what was skipped, resumes."""
+    out = {
+        "stopped": stream.stopped,
+        "stopped_note": "null: the input ended; SIGINT / SIGTERM: stopped by a signal; max_frames / max_seconds: "
+        "the limit given; error: the error below, after the frames before it",
+        "input_end": source.end,
+        "input_end_detail": source.end_detail,
+        "skipped": {k: int(stream.skipped.get(k, 0)) for k in ("unreadable", "duplicate", "blank")},
+        "frames_this_run": stream.new_frames,
+        "resumed_from_frame": stream.resumed_from,
+        "fps_from": source.fps_from,
+        "sources": records.sources,
+    }
+    if records.frames > SUMMARY_SOURCES:
+        out["sources_note"] = f"the first {SUMMARY_SOURCES} of {records.frames}; every frame's source is in {RECORDS}"
+    if stream.error is not None:
+        out["error"] = str(stream.error)
+    return out
+
+
+def run_summary(
+    opts: InferOptions, source, engine, checkpoint, stream: StreamState, outputs: dict[str, str], records: RecordDigest
+) -> dict[str, Any]:
+    """The summary of the run (``OUT/summary.json``): input, sizes, timings, scale, model, outputs."""
+    ground_fit, wall = stream.ground_fit, stream.wall_s
+    stages = _record_medians(records)
+    cfg = engine.cfg
+    # A run folder keeps its resolved config beside checkpoints/.
+    run_config = Path(checkpoint).resolve().parent.parent / "config.yaml"
+    scaled = stream.metric is not None
+    summary = {
+        "frames": stream.frames,
+        "input": str(opts.input),
+        "input_kind": source.kind,
+        "fps": source.fps,
+        "native_size": None if stream.native_hw is None else list(stream.native_hw),
+        "network_size": [engine.height, engine.width],
+        "device": str(engine.device),
+        "ms_per_frame": {k: round(v, 3) for k, v in stages.items()},
+        "ms_per_frame_note": "medians over frames after the first; 'total' is the engine step (preprocess..scale), "
+        "read/write are decoding the input and writing the outputs",
+        "throughput_fps": round(stream.new_frames / wall, 3) if wall > 0 else None,
+        "path_length": writers.path_length(records.poses),
+        "units": "metres: scaled so that the fitted ground plane is camera_height below the camera (ground_plane)"
+        if scaled
+        else "monocular: depth and translation share one unknown scale (model units x depth_scale)",
+        "units_of_records": f"{RECORDS} poses: model units x depth_scale of the engine ({engine.depth_scale:g}), "
+        "before any ground-plane scale",
+        "depth_scale": engine.depth_scale * stream.metric if scaled else engine.depth_scale,
+        "lstm_window": engine.lstm_window,
+        "pose": _pose_summary(engine),
+        "precision": engine.precision,
+        "precision_reason": engine.precision_reason,
+        "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
+        "checkpoint": str(checkpoint),
+        "config": str(run_config) if run_config.is_file() else None,
+        "model": {
+            k: getattr(cfg.model, k)
+            for k in ("use_code", "use_lstm", "use_gan", "use_tc", "use_mask", "pose_uses_code", "pose_uses_flow",
+                      "encoder_channels")
+        },
+        "train_seq_len": cfg.data.seq_len,
+        "outputs": outputs,
+        **_stream_summary(source, stream, records),
+    }
+    if ground_fit is not None:
+        summary["ground_plane"] = ground_fit
+    return summary

@@ -98,8 +98,13 @@ def test_train_mean_depth_ignores_sky_and_is_the_constant_depth_baseline():
         for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"):
             assert near[cap][k] == pytest.approx(far[cap][k])
     # Exact ground truth as prediction scores perfectly.
+    # The predictions go through float32, so abs_rel is 0 to float32 rounding (1e-6 is about
+    # ten ulps of the ratios); every pixel is within 1.25 of its truth, so a1 is exactly 1.
     perfect = depth_metrics(gts, [np.where(g > 0, g, 1.0) for g in gts], pred_is_depth=True)
-    assert perfect["80"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # float32 predictions and perfect["80"]["a1"] == 1.0
+    for cap in ("80", "50"):
+        assert perfect[cap]["abs_rel"] == pytest.approx(0.0, abs=1e-6)
+        assert perfect[cap]["rmse"] == pytest.approx(0.0, abs=1e-4)
+        assert perfect[cap]["a1"] == 1.0
 
 
 def test_split_keeps_the_last_two_sequences_for_testing():

@@ -38,11 +38,6 @@ LAYERS: list[tuple[str, ...]] = [
     ("cli", "__main__"),  # one module per subcommand
 ]
 
-#: Known imports that break the rules, in files this change could not edit. Each entry is
-#: ``(importing module, imported module)``; remove an entry once its import is fixed (the
-#: test then also fails while a fixed entry is still listed, so the list only shrinks).
-KNOWN_VIOLATIONS: set[tuple[str, str]] = set()
-
 RANK = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
 
 
@@ -175,13 +170,7 @@ def test_no_cycles_between_packages():
 
 def test_no_import_from_a_lower_layer_into_a_higher_one():
     bad = _upward(_graph())
-    new = {k: v for k, v in bad.items() if k not in KNOWN_VIOLATIONS}
-    assert not new, "imports against the layer order (docs/layers.md):\n" + "\n".join(sorted(new.values()))
-
-
-def test_known_violations_are_still_there():
-    fixed = sorted(KNOWN_VIOLATIONS - set(_upward(_graph())))
-    assert not fixed, f"fixed: remove these entries from KNOWN_VIOLATIONS in {Path(__file__).name}: {fixed}"
+    assert not bad, "imports against the layer order (docs/layers.md):\n" + "\n".join(sorted(bad.values()))
 
 
 def test_the_resolver_sees_lazy_and_relative_imports():

@@ -10,18 +10,31 @@ import pkgutil
 
 import pytest
 
-import savo.geometry
-import savo.losses
-
 OPTIONS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 
 
-def _modules(package) -> list[str]:
-    """The package and every module under it."""
-    return [package.__name__] + sorted(m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + "."))
-
-
-MODULES = _modules(savo.geometry) + _modules(savo.losses) + [
+#: Every module whose docstrings carry examples; each must run at least one (a module that
+#: ran none would pass with 0 of 0). ``savo.losses`` (the package) and
+#: ``savo.losses.appearance`` have none: the package only re-exports, and the appearance
+#: blend is checked against known values in tests/losses/.
+MODULES = [
+    "savo.geometry",
+    "savo.geometry.alignment",
+    "savo.geometry.camera",
+    "savo.geometry.epipolar",
+    "savo.geometry.flow",
+    "savo.geometry.ground_plane",
+    "savo.geometry.precision",
+    "savo.geometry.transforms",
+    "savo.geometry.two_view",
+    "savo.geometry.warp",
+    "savo.losses.adversarial",
+    "savo.losses.motion_smoothness",
+    "savo.losses.no_slip",
+    "savo.losses.smoothness",
+    "savo.losses.ssim",
+    "savo.losses.total",
+    "savo.losses.trajectory_consistency",
     "savo.utils.shapes",
     "savo.models.depth_net",
     "savo.models.sequence_model",
@@ -44,11 +57,13 @@ def _run(name: str) -> tuple[doctest.TestResults, dict[str, int], str]:
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples_pass(name):
     result, _, report = _run(name)
+    assert result.attempted > 0, f"{name} is listed in MODULES but runs no doctest example"
     assert result.failed == 0, f"{name}: {result.failed} of {result.attempted} doctest examples failed\n{report}"
 
 
 def test_the_examples_run():
-    """The examples are found at all (a finder that silently saw nothing would pass above)."""
+    """The examples of these functions are found (a docstring whose examples the finder did
+    not see would not count in its module's total)."""
     examples: dict[str, int] = {}
     for name in MODULES:
         examples.update(_run(name)[1])
@@ -63,3 +78,17 @@ def test_the_examples_run():
     ):
         assert examples.get(documented, 0) > 0, f"no doctest example found in {documented}"
     assert sum(examples.values()) >= 20
+
+
+def test_every_module_with_examples_is_listed():
+    """A module of these packages that gains examples joins MODULES (else they never run)."""
+    import savo.geometry
+    import savo.losses
+    import savo.models
+    import savo.utils
+
+    unlisted = []
+    for package in (savo.geometry, savo.losses, savo.models, savo.utils):
+        names = [package.__name__] + [m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + ".")]
+        unlisted += [n for n in names if n not in MODULES and _run(n)[0].attempted > 0]
+    assert not unlisted, f"add to MODULES in {__name__}: {unlisted}"

@@ -17,6 +17,21 @@ Frame conventions (the project's contract, used everywhere):
 - Euler angles ``(rx, ry, rz)`` in radians, ``R = Rz(rz) @ Ry(ry) @ Rx(rx)``.
 - 6-DoF pose vectors: ``[rx, ry, rz, tx, ty, tz]`` (Euler angles, then translation).
 
+A camera that drives 1 m forward: a point 5 m ahead of the new camera is 6 m ahead of the
+previous one; a point to the right of and below the optical axis (x, y > 0) projects right
+of and below the principal point ``(cx, cy) = (31.5, 19.5)``:
+
+>>> import torch
+>>> from savo.geometry import pose_vec_to_mat, project, relative_pose
+>>> poses = torch.stack([torch.eye(4), pose_vec_to_mat(torch.tensor([0.0, 0, 0, 0, 0, 1]))])
+>>> T_0_1 = relative_pose(poses[0], poses[1])  # maps points of camera 1 into camera 0
+>>> (T_0_1 @ torch.tensor([0.0, 0.0, 5.0, 1.0]))[:3].tolist()
+[0.0, 0.0, 6.0]
+>>> K = torch.tensor([[100.0, 0, 31.5], [0, 100.0, 19.5], [0, 0, 1]])
+>>> pix, z = project(torch.tensor([1.0, 0.5, 5.0]).view(1, 3, 1, 1), K[None])
+>>> pix.flatten().tolist(), z.flatten().tolist()  # (u, v) = (cx + fx x / z, cy + fy y / z)
+([51.5, 29.5], [5.0])
+
 Torch functions are batched over leading dimensions and differentiable; they run in float32
 under any autocast (:func:`savo.geometry.precision.full_precision`: bf16 pixel coordinates
 would sit on a 1-pixel grid). The trajectory alignment functions work on numpy float64.

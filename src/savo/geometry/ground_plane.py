@@ -24,6 +24,17 @@ Method (:func:`fit_ground_plane`), per image of the batch:
    inliers) and a new inlier set, ``refine_iterations`` times.
 
 Everything is batched and deterministic for a given ``seed``.
+
+A flat road 1.5 below the camera (depth ``z = 1.5 fy / (v - cy)`` below the horizon, none
+above): the fit finds the height and a normal along +y (down):
+
+>>> import torch
+>>> K = torch.tensor([[50.0, 0, 31.5], [0, 50.0, 19.5], [0, 0, 1]])
+>>> v = torch.arange(40.0).view(40, 1).expand(40, 64)
+>>> depth = torch.where(v > 19.5, 1.5 * 50 / (v - 19.5), torch.zeros(())).view(1, 1, 40, 64)
+>>> fit = fit_ground_plane(depth, K[None])
+>>> round(fit.height.item(), 4), [round(abs(n), 4) for n in fit.normal[0].tolist()], fit.valid.item()
+(1.5, [0.0, 1.0, 0.0], True)
 """
 
 from __future__ import annotations

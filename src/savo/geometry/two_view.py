@@ -10,6 +10,24 @@ converts.
 
 The translation of a monocular pair has unit length: its scale comes from elsewhere (the
 learned depth, :func:`triangulate_depth`).
+
+A camera that moves 1 forward between the frames (``T_prev_new`` translates by +1 along z):
+points 5 and 10 ahead of the new camera are 6 and 11 ahead of the previous one, and a road
+1.65 below the camera is found 1.65 below it:
+
+>>> import numpy as np
+>>> K = np.array([[100.0, 0, 50], [0, 100.0, 50], [0, 0, 1]])
+>>> T_prev_new = np.eye(4); T_prev_new[2, 3] = 1.0
+>>> X_new = np.array([[1.0, 0.5, 5.0], [-2.0, -1.0, 10.0]]); X_prev = X_new + [0, 0, 1]
+>>> pixels = lambda X: (X @ K.T)[:, :2] / X[:, 2:]
+>>> tri = triangulate_depth(pixels(X_prev), pixels(X_new), K, T_prev_new)
+>>> tri.depth_prev.round(6).tolist(), tri.depth_new.round(6).tolist()
+([6.0, 11.0], [5.0, 10.0])
+>>> x, z = np.meshgrid(np.linspace(-3, 3, 8), np.linspace(4, 20, 8))
+>>> road = np.stack([x.ravel(), np.full(64, 1.65), z.ravel()], axis=1)
+>>> height, share = fit_road_plane(road)
+>>> round(height, 6), share
+(1.65, 1.0)
 """
 
 from __future__ import annotations

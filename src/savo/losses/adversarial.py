@@ -6,6 +6,17 @@ elsewhere (:func:`composite_fake`), so the discriminator cannot win by spotting 
 black out-of-view border, which no depth or pose can fix. The generator uses the
 non-saturating form ``-log D(I_hat_t | I_t)``; the discriminator minimises
 ``-[log D(real) + log(1 - D(fake))] / 2`` (pix2pix halves D's objective).
+
+A discriminator that cannot tell (logit 0, D = 1/2) costs both sides ``log 2``; one that
+is confidently right costs itself little and the generator much:
+
+>>> import math, torch
+>>> zero = torch.zeros(4)
+>>> round(discriminator_bce(zero, zero).item(), 6), round(generator_bce(zero).item(), 6), round(math.log(2), 6)
+(0.693147, 0.693147, 0.693147)
+>>> right_real, right_fake = torch.full((4,), 5.0), torch.full((4,), -5.0)
+>>> round(discriminator_bce(right_real, right_fake).item(), 4), round(generator_bce(right_fake).item(), 4)
+(0.0067, 5.0067)
 """
 
 from __future__ import annotations

@@ -7,6 +7,20 @@ global scale, which monocular training does not constrain. With
 ``loss.smooth_on_disparity=false`` the same mean-normalised form is applied to depth,
 closer to the paper's equation. Image gradients are the channel-mean absolute
 differences. Scales are weighted 1/2^s and summed (SfMLearner).
+
+A constant disparity costs nothing; a ramp costs the same at any global scale (the mean
+normalisation), and less across an image edge than on a flat image:
+
+>>> import torch
+>>> ramp = torch.linspace(1.0, 2.0, 8).repeat(8, 1).view(1, 1, 8, 8)
+>>> flat, edges = torch.zeros(1, 3, 8, 8), torch.arange(8.0).repeat(8, 1).expand(1, 3, 8, 8)
+>>> edge_aware_smoothness(torch.ones(1, 1, 8, 8), flat).item()
+0.0
+>>> a, b = edge_aware_smoothness(ramp, flat), edge_aware_smoothness(10 * ramp, flat)
+>>> round(a.item(), 6) == round(b.item(), 6), round(a.item(), 4)
+(True, 0.0952)
+>>> bool(edge_aware_smoothness(ramp, edges) < a)
+True
 """
 
 from __future__ import annotations

@@ -9,6 +9,17 @@ pixels see mirrored content rather than zeros.
 :func:`ssim_many` compares several images with one target (the appearance loss's warps
 at every scale against the same target frame): the target's local statistics are
 computed once, and every comparison is one batched call.
+
+On constant images the contrast and structure terms are 1 and SSIM is the luminance term
+``(2 a b + C1) / (a^2 + b^2 + C1)``: 0.8001 for 0.5 against 0.25, 1 for equal images:
+
+>>> import torch
+>>> a, b = torch.full((1, 1, 12, 12), 0.5), torch.full((1, 1, 12, 12), 0.25)
+>>> round(ssim(a, b)[0, 0, 6, 6].item(), 4), round((2 * 0.5 * 0.25 + SSIM_C1) / (0.25 + 0.0625 + SSIM_C1), 4)
+(0.8001, 0.8001)
+>>> noise = torch.rand(1, 1, 12, 12, generator=torch.Generator().manual_seed(0))
+>>> bool(torch.allclose(ssim(noise, noise), torch.ones(()), atol=1e-5))
+True
 """
 
 from __future__ import annotations

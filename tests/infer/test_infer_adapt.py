@@ -4,6 +4,8 @@ inference over it; one-line errors."""
 from __future__ import annotations
 
 import json
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,24 +29,95 @@ def _savo(capsys, *args) -> tuple[int, str, str]:
     return rc, out, err
 
 
-def _kitti_clip(kitti_data: Path, folder: Path) -> Path:
+def _kitti_clip(kitti_data: Path, folder: Path) -> tuple[Path, list[Path]]:
     """The first FRAMES grey frames of KITTI odometry seq 07 resized to SMALL_HW, and their K
-    as 9 numbers, in a folder of their own (no poses anywhere near)."""
+    as 9 numbers, laid out as KITTI odometry / savo synth lay out a sequence, with ground
+    truth where those readers look for it: ``poses/07.txt`` (the real poses of the frames)
+    and ``sequences/07/depth/%06d.png`` (KITTI depth PNGs). Returns the frames folder and
+    the ground-truth folders (these two and the real data's poses folder)."""
     import cv2
 
     from savo.geometry import resize_intrinsics
-    from savo.io.kitti import intrinsics_from_calib
+    from savo.io.kitti import intrinsics_from_calib, write_depth_png
 
     seq = kitti_data / "kitti_odometry" / "sequences" / "07"
-    frames = folder / "frames"
+    frames = folder / "sequences" / "07" / "image_0"
     frames.mkdir(parents=True)
+    depth = folder / "sequences" / "07" / "depth"
+    depth.mkdir()
     h, w = SMALL_HW
     for i in range(FRAMES):
         grey = cv2.imread(str(seq / "image_0" / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE)
         cv2.imwrite(str(frames / f"{i:06d}.png"), cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA))
+        write_depth_png(depth / f"{i:06d}.png", np.full(SMALL_HW, 10.0, dtype=np.float32))
     K = resize_intrinsics(intrinsics_from_calib(seq / "calib.txt", "image_0"), (370, 1226), SMALL_HW)
     (folder / "K.txt").write_text("\n".join(" ".join(f"{v:.9g}" for v in row) for row in K) + "\n")
-    return frames
+    poses = folder / "poses"
+    poses.mkdir()
+    real_poses = kitti_data / "kitti_odometry" / "poses"
+    (poses / "07.txt").write_text("".join((real_poses / "07.txt").read_text().splitlines(keepends=True)[:FRAMES]))
+    return frames, [poses, depth, real_poses]
+
+
+class _GroundTruthGuard:
+    """While active, refuses and records every opening of a file under the ground-truth
+    folders, by any route: Python's ``open`` audit event (raised by ``open``/``io.open``/
+    ``os.open`` and so by everything built on them: pathlib, ``numpy.fromfile``/``loadtxt``/
+    ``load``, ``PIL.Image.open``, ``torch.load``, every savo reader whichever module it was
+    imported into) and OpenCV's readers, which open files in C++ where Python does not see
+    them. The record is checked after the run, so a reader that swallows the error is still
+    caught. The run must stay in this process (``data.num_workers=0``): forked workers would
+    inherit the hook, spawned ones would not."""
+
+    active: _GroundTruthGuard | None = None
+    _installed = False
+
+    def __init__(self, folders: list[Path]):
+        self.folders = [os.path.realpath(f) for f in folders]
+        self.opened: list[str] = []
+
+    def check(self, path) -> None:
+        if isinstance(path, int):
+            return  # a file descriptor: its opening was checked
+        try:
+            real = os.path.realpath(os.fsdecode(path))
+        except TypeError:
+            return
+        if any(real == f or real.startswith(f + os.sep) for f in self.folders):
+            self.opened.append(real)
+            raise AssertionError(f"savo adapt opened ground truth: {real}")
+
+    @staticmethod
+    def _audit(event: str, args: tuple) -> None:
+        guard = _GroundTruthGuard.active
+        if guard is not None and event == "open":
+            _GroundTruthGuard.active = None  # realpath must not re-enter
+            try:
+                guard.check(args[0])
+            finally:
+                _GroundTruthGuard.active = guard
+
+    def __enter__(self) -> _GroundTruthGuard:
+        import cv2
+
+        if not _GroundTruthGuard._installed:  # an audit hook cannot be removed: one for the session
+            sys.addaudithook(_GroundTruthGuard._audit)
+            _GroundTruthGuard._installed = True
+        self._mp = pytest.MonkeyPatch()
+        for name in ("imread", "imreadmulti", "VideoCapture"):
+            original = getattr(cv2, name)
+
+            def checked(path, *args, _original=original, **kwargs):
+                self.check(path)
+                return _original(path, *args, **kwargs)
+
+            self._mp.setattr(cv2, name, checked)
+        _GroundTruthGuard.active = self
+        return self
+
+    def __exit__(self, *exc) -> None:
+        _GroundTruthGuard.active = None
+        self._mp.undo()
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +127,7 @@ def adapted(kitti_data, tmp_path_factory):
     import torch
 
     root = tmp_path_factory.mktemp("adapt")
-    frames = _kitti_clip(kitti_data, root)
+    frames, ground_truth = _kitti_clip(kitti_data, root)
     calib = root / "K.txt"
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -67,26 +140,17 @@ def adapted(kitti_data, tmp_path_factory):
         assert rc == 0, err
         init = root / "init" / "checkpoints" / "last.pt"
         out = root / "out"
-        with pytest.MonkeyPatch.context() as mp:
-            # No ground truth is read: anything that reads poses or depth maps fails the run.
-            import savo.io.kitti
-            import savo.io.poses
-
-            def no_gt(*args, **kwargs):
-                raise AssertionError(f"savo adapt read ground truth: {args}")
-
-            for name in ("read_kitti_poses", "read_trajectory", "read_tum"):
-                if hasattr(savo.io.poses, name):
-                    mp.setattr(savo.io.poses, name, no_gt)
-            mp.setattr(savo.io.kitti, "read_depth_png", no_gt)
+        with _GroundTruthGuard(ground_truth) as guard:
             rc, stdout, err = _savo_in(
                 capsys, "adapt", "--quiet", "--input", frames, "--out", out, "--calib", calib, "--checkpoint", init,
                 "--minutes", "3", "--max-steps", STEPS, "--seed", "0",
             )
+        assert not guard.opened, f"savo adapt opened ground truth: {guard.opened}"
         assert rc == 0, err
     finally:
         torch.set_num_threads(threads)
-    return {"root": root, "frames": frames, "calib": calib, "init": init, "out": out, "stdout": stdout}
+    return {"root": root, "frames": frames, "calib": calib, "init": init, "out": out, "stdout": stdout,
+            "ground_truth": ground_truth}
 
 
 class _Capture:
@@ -132,6 +196,8 @@ def test_adapt_writes_every_output(adapted):
     ckpt = load_checkpoint(out / "checkpoints" / "last.pt")
     assert ckpt["step"] == STEPS and ckpt["config"]["data"]["kind"] == "folder"
     assert ckpt["config"]["data"]["root"] == str(adapted["frames"].resolve())
+    # The run stayed in this process, where the ground-truth guard watched every file opened.
+    assert ckpt["config"]["data"]["num_workers"] == 0
     records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records if "ap" in r] == list(range(1, STEPS + 1))
 
@@ -139,7 +205,7 @@ def test_adapt_writes_every_output(adapted):
     a = summary["adapt"]
     assert a["steps"] == STEPS and a["stopped_by"] == "max_steps" and a["minutes_budget"] == 3.0
     assert a["adapted_checkpoint"] == "checkpoints/last.pt" and a["initial_checkpoint"] == str(adapted["init"])
-    assert a["device"] == "cpu" and a["ground_truth"] == "none read" and a["data_kind"] == "folder"
+    assert a["device"] == "cpu" and a["data_kind"] == "folder"
     assert summary["frames"] == FRAMES and summary["native_size"] == list(SMALL_HW)
     assert summary["checkpoint"] == str(out / "checkpoints" / "last.pt")
     assert summary["config"] == str((out / "config.yaml").resolve())

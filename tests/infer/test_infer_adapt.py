@@ -236,18 +236,71 @@ def test_adapting_lowers_the_photometric_error_on_the_same_frames(adapted):
     assert f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f} on all frames" in line and f"{FRAMES} frames -> " in line
 
 
-def test_adapting_changes_the_trajectory(adapted, tmp_path, capsys):
+#: How much worse than the unadapted checkpoint's an adapted error may be (a measured one
+#: moves by up to a few per cent between torch builds and thread counts).
+ADAPT_MARGIN = 0.10
+
+
+def _pose_errors(gt: np.ndarray, path: Path) -> dict[str, float]:
+    """Snippet ATE (5 frames, a least-squares scale each), its rotation error in degrees, and
+    the drive's ATE (one scale) of a trajectory file against seq 07's ground truth."""
+    from savo.eval.pose_metrics import evaluate_pose
+    from savo.io.poses import Trajectory, read_kitti_poses
+
+    poses = read_kitti_poses(path)
+    assert poses.shape == (FRAMES, 4, 4)
+    idx = np.arange(FRAMES)
+    snippet = evaluate_pose(Trajectory(gt, idx), Trajectory(poses, idx), "snippet", snippet_length=5)
+    drive = evaluate_pose(Trajectory(gt, idx), Trajectory(poses, idx), "kitti")
+    return {"ate": snippet["ate_mean"], "re_deg": snippet["re_mean_deg"], "drive_ate": drive["ate"]}
+
+
+def test_adapting_does_not_worsen_the_pose_on_seq_07(adapted, kitti_data, tmp_path, capsys):
+    """Against seq 07's ground truth of the clip's frames (read here, never by savo adapt).
+
+    The network's own pose (``--pose network``): the untrained checkpoint's translation has
+    no preferred direction, and a dozen steps of view synthesis on a forward drive steer it
+    forwards: snippet ATE 0.0939 -> 0.0887 (measured, seed 0, 1 thread). Its rotation is
+    not bounded, and cannot be here: the untrained network predicts almost no rotation (the
+    pose scale keeps initial motions small), which on these straight frames is nearly the
+    answer, so any rotation learned from 12 steps on 11 frames adds error (0.75 -> 1.09
+    degrees a snippet) without the adaptation being broken.
+
+    The trajectory savo adapt writes (the default geometric pose: the rotation and direction
+    from the essential matrix, the step length from the adapted depth) must stay as good:
+    snippet ATE 0.0223 -> 0.0223, drive ATE 0.0493 -> 0.0490 (measured). That half guards
+    what savo adapt's inference is given (the pose options, the intrinsics), not the
+    learning: with the training's gradient reversed, the network's snippet ATE went to
+    0.1107 (over the bound) while the written trajectory's errors moved by under 0.1 %.
+
+    Bound: adapted <= unadapted * (1 + ADAPT_MARGIN) on each.
+    """
     from savo.io.poses import read_kitti_poses
 
-    rc, _, err = _savo(
-        capsys, "infer", "--quiet", "--checkpoint", adapted["init"], "--input", adapted["frames"], "--out", tmp_path / "o",
-        "--calib", adapted["calib"], "--no-colormap", "--no-plot",
-    )
-    assert rc == 0, err
-    before = read_kitti_poses(tmp_path / "o" / "trajectory_kitti.txt")
-    after = read_kitti_poses(adapted["out"] / "trajectory_kitti.txt")
-    assert before.shape == after.shape == (FRAMES, 4, 4)
-    assert np.abs(after[:, :3, 3] - before[:, :3, 3]).max() > 1e-4
+    gt = read_kitti_poses(kitti_data / "kitti_odometry" / "poses" / "07.txt")[:FRAMES]
+    runs = {
+        "network before": (adapted["init"], "network"),
+        "network after": (adapted["out"] / "checkpoints" / "last.pt", "network"),
+        "written before": (adapted["init"], "geometric"),
+    }
+    errors = {}
+    for name, (checkpoint, pose) in runs.items():
+        out = tmp_path / name.replace(" ", "_")
+        rc, _, err = _savo(
+            capsys, "infer", "--quiet", "--checkpoint", checkpoint, "--input", adapted["frames"], "--out", out,
+            "--calib", adapted["calib"], "--no-colormap", "--no-plot", "--pose", pose,
+        )
+        assert rc == 0, err
+        errors[name] = _pose_errors(gt, out / "trajectory_kitti.txt")
+    errors["written after"] = _pose_errors(gt, adapted["out"] / "trajectory_kitti.txt")
+    before = read_kitti_poses(tmp_path / "network_before" / "trajectory_kitti.txt")
+    after = read_kitti_poses(tmp_path / "network_after" / "trajectory_kitti.txt")
+    assert np.abs(after[:, :3, 3] - before[:, :3, 3]).max() > 1e-4  # adaptation changed the network's pose
+
+    limit = 1.0 + ADAPT_MARGIN
+    assert errors["network after"]["ate"] <= errors["network before"]["ate"] * limit, errors
+    for key in ("ate", "drive_ate"):
+        assert errors["written after"][key] <= errors["written before"][key] * limit, (key, errors)
 
 
 # ---------------------------------------------------------------------------- errors

@@ -260,11 +260,12 @@ def test_adapting_does_not_worsen_the_pose_on_seq_07(adapted, kitti_data, tmp_pa
 
     The network's own pose (``--pose network``): the untrained checkpoint's translation has
     no preferred direction, and a dozen steps of view synthesis on a forward drive steer it
-    forwards: snippet ATE 0.0939 -> 0.0887 (measured, seed 0, 1 thread). Its rotation is
-    not bounded, and cannot be here: the untrained network predicts almost no rotation (the
-    pose scale keeps initial motions small), which on these straight frames is nearly the
-    answer, so any rotation learned from 12 steps on 11 frames adds error (0.75 -> 1.09
-    degrees a snippet) without the adaptation being broken.
+    forwards: snippet ATE 0.0939 -> 0.0887 (measured, seed 0, 1 thread). Its rotation
+    cannot be held to the unadapted one's: the untrained network's yaw, a nearly constant
+    -0.35 degrees a frame, happens to match the turn these frames begin (-0.37 to -1.3
+    degrees a frame), so it scores 0.75 degrees a snippet by chance; 12 steps on 11 frames
+    move it to -0.15 (1.09 degrees a snippet). It is held instead to predicting no rotation
+    at all (1.38 degrees a snippet on these frames).
 
     The trajectory savo adapt writes (the default geometric pose: the rotation and direction
     from the essential matrix, the step length from the adapted depth) must stay as good:
@@ -273,7 +274,8 @@ def test_adapting_does_not_worsen_the_pose_on_seq_07(adapted, kitti_data, tmp_pa
     learning: with the training's gradient reversed, the network's snippet ATE went to
     0.1107 (over the bound) while the written trajectory's errors moved by under 0.1 %.
 
-    Bound: adapted <= unadapted * (1 + ADAPT_MARGIN) on each.
+    Bound: adapted <= unadapted * (1 + ADAPT_MARGIN) on each, and the network's rotation
+    error below the zero-rotation one's.
     """
     from savo.io.poses import read_kitti_poses
 
@@ -293,12 +295,17 @@ def test_adapting_does_not_worsen_the_pose_on_seq_07(adapted, kitti_data, tmp_pa
         assert rc == 0, err
         errors[name] = _pose_errors(gt, out / "trajectory_kitti.txt")
     errors["written after"] = _pose_errors(gt, adapted["out"] / "trajectory_kitti.txt")
+    still = np.tile(np.eye(4), (FRAMES, 1, 1))
+    still[:, 2, 3] = np.arange(FRAMES)  # forward at 1 a frame, no rotation
+    np.savetxt(tmp_path / "still.txt", still[:, :3].reshape(FRAMES, 12))
+    errors["no rotation"] = _pose_errors(gt, tmp_path / "still.txt")
     before = read_kitti_poses(tmp_path / "network_before" / "trajectory_kitti.txt")
     after = read_kitti_poses(tmp_path / "network_after" / "trajectory_kitti.txt")
     assert np.abs(after[:, :3, 3] - before[:, :3, 3]).max() > 1e-4  # adaptation changed the network's pose
 
     limit = 1.0 + ADAPT_MARGIN
     assert errors["network after"]["ate"] <= errors["network before"]["ate"] * limit, errors
+    assert errors["network after"]["re_deg"] < errors["no rotation"]["re_deg"], errors
     for key in ("ate", "drive_ate"):
         assert errors["written after"][key] <= errors["written before"][key] * limit, (key, errors)
 

@@ -18,7 +18,7 @@ TINY = [
     "model.code_dim=16",
     "model.lstm_hidden=16",
     "data.height=64",
-    "data.width=96",
+    "data.width=192",
     "data.seq_len=5",
     "data.num_workers=0",
     "loss.tc_spans=[2,4]",
@@ -110,7 +110,7 @@ def test_checkpoints_are_the_initial_and_the_trained_weights(demo):
     assert info["checkpoint_selected_by"] == "last step"
     assert load_checkpoint(demo.out / info["checkpoint"])["step"] == info["checkpoint_step"]
     model, cfg = load_model(demo.out / "train" / "checkpoints" / "last.pt")
-    assert (cfg.data.height, cfg.data.width) == (64, 96)
+    assert (cfg.data.height, cfg.data.width) == (64, 192)
     assert cfg.data.train_sequences == ["00"] and cfg.data.val_sequences == ["01"]  # never the test sequences
 
 
@@ -226,15 +226,40 @@ def test_the_report_splits_the_snippets_by_turning(demo):
 
 def test_the_geometric_row_is_savo_infers_default_pose(demo):
     """Beside the network's steps (the verdict's), the demo reports the same pass through
-    savo infer's default geometric pose: one pose a frame, finite, starting at the identity,
-    and its own (the geometry, not the network's steps renamed)."""
+    savo infer's default geometric pose: one pose a frame, starting at the identity, its own
+    (not the network's steps renamed), and as accurate against the world's exact poses as
+    the geometry is on frames of the CPU preset's size (64x192; at 64x96 it declines 95 % of
+    the pairs for too few correspondences and the row is the network's fallback).
+
+    The rotation and direction come from the essential matrix, whatever the 4-step network
+    learned; measured on the two test drives: snippet ATE 0.022 / 0.034 m (zero motion
+    0.89 / 0.95), snippet RE 0.16 / 0.27 degrees (zero motion 0.65 / 1.52), KITTI t_err
+    4.3 / 4.2 %. Bounds: about twice the measured worst (0.06 m, 0.5 degrees, 8 %), and
+    at most a tenth of zero motion's snippet ATE.
+    """
+    from savo.eval.pose_metrics import evaluate_pose
+    from savo.io.poses import Trajectory, read_kitti_poses
+
     out = demo.out
+    (world,) = (out / "data").glob("synth-*")
     for seq in demo.report["info"]["test_sequences"]:
         network = np.loadtxt(out / "trajectories" / f"trained_{seq}.txt").reshape(-1, 3, 4)
         geometric = np.loadtxt(out / "trajectories" / f"trained_geometric_{seq}.txt").reshape(-1, 3, 4)
-        assert geometric.shape == network.shape and np.all(np.isfinite(geometric))
+        assert geometric.shape == network.shape == (FRAMES, 3, 4) and np.all(np.isfinite(geometric))
         np.testing.assert_allclose(geometric[0], np.eye(4)[:3], atol=1e-9)
         assert not np.allclose(geometric, network, atol=1e-6)
+
+        exact = read_kitti_poses(world / "poses" / f"{seq}.txt")
+        idx = np.arange(FRAMES)
+        gt = Trajectory(exact[:FRAMES], idx)
+        pred = Trajectory(read_kitti_poses(out / "trajectories" / f"trained_geometric_{seq}.txt"), idx)
+        still = Trajectory(np.tile(np.eye(4), (FRAMES, 1, 1)), idx)
+        snippet = evaluate_pose(gt, pred, "snippet", snippet_length=5)
+        zero = evaluate_pose(gt, still, "snippet", snippet_length=5)
+        kitti = evaluate_pose(gt, pred, "kitti")
+        assert snippet["ate_mean"] < 0.06 and snippet["ate_mean"] < 0.1 * zero["ate_mean"], (seq, snippet, zero)
+        assert snippet["re_mean_deg"] < 0.5, (seq, snippet)
+        assert kitti["t_err"] < 8.0, (seq, kitti)
     md = (out / "report.md").read_text()
     assert "Trained, geometric pose" in md
     assert "with savo infer's default geometric pose" in demo.report["verdict"]["summary"]

@@ -102,7 +102,24 @@ def test_eval_pose_snippet_and_kitti_json_and_plots(kitti_data, tmp_path, capsys
     assert main(["eval-pose", "--gt", str(gt), "--pred", str(pred), "--align", "scale", "--json", str(out),
                  "--plot", str(plots)]) == 0
     k = json.loads(out.read_text())
-    assert set(k) == {"t_err", "r_err", "ate", "rpe_trans", "rpe_rot", "motion"} and k["t_err"] < 1.0
+    assert set(k) == {"t_err", "r_err", "ate", "rpe_trans", "rpe_rot", "motion"}
+    # The expected errors. Scaled by 2 onto the ground truth, each position carries noise of
+    # 0.04 m an axis; a relative motion's error is the difference of two such, 0.04 sqrt(2)
+    # an axis, whose length has the mean 2 sqrt(2 / pi) x that = 0.0903 m (a 3-D normal's
+    # norm) at any frame distance. The rotations are exact.
+    step_error = 2 * math.sqrt(2 / math.pi) * 0.04 * math.sqrt(2)
+    assert k["rpe_trans"] == pytest.approx(step_error, rel=0.05)  # 1199 pairs: about 1 % spread
+    # (to the rounding of arccos near 1, about 1e-8 degrees)
+    assert k["r_err"] == pytest.approx(0.0, abs=1e-6) and k["rpe_rot"] == pytest.approx(0.0, abs=1e-6)
+    # t_err is that error over the segment's length, averaged over the devkit's segments of
+    # 100..800 m; on a drive of length D there are about (D - L) of length L (a start every
+    # 10 frames), so the mean of 1 / L is sum((D - L) / L) / sum(D - L): 0.0046 / m on the
+    # 880 m of these frames, t_err 0.042 %. Bound: 15 % either side (the segments share
+    # frames and the count (D - L) is approximate; seeds 0-3 give 0.039 - 0.041 %).
+    path = np.linalg.norm(np.diff(gt_poses[:, :3, 3], axis=0), axis=1).sum()
+    lengths = np.arange(100.0, 900.0, 100.0)
+    inverse_length = np.sum((path - lengths) / lengths) / np.sum(path - lengths)
+    assert k["t_err"] == pytest.approx(100 * step_error * inverse_length, rel=0.15), (k["t_err"], path)
     assert k["motion"] == snip["motion"]  # one decomposition whatever the protocol
     assert {p.name for p in plots.iterdir()} == {"trajectory.png", "t_err_vs_length.png", "r_err_vs_length.png"}
     assert "t_err (%)" in capsys.readouterr().out

@@ -105,10 +105,21 @@ def test_pose_net_input_is_invariant_to_the_global_depth_scale():
 
 
 def test_pose_scale_keeps_initial_motions_small():
-    net = PoseMaskNet(TINY, code_dim=None, use_mask=False, pose_scale=0.01).eval()
-    img = torch.rand(2, 3, 64, 64)
-    pose, _ = net(img, torch.ones(2, 1, 64, 64), img, torch.ones(2, 1, 64, 64))
-    assert pose.abs().max() < 0.1
+    """The same untrained weights with pose_scale 1 and 0.01: the outputs are exactly 0.01
+    times the unscaled ones (one float32 product: 1e-6 relative), and so small motions
+    where the unscaled head gives large ones (measured: up to 0.25 rad, 14 degrees, and
+    0.25 units unscaled; 0.0025 scaled, bound 0.005)."""
+    torch.manual_seed(0)
+    scaled = PoseMaskNet(TINY, code_dim=None, use_mask=False, pose_scale=0.01).eval()
+    unscaled = PoseMaskNet(TINY, code_dim=None, use_mask=False, pose_scale=1.0).eval()
+    unscaled.load_state_dict(scaled.state_dict())
+    gen = torch.Generator().manual_seed(1)
+    a, b, ones = torch.rand(2, 3, 64, 64, generator=gen), torch.rand(2, 3, 64, 64, generator=gen), torch.ones(2, 1, 64, 64)
+    with torch.no_grad():
+        pose, _ = scaled(a, ones, b, ones)
+        raw, _ = unscaled(a, ones, b, ones)
+    torch.testing.assert_close(pose, 0.01 * raw, rtol=1e-6, atol=0.0)
+    assert raw.abs().max() > 0.1 and pose.abs().max() < 0.005, (raw, pose)
 
 
 def test_discriminator_outputs_one_logit_per_image():

@@ -56,11 +56,6 @@ def test_each_ablation_row_is_one_preset_on_top_of_the_paper(row):
     assert cfg.optim == paper.optim and cfg.loss == paper.loss and cfg.data == paper.data
 
 
-def test_every_shipped_preset_loads():
-    for path in PRESET_DIR.rglob("*.yaml"):
-        load_config(path)
-
-
 def test_dotted_overrides_parse_yaml_values():
     cfg = load_config("cpu", ["optim.lr=3e-4", "model.use_gan=true", "loss.tc_spans=[2]", "data.synth.seed=7"])
     assert cfg.optim.lr == pytest.approx(3e-4) and isinstance(cfg.optim.lr, float)

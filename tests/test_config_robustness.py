@@ -9,9 +9,18 @@ from savo.config import PRESET_DIR, load_config
 from savo.errors import ConfigError
 
 
-@pytest.mark.parametrize("preset", sorted(str(p.relative_to(PRESET_DIR).with_suffix("")) for p in PRESET_DIR.rglob("*.yaml")))
-def test_every_preset_passes_the_range_checks(preset):
-    load_config(preset)
+def test_every_shipped_preset_loads_and_passes_the_range_checks():
+    """Every preset of the package by its name (a glob that found none would check nothing:
+    the presets savo's commands name by default must be among them)."""
+    presets = sorted(str(p.relative_to(PRESET_DIR).with_suffix("")) for p in PRESET_DIR.rglob("*.yaml"))
+    assert {"cpu", "paper"} <= set(presets), f"presets found under {PRESET_DIR}: {presets}"
+    failed = {}
+    for name in presets:
+        try:
+            load_config(name)
+        except ConfigError as e:
+            failed[name] = str(e)
+    assert not failed, failed
 
 
 def test_fields_without_a_default_value_take_their_declared_type():

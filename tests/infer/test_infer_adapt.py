@@ -176,9 +176,8 @@ def _savo_in(capture: _Capture, *args) -> tuple[int, str, str]:
 
 
 def test_adapt_writes_every_output(adapted):
-    from evo.tools import file_interface
-
     from savo.io.kitti import read_depth_png
+    from savo.io.poses import read_kitti_poses, read_trajectory
     from savo.train.checkpoint import load_checkpoint
 
     out = adapted["out"]
@@ -189,9 +188,10 @@ def test_adapt_writes_every_output(adapted):
     assert len(list((out / "depth_color").iterdir())) == FRAMES
     assert read_depth_png(out / "depth" / "000000.png").shape == (64, 96)
     assert list((out / "tb").glob("events.out.tfevents.*"))
-    kitti = file_interface.read_kitti_poses_file(str(out / "trajectory_kitti.txt"))
-    tum = file_interface.read_tum_trajectory_file(str(out / "trajectory_tum.txt"))
-    assert len(kitti.poses_se3) == len(tum.poses_se3) == FRAMES
+    kitti = read_kitti_poses(out / "trajectory_kitti.txt")
+    tum = read_trajectory(out / "trajectory_tum.txt")
+    assert tum.format == "tum" and kitti.shape == tum.poses.shape == (FRAMES, 4, 4)
+    np.testing.assert_allclose(tum.poses, kitti, atol=1e-6)
 
     ckpt = load_checkpoint(out / "checkpoints" / "last.pt")
     assert ckpt["step"] == STEPS and ckpt["config"]["data"]["kind"] == "folder"
@@ -210,6 +210,22 @@ def test_adapt_writes_every_output(adapted):
     assert summary["checkpoint"] == str(out / "checkpoints" / "last.pt")
     assert summary["config"] == str((out / "config.yaml").resolve())
     assert not list(out.rglob(".*.tmp"))
+
+
+def test_adapt_trajectories_read_in_evo(adapted):
+    """evo (the reference trajectory tool) reads both trajectory files as savo wrote them."""
+    file_interface = pytest.importorskip(
+        "evo.tools.file_interface", reason="evo (a dev dependency: pip install -e '.[dev]') is not installed"
+    )
+    from savo.io.poses import read_kitti_poses
+
+    out = adapted["out"]
+    ours = read_kitti_poses(out / "trajectory_kitti.txt")
+    kitti = file_interface.read_kitti_poses_file(str(out / "trajectory_kitti.txt"))
+    tum = file_interface.read_tum_trajectory_file(str(out / "trajectory_tum.txt"))
+    assert len(kitti.poses_se3) == len(tum.poses_se3) == FRAMES
+    np.testing.assert_allclose(np.stack(kitti.poses_se3), ours, atol=1e-6)
+    np.testing.assert_allclose(np.stack(tum.poses_se3), ours, atol=1e-6)
 
 
 def test_adapting_lowers_the_photometric_error_on_the_same_frames(adapted):

@@ -19,9 +19,8 @@ def _infer(capsys, *args) -> tuple[int, str, str]:
 
 
 def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
-    from evo.tools import file_interface
-
     from savo.io.kitti import intrinsics_from_calib, read_depth_png
+    from savo.io.poses import read_kitti_poses, read_trajectory
 
     frames = scene_frames(6)
     # Natural order: 2.png before 10.png; a non-image file is ignored.
@@ -53,10 +52,10 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
         assert (out / "depth_color" / f"{i:06d}.png").is_file()
     assert not (out / "depth" / "000005.png").exists()
 
-    kitti = file_interface.read_kitti_poses_file(str(out / "trajectory_kitti.txt"))
-    tum = file_interface.read_tum_trajectory_file(str(out / "trajectory_tum.txt"))
-    np.testing.assert_allclose(np.stack(kitti.poses_se3), vo.trajectory, atol=1e-6)
-    np.testing.assert_allclose(np.stack(tum.poses_se3), vo.trajectory, atol=1e-6)
+    tum = read_trajectory(out / "trajectory_tum.txt")
+    assert tum.format == "tum"
+    np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt"), vo.trajectory, atol=1e-6)
+    np.testing.assert_allclose(tum.poses, vo.trajectory, atol=1e-6)
     np.testing.assert_allclose(tum.timestamps, np.arange(5) / 10.0)  # folders: 10 Hz
 
     K = intrinsics_from_calib(out / "calib.txt")
@@ -86,13 +85,34 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
         ref = savo.Odometry.from_checkpoint(tiny_ckpt, K=K if calib else None, pose=pose)
         for name in names[:5]:
             ref.step(read_image(folder / name))
-        written = file_interface.read_kitti_poses_file(str(tmp_path / pose / "trajectory_kitti.txt"))
-        np.testing.assert_allclose(np.stack(written.poses_se3), ref.trajectory, atol=1e-6)
+        written = read_kitti_poses(tmp_path / pose / "trajectory_kitti.txt")
+        np.testing.assert_allclose(written, ref.trajectory, atol=1e-6)
         counts = json.loads((tmp_path / pose / "summary.json").read_text())["pose"]["sources"]
         assert counts == ({"network": 4} if pose == "network" else {"fallback:no_intrinsics": 4})
     with pytest.raises(SystemExit) as stop:  # argparse: one usage line naming the flag
         _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / "x", "--pose", "magic")
     assert stop.value.code == 2 and "argument --pose: invalid choice: 'magic'" in capsys.readouterr().err
+
+
+def test_the_trajectories_read_in_evo(tiny_ckpt, tmp_path, capsys):
+    """evo (the reference trajectory tool) reads both trajectory files as savo wrote them."""
+    file_interface = pytest.importorskip(
+        "evo.tools.file_interface", reason="evo (a dev dependency: pip install -e '.[dev]') is not installed"
+    )
+    from savo.io.poses import read_trajectory
+
+    folder = write_folder(tmp_path / "in", scene_frames(5))
+    out = tmp_path / "out"
+    rc, _, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", out, "--fx", "100",
+                        "--no-colormap", "--no-plot")
+    assert rc == 0, err
+    ours = read_trajectory(out / "trajectory_tum.txt")
+    kitti = file_interface.read_kitti_poses_file(str(out / "trajectory_kitti.txt"))
+    tum = file_interface.read_tum_trajectory_file(str(out / "trajectory_tum.txt"))
+    assert len(kitti.poses_se3) == len(tum.poses_se3) == 5
+    np.testing.assert_allclose(np.stack(kitti.poses_se3), ours.poses, atol=1e-6)
+    np.testing.assert_allclose(np.stack(tum.poses_se3), ours.poses, atol=1e-6)
+    np.testing.assert_allclose(tum.timestamps, np.arange(5) / 10.0)
 
 
 def test_infer_video_uses_its_fps(tiny_ckpt, tmp_path, capsys):

@@ -80,7 +80,44 @@ def _infer(capsys, *args) -> tuple[int, str, str]:
     return rc, out, err
 
 
-def test_camera_height_scales_depth_and_trajectory(plane_engine, tiny_ckpt, tmp_path, capsys):
+@pytest.fixture
+def plot_labels(monkeypatch) -> list[tuple[str, str]]:
+    """The axis labels of every trajectory_top.png savo infer draws (from the figure the
+    plotting function returns), in order."""
+    from savo.infer.stream import writers
+
+    drawn: list[tuple[str, str]] = []
+    original = writers.plot_top_view
+
+    def spy(*args, **kwargs):
+        fig = original(*args, **kwargs)
+        drawn.append((fig.axes[0].get_xlabel(), fig.axes[0].get_ylabel()))
+        return fig
+
+    monkeypatch.setattr(writers, "plot_top_view", spy)
+    return drawn
+
+
+def _record_positions(out) -> np.ndarray:
+    """(N, 3) camera positions of frames.jsonl."""
+    recs = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    return np.array([[r["pose"][3], r["pose"][7], r["pose"][11]] for r in recs if "frame" in r])
+
+
+def test_the_unit_labels_follow_the_scale(tmp_path):
+    from savo.infer.stream.summary import trajectory_units
+    from savo.infer.stream.writers import plot_top_view
+
+    assert trajectory_units(None, 1.0) == "model units" and trajectory_units(None, 2.5) == "model units x 2.5"
+    assert trajectory_units(4.46, 1.0) == "m" and trajectory_units(4.46, 2.5) == "m"
+    poses = np.tile(np.eye(4), (3, 1, 1))
+    poses[:, 2, 3] = [0.0, 1.0, 2.0]
+    fig = plot_top_view(tmp_path / "top.png", poses, units="m")
+    assert (fig.axes[0].get_xlabel(), fig.axes[0].get_ylabel()) == ("x (m)", "z (m)")
+    assert (tmp_path / "top.png").stat().st_size > 1000
+
+
+def test_camera_height_scales_depth_and_trajectory(plane_engine, tiny_ckpt, tmp_path, capsys, plot_labels):
     folder = write_folder(tmp_path / "in", scene_frames(5, NATIVE_HW))
     common = ["--checkpoint", tiny_ckpt, "--input", folder, "--fx", FX, "--save-npy", "--pose", "network"]
     rc, stdout, err = _infer(capsys, *common, "--out", tmp_path / "metric", "--camera-height", 1.65)
@@ -95,12 +132,19 @@ def test_camera_height_scales_depth_and_trajectory(plane_engine, tiny_ckpt, tmp_
     assert ground["height_spread"] < 1e-6
     assert summary["units"].startswith("metres") and summary["depth_scale"] == pytest.approx(scale, rel=1e-5)
     assert "m (camera height 1.65 m: scale" in stdout
+    # The network's pose: frames.jsonl keeps the engine's model units, the files are scaled after.
+    assert summary["units_of_records"].startswith("frames.jsonl poses: model units x depth_scale of the engine (1), "
+                                                  "before the ground-plane scale"), summary["units_of_records"]
+    np.testing.assert_allclose(_record_positions(tmp_path / "metric"), [[0, 0, STEP * i] for i in range(5)], atol=1e-6)
+    assert plot_labels == [("x (m)", "z (m)")]
 
     # The same run without --camera-height: model units; the metric one is exactly `scale` times it.
     rc, stdout, err = _infer(capsys, *common, "--out", tmp_path / "raw")
     assert rc == 0, err
     assert "(model units)" in stdout
     raw = json.loads((tmp_path / "raw" / "summary.json").read_text())
+    assert raw["units"].startswith("monocular") and plot_labels[1] == ("x (model units)", "z (model units)")
+    assert raw["units_of_records"] == "frames.jsonl poses: model units x depth_scale of the engine (1), as the trajectory files"
     assert "ground_plane" not in raw and raw["depth_scale"] == 1.0
     assert summary["path_length"] == pytest.approx(scale * raw["path_length"], rel=1e-6)
     assert raw["path_length"] == pytest.approx(4 * STEP, rel=1e-6)
@@ -123,6 +167,37 @@ def test_camera_height_scales_depth_and_trajectory(plane_engine, tiny_ckpt, tmp_
     refit = fit_ground_plane(torch.as_tensor(d_metric, dtype=torch.float64)[None, None], K)
     assert float(refit.height[0]) == pytest.approx(1.65, rel=1e-4)
     assert not list((tmp_path / "metric").rglob(".*.tmp"))  # the depth spill file is gone
+
+
+def test_the_geometric_pose_with_a_camera_height_labels_metres(kitti_data, tiny_ckpt, tmp_path, capsys, plot_labels):
+    """The default geometric pose with --camera-height on 12 native frames of KITTI seq 07:
+    the engine's own steps are metres (their lengths from the road), so frames.jsonl, the
+    trajectory files and the plot all say metres, and the path is the ground truth's
+    (1.448 m; measured 1.542 m, 10 of the 11 steps from the road, with an untrained
+    network: the length is the road's). Bound: 25 %; model units would be 54 times less."""
+    import shutil
+
+    from savo.io.poses import read_kitti_poses
+
+    seq = kitti_data / "kitti_odometry" / "sequences" / "07"
+    frames = tmp_path / "in"
+    frames.mkdir()
+    for i in range(12):
+        shutil.copy(seq / "image_0" / f"{i:06d}.png", frames)
+    out = tmp_path / "out"
+    rc, stdout, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", frames, "--calib", seq / "calib.txt",
+                             "--camera-height", 1.65, "--out", out, "--no-colormap")
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["units"].startswith("metres") and summary["ground_plane"]["frames_fitted"] >= 8, summary["ground_plane"]
+    assert summary["units_of_records"].startswith("frames.jsonl poses: metres, as the trajectory files"), summary
+    assert plot_labels == [("x (m)", "z (m)")]
+    recorded = _record_positions(out)
+    np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt")[:, :3, 3], recorded, atol=1e-6)
+    gt = read_kitti_poses(kitti_data / "kitti_odometry" / "poses" / "07.txt")[:12, :3, 3]
+    gt_path = np.linalg.norm(np.diff(gt, axis=0), axis=1).sum()
+    assert summary["path_length"] == pytest.approx(np.linalg.norm(np.diff(recorded, axis=0), axis=1).sum(), rel=1e-9)
+    assert summary["path_length"] == pytest.approx(gt_path, rel=0.25), (summary["path_length"], gt_path)
 
 
 def plane_depth_at(summary: dict) -> np.ndarray:

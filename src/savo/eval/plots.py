@@ -90,11 +90,12 @@ def plot_trajectory(
     labels: Sequence[str] = ("Prediction",),
     title: str | None = None,
     units: str = "m",
-) -> None:
+):
     """Top view (x right, z forward) of one or more predictions against the ground truth.
 
     gt_positions: (N, 3), or None for a trajectory without ground truth (e.g. ``savo infer``);
     pred_positions: (M, 3) or a list of them (one per label). ``units`` labels the axes.
+    Returns the ``matplotlib.figure.Figure`` written to ``path``.
     """
     preds = [pred_positions] if isinstance(pred_positions, np.ndarray) else list(pred_positions)
     fig = _figure()
@@ -115,6 +116,7 @@ def plot_trajectory(
     if title:
         ax.set_title(title)
     save_figure(fig, path)
+    return fig
 
 
 def errors_by_length(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

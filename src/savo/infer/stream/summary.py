@@ -18,7 +18,10 @@ from savo.infer.stream.run_files import RECORDS, SPILL, StreamState
 if TYPE_CHECKING:  # annotations only
     from savo.infer.stream.options import InferOptions
 
-__all__ = ["RecordDigest", "read_records", "write_outputs", "road_scale_summary", "run_summary", "SUMMARY_SOURCES"]
+__all__ = [
+    "RecordDigest", "read_records", "write_outputs", "road_scale_summary", "run_summary", "SUMMARY_SOURCES",
+    "trajectory_units", "records_units",
+]
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +75,31 @@ def read_records(out: Path, metric: float | None) -> RecordDigest:
     return RecordDigest(poses, {k: np.frombuffer(v, dtype=np.float64) for k, v in ms.items()}, sources, frames)
 
 
+def trajectory_units(metric: float | None, depth_scale: float) -> str:
+    """The unit of the trajectory files and the plot: ``m`` once a metric scale was found
+    (``metric``: the ground plane's or the road's; the network's steps scaled by it, or the
+    geometric steps in metres), else ``model units`` (times ``depth_scale`` when it is not 1)."""
+    if metric is not None:
+        return "m"
+    return "model units" if depth_scale == 1.0 else f"model units x {depth_scale:g}"
+
+
+def records_units(engine, stream: StreamState) -> str:
+    """What the poses of ``frames.jsonl`` are in (``units_of_records``): the engine's
+    trajectory as it ran. With the network's pose the ground-plane scale comes after the
+    stream and goes into the trajectory files only; with the geometric pose and a camera
+    height the engine's own steps are metres already."""
+    model = f"model units x depth_scale of the engine ({engine.depth_scale:g})"
+    if stream.metric is None:
+        return f"{RECORDS} poses: {model}, as the trajectory files"
+    if engine.camera_height is None:
+        return (f"{RECORDS} poses: {model}, before the ground-plane scale (x {stream.trajectory_scale:g} in the "
+                "trajectory files, which are metres)")
+    return (f"{RECORDS} poses: metres, as the trajectory files: the geometric steps' lengths from the road "
+            f"(ground_plane); a step the geometric stage declined (fallback:*, the network's step) or took before "
+            f"its first road fit is in {model}")
+
+
 def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, records: RecordDigest) -> dict[str, str]:
     """calib.txt and the top-view plot (the trajectories are written already); the names
     of the outputs in OUT by kind."""
@@ -86,7 +114,8 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
         outputs["calib"] = "calib.txt"
     if opts.plot and records.frames:
         title = f"{Path(str(opts.input)).name}: {records.frames} frames"
-        writers.plot_top_view(out / "trajectory_top.png", records.poses, title=title)
+        units = trajectory_units(stream.metric, engine.depth_scale)
+        writers.plot_top_view(out / "trajectory_top.png", records.poses, title=title, units=units)
         outputs["trajectory_plot"] = "trajectory_top.png"
     if stream.stopped is not None and opts.camera_height is not None:
         outputs["depth_spill"] = SPILL
@@ -159,8 +188,7 @@ def run_summary(
         "units": "metres: scaled so that the fitted ground plane is camera_height below the camera (ground_plane)"
         if scaled
         else "monocular: depth and translation share one unknown scale (model units x depth_scale)",
-        "units_of_records": f"{RECORDS} poses: model units x depth_scale of the engine ({engine.depth_scale:g}), "
-        "before any ground-plane scale",
+        "units_of_records": records_units(engine, stream),
         "depth_scale": engine.depth_scale * stream.metric if scaled else engine.depth_scale,
         "lstm_window": engine.lstm_window,
         "pose": _pose_summary(engine),

@@ -104,10 +104,12 @@ def path_length(poses: np.ndarray) -> float:
     return float(trajectory_distances(poses)[-1]) if len(poses) else 0.0
 
 
-def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None) -> None:
-    """Top view (x right, z forward) of a trajectory without ground truth, atomically."""
+def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None, units: str = "model units"):
+    """Top view (x right, z forward) of a trajectory without ground truth, atomically; its
+    axes in ``units`` (:func:`savo.infer.stream.summary.trajectory_units`). Returns the
+    figure."""
     xyz = np.asarray(poses, dtype=np.float64)[:, :3, 3]
-    plot_trajectory(None, xyz, path, labels=("Prediction",), title=title, units="model units")
+    return plot_trajectory(None, xyz, path, labels=("Prediction",), title=title, units=units)
 
 
 def write_summary(path: str | Path, summary: dict[str, Any]) -> None:

@@ -295,7 +295,6 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             "before": before,
             "after": after,
         },
-        "ground_truth": "none read",
     }
     writers.write_summary(out / "summary.json", summary)
     return summary

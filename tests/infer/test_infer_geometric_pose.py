@@ -73,6 +73,19 @@ def test_a_textureless_frame_falls_back_to_the_network_and_says_why():
     np.testing.assert_array_equal(step.T_prev_new, NETWORK_T)
 
 
+def test_a_declined_step_of_a_metric_trajectory_is_in_metres_too():
+    """With a camera height, the network's fallback step is scaled by the road's metres per
+    depth unit, so a declined pair does not put a model-unit step into a metric trajectory."""
+    depth_scale = 0.03  # depth (and the network's translation) in units of 1/0.03 m
+    stage, _ = _run([pose(z=0.8 * i) for i in range(4)], camera_height=CAMERA_HEIGHT, depth_scale=depth_scale)
+    factor = stage.metric_factor
+    assert factor == pytest.approx(1.0 / depth_scale, rel=0.05)
+    step = stage.decide(stage.observe(np.full(HW, 128, np.uint8)), np.ones(HW, np.float32), NETWORK_T)
+    assert step.source == "fallback:few_points"
+    np.testing.assert_allclose(step.T_prev_new[:3, 3], NETWORK_T[:3, 3] * factor)  # 0.3 units -> about 10 m
+    np.testing.assert_array_equal(step.T_prev_new[:3, :3], NETWORK_T[:3, :3])
+
+
 def test_a_rotation_jump_is_declined():
     stage = GeometricPose(K, HW, GeometricPoseSettings(max_rotation_jump_deg=1.0))
     poses = [pose(z=0.0), pose(z=0.5), pose(yaw_deg=3.0, z=1.0)]  # 3 deg in one frame after none

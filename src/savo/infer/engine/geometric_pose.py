@@ -319,7 +319,11 @@ class GeometricPose:
 
         def fallback(reason: str, inliers: int = 0) -> GeometricStep:
             self._last_length = None
-            return GeometricStep(np.array(network_T, dtype=np.float64), f"fallback:{reason}", inliers, "network")
+            T_net = np.array(network_T, dtype=np.float64)
+            factor = self.metric_factor
+            if factor is not None:  # the network's step in the trajectory's metres, as the steps around it
+                T_net[:3, 3] *= factor
+            return GeometricStep(T_net, f"fallback:{reason}", inliers, "network")
 
         if obs.median_flow_px < st.stationary_px and len(obs.p_prev) >= st.min_points:
             self._last_length = None

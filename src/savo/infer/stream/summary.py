@@ -96,8 +96,8 @@ def records_units(engine, stream: StreamState) -> str:
         return (f"{RECORDS} poses: {model}, before the ground-plane scale (x {stream.trajectory_scale:g} in the "
                 "trajectory files, which are metres)")
     return (f"{RECORDS} poses: metres, as the trajectory files: the geometric steps' lengths from the road "
-            f"(ground_plane); a step the geometric stage declined (fallback:*, the network's step) or took before "
-            f"its first road fit is in {model}")
+            f"(ground_plane), a declined step's (fallback:*, the network's step) times the road's metres per depth "
+            f"unit; only the steps before the first road fit are in {model}")
 
 
 def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, records: RecordDigest) -> dict[str, str]:

@@ -37,7 +37,7 @@ Rows:
   and adds it as ``savo infer (shipped)``;
 - **``--fuse``**: the geometry fusion of :mod:`savo.geometry.depth_fusion` run offline on
   the first run folder: DIS flows at the geometric stage's resolution and preset (as
-  :meth:`savo.infer.geometric_pose.GeometricPose.observe` computes them: 490x148 for KITTI),
+  :meth:`savo.infer.engine.geometric_pose.GeometricPose.observe` computes them: 490x148 for KITTI),
   the run's metric trajectory and its depth maps; two reference rows (the learned map times
   its frame's scale from the triangulated points; the switch: triangulated depth where
   trusted, the scaled learned depth elsewhere), then each variant of :data:`VARIANTS`, with
@@ -169,7 +169,7 @@ def run_infer(images: Path, calib: Path, out: Path) -> Path:
 def geometry_flows(left_files: list[Path], K: np.ndarray):
     """The geometric stage's flows, recomputed: each frame at its resolution (``shrink``), DIS
     ``F(t-1, t)`` and ``F(t, t-1)`` with its preset; its intrinsics and size."""
-    from savo.infer.geometric_pose import _DIS_PRESETS, GeometricPose
+    from savo.infer.engine.geometric_pose import _DIS_PRESETS, GeometricPose
 
     native = cv2.imread(str(left_files[0]), cv2.IMREAD_GRAYSCALE)
     gp = GeometricPose(K, native.shape)

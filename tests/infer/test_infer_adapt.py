@@ -186,7 +186,7 @@ def test_adapt_writes_every_output(adapted):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert sorted(p.name for p in (out / "depth").iterdir()) == [f"{i:06d}.png" for i in range(FRAMES)]
     assert len(list((out / "depth_color").iterdir())) == FRAMES
-    assert read_depth_png(out / "depth" / "000000.png").shape == (64, 96)
+    assert read_depth_png(out / "depth" / "000000.png").shape == SMALL_HW  # the input's native size
     assert list((out / "tb").glob("events.out.tfevents.*"))
     kitti = read_kitti_poses(out / "trajectory_kitti.txt")
     tum = read_trajectory(out / "trajectory_tum.txt")

@@ -42,11 +42,14 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
     from savo.io.kitti import read_image
 
     for name in names[:5]:  # what the files hold (3.jpg is lossy)
-        ref_depths.append(vo.step(read_image(folder / name))[0])
-    for i in range(5):
+        ref_depths.append(vo.process(read_image(folder / name)).depth_native)
+        if len(ref_depths) == 2:  # frame 0 had no scale yet: savo infer writes it again with frame 1's
+            assert vo.last.depth_scale_source == "frame"
+            ref_depths[0] = ref_depths[0] * np.float32(vo.last.depth_factor)
+    for i in range(5):  # the maps at the native size, the engine's fused ones
         d_png = read_depth_png(out / "depth" / f"{i:06d}.png")
         d_npy = np.load(out / "depth_npy" / f"{i:06d}.npy")
-        assert d_png.shape == d_npy.shape == (64, 96)
+        assert d_png.shape == d_npy.shape == (90, 150)
         np.testing.assert_allclose(d_npy, ref_depths[i], rtol=1e-5)
         np.testing.assert_allclose(d_png, d_npy, atol=0.5 / 256 + 1e-6)
         assert (out / "depth_color" / f"{i:06d}.png").is_file()
@@ -58,8 +61,8 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
     np.testing.assert_allclose(tum.poses, vo.trajectory, atol=1e-6)
     np.testing.assert_allclose(tum.timestamps, np.arange(5) / 10.0)  # folders: 10 Hz
 
-    K = intrinsics_from_calib(out / "calib.txt")
-    assert K[0, 0] == pytest.approx(100 * 96 / 150) and K[0, 2] == pytest.approx((74.5 + 0.5) * 96 / 150 - 0.5)
+    K = intrinsics_from_calib(out / "calib.txt")  # the depth maps' (native) size
+    assert K[0, 0] == pytest.approx(100.0) and K[0, 2] == pytest.approx(74.5)
     assert (out / "trajectory_top.png").stat().st_size > 1000
 
     summary = json.loads((out / "summary.json").read_text())
@@ -174,7 +177,9 @@ def test_infer_real_kitti_frames_with_calib(tiny_ckpt, kitti_data, tmp_path, cap
     )
     assert rc == 0, err
     K0 = intrinsics_from_calib(seq / "calib.txt", "image_0")
-    np.testing.assert_allclose(intrinsics_from_calib(out / "calib.txt"), resize_intrinsics(K0, (370, 1226), (64, 96)), rtol=1e-9)
+    np.testing.assert_allclose(intrinsics_from_calib(out / "calib.txt"), K0, rtol=1e-9)  # the maps are native-size
+    np.testing.assert_allclose(json.loads((out / "summary.json").read_text())["intrinsics_network"],
+                               resize_intrinsics(K0, (370, 1226), (64, 96)), rtol=1e-9)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["native_size"] == [370, 1226] and summary["frames"] == 3
     assert summary["sources"] == ["000000.png", "000001.png", "000002.png"]

@@ -155,17 +155,22 @@ def test_camera_height_scales_depth_and_trajectory(plane_engine, tiny_ckpt, tmp_
     raw_poses = read_kitti_poses(tmp_path / "raw" / "trajectory_kitti.txt")
     np.testing.assert_allclose(metric_poses[:, :3, 3], scale * raw_poses[:, :3, 3], rtol=1e-5, atol=1e-9)
     np.testing.assert_allclose(metric_poses[:, :3, :3], raw_poses[:, :3, :3], atol=1e-9)
-    for i in range(5):
+    from savo.geometry.depth_fusion import resize_depth
+
+    for i in range(5):  # the maps at the native size: the network's, resized bilinearly
         d_metric = np.load(tmp_path / "metric" / "depth_npy" / f"{i:06d}.npy")
-        np.testing.assert_allclose(d_metric, scale * plane_depth_at(summary), rtol=1e-5)
+        assert d_metric.shape == NATIVE_HW
+        np.testing.assert_allclose(d_metric, resize_depth(scale * plane_depth_at(summary), NATIVE_HW), rtol=1e-5)
         np.testing.assert_allclose(read_depth_png(tmp_path / "metric" / "depth" / f"{i:06d}.png"), np.minimum(d_metric, 65535 / 256), atol=0.5 / 256 + 1e-4)
     # Fitting the written metric depth again finds the camera 1.65 m above the ground.
     from savo.geometry.ground_plane import fit_ground_plane
     from savo.io.kitti import intrinsics_from_calib
 
-    K = torch.as_tensor(intrinsics_from_calib(tmp_path / "metric" / "calib.txt"))[None]
+    K = torch.as_tensor(intrinsics_from_calib(tmp_path / "metric" / "calib.txt"))[None]  # native, as the maps
     refit = fit_ground_plane(torch.as_tensor(d_metric, dtype=torch.float64)[None, None], K)
-    assert float(refit.height[0]) == pytest.approx(1.65, rel=1e-4)
+    # 0.5 %: the bilinear resize of a plane's depth (1 / row) to the native size is not quite a
+    # plane (measured 0.35 % low: the chords of a convex curve lie above it).
+    assert float(refit.height[0]) == pytest.approx(1.65, rel=5e-3)
     assert not list((tmp_path / "metric").rglob(".*.tmp"))  # the depth spill file is gone
 
 

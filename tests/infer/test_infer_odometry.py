@@ -111,10 +111,10 @@ def test_timings_by_stage(tiny_ckpt, frames):
     for f in frames[:3]:
         vo.step(f)
     ms = vo.median_timings()
-    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "total"}
+    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "fusion", "total"}
     assert ms["encoder"] > 0 and ms["depth"] > 0 and ms["pose"] > 0 and ms["flow"] > 0
     assert ms["geometry"] == 0.0  # no intrinsics: the steps are the network's
-    parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "scale"))
+    parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "scale", "fusion"))
     assert parts <= ms["total"] * 1.05 + 0.5
     assert len(vo.timings["total"]) == 3 and vo.timings["pose"][0] == 0.0  # no pose for frame 0
 

@@ -367,8 +367,8 @@ def test_calib_of_another_image_size(tiny_ckpt, tmp_path, capsys, caplog):
     assert "the calibration is for 300x180 images, the frames are 150x90: K scaled by 0.5" in caplog.text
     from savo.io.kitti import intrinsics_from_calib
 
-    K_net = intrinsics_from_calib(out / "calib.txt")  # at the network size 96x64
-    assert K_net[0, 0] == pytest.approx(120.0 * 96 / 150, rel=1e-6)
+    K = intrinsics_from_calib(out / "calib.txt")  # at the native size 150x90, the depth maps'
+    assert K[0, 0] == pytest.approx(120.0, rel=1e-6)
     # Another aspect ratio: an error naming the file.
     crop = _raw_calib(tmp_path / "crop.txt", (300, 100), (240.0, 240.0, 149.5, 49.5))
     rc, err = _infer(capsys, tiny_ckpt, folder, tmp_path / "out2", "--calib", crop)

@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (depth/, trajectories, summary.json)")
     cam = parser.add_argument_group(
-        "intrinsics (optional: the networks do not use them; given, calib.txt at the network size is written)"
+        "intrinsics (optional: the networks do not use them; given, calib.txt at the native size is written)"
     )
     cam.add_argument("--calib", metavar="FILE", help="KITTI calib file (P2, else P0) or 9 (K) / 12 (P) numbers")
     cam.add_argument("--fx", type=float, help="focal length in pixels at the native resolution")

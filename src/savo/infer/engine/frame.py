@@ -15,7 +15,7 @@ __all__ = ["FrameResult", "STAGES", "to_uint8_rgb"]
 
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.
-STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "total")
+STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "fusion", "total")
 
 
 @dataclass
@@ -42,6 +42,14 @@ class FrameResult:
         inliers: correspondences that supported the geometric pose (0 where it did not run).
         length_source: where the step's length came from (``depth``, ``relative``, ``road``,
             ``network``; ``none`` without a step or a translation: ``GeometricStep.length_source``).
+        depth_native: (H0, W0) float32 depth at the input's native size, in the trajectory's
+            units (metres with ``camera_height``): fused with the geometry where the
+            geometric stage runs (:mod:`savo.infer.engine.depth_stage`), else ``depth``
+            resized bilinearly. None only for a stand-in engine.
+        depth_source: ``fused`` | ``learned`` (:class:`~savo.infer.engine.depth_stage.DepthFrame`).
+        depth_coverage: share of the native map that is at least half geometry.
+        depth_factor: the factor from the network's depth to ``depth_native``'s units.
+        depth_scale_source: ``frame`` | ``last`` | ``none`` (:class:`~savo.infer.engine.depth_stage.DepthFrame`).
     """
 
     index: int
@@ -56,6 +64,11 @@ class FrameResult:
     pose_source: str = "network"
     inliers: int = 0
     length_source: str = "none"
+    depth_native: np.ndarray | None = None
+    depth_source: str = "learned"
+    depth_coverage: float = 0.0
+    depth_factor: float = 1.0
+    depth_scale_source: str = "none"
 
 
 def to_uint8_rgb(image: Any) -> np.ndarray:

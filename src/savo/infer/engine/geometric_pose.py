@@ -141,6 +141,7 @@ class TwoViewObservation:
     relative_length: float | None = None  # this step's length over the previous pair's (shared frame's depths)
     rotation_only: np.ndarray | None = None  # T_prev_new of a pure rotation (no parallax left without it)
     inliers_3d: Triangulation | None = None  # the pose's inliers triangulated with its unit step
+    flows: tuple[np.ndarray, np.ndarray] | None = None  # (F(prev, new), F(new, prev)), (H, W, 2) DIS: the depth stage's
 
 
 @dataclass
@@ -249,7 +250,7 @@ class GeometricPose:
                 relative = self._relative_length(p_prev[pose.inliers], tri)
         self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
         ms = 1000.0 * (time.perf_counter() - t0)
-        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative, rotation, tri)
+        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative, rotation, tri, (forward, backward))
 
     @staticmethod
     def _gradient(image: np.ndarray) -> np.ndarray:

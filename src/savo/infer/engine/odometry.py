@@ -21,7 +21,11 @@
 5. the trajectory accumulates as ``pose[t] = pose[t-1] @ T_{t-1}_t`` (float64) in the
    stream's history (:mod:`savo.infer.engine.history`);
    :attr:`Odometry.network_trajectory` is the chain of the network's own steps (equal to
-   :attr:`Odometry.trajectory` with ``pose="network"``).
+   :attr:`Odometry.trajectory` with ``pose="network"``);
+6. the depth at the native size (:attr:`FrameResult.depth_native`): with the geometric stage
+   (and ``fuse_depth``, the default) the learned depth scaled to the points the pair's flow
+   and step triangulate and fused with them (:mod:`savo.infer.engine.depth_stage`), in the
+   trajectory's units frame by frame; otherwise the learned depth resized.
 
 **Precision** (``precision``, :mod:`savo.infer.engine.precision`): ``fp32``; ``bf16``
 (autocast to bfloat16 for the convolutions, channels-last memory; depth, poses and the
@@ -50,7 +54,8 @@ decoder only when the encoder overlapped the flow), ``pose``
 (PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
 pose-vector-to-matrix glue), ``geometry`` (the geometric stage's flow and essential matrix,
 on its own thread: wall time beside the networks; 0 with ``pose="network"``), ``scale``
-(the geometric step's length from the depth and its checks), ``total``. Network stages are measured with forward hooks on the model's components; on
+(the geometric step's length from the depth and its checks), ``fusion`` (the depth stage,
+the native-size resize included), ``total``. Network stages are measured with forward hooks on the model's components; on
 CUDA each boundary synchronises the device, so the stage times are the GPU's, not the
 launch times.
 """
@@ -69,6 +74,8 @@ from savo.checkpoint_io import load_model
 from savo.data.flow import to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
+from savo.geometry.depth_fusion import FusionSettings, resize_depth
+from savo.infer.engine.depth_stage import TRUSTED_STEPS, DepthFrame, DepthStage
 from savo.infer.engine.frame import STAGES, FrameResult, to_uint8_rgb
 from savo.infer.engine.geometric_pose import POSE_MODES, GeometricPose, GeometricPoseSettings, TwoViewObservation
 from savo.infer.engine.history import StreamHistory
@@ -109,6 +116,9 @@ class Odometry:
             hold every frame since :meth:`reset`. N: only the last N frames' (memory stays
             flat over an endless stream, ``savo infer`` writes every frame to disk);
             :attr:`frames` and the source counts still count them all.
+        fuse_depth: with the geometric stage, fuse each frame's depth with the geometry (step
+            6 of the module docstring; False: the learned depth, resized).
+        fusion: settings of the fusion (None: its defaults).
     """
 
     def __init__(
@@ -129,6 +139,8 @@ class Odometry:
         geometry: GeometricPoseSettings | None = None,
         camera_height: float | None = None,
         history: int | None = None,
+        fuse_depth: bool = True,
+        fusion: FusionSettings | None = None,
     ):
         if history is not None and history < 2:
             raise ArgumentError(f"history must be at least 2 frames (or None), got {history}")
@@ -152,6 +164,10 @@ class Odometry:
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self._worker = Worker()
         self._geometry: GeometricPose | None = None
+        self.fuse_depth = bool(fuse_depth)
+        self.fusion_settings = fusion or FusionSettings()
+        self._depth_stage: DepthStage | None = None
+        self._seed_scale: float | None = None
         self._warned_no_K = False
         self._K_native: np.ndarray | None = None
         self._K_hw: tuple[int, int] | None = None
@@ -178,6 +194,8 @@ class Odometry:
         geometry: GeometricPoseSettings | None = None,
         camera_height: float | None = None,
         history: int | None = None,
+        fuse_depth: bool = True,
+        fusion: FusionSettings | None = None,
     ) -> "Odometry":
         """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
 
@@ -188,7 +206,7 @@ class Odometry:
             model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
             lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
             fold_batchnorm=fold_batchnorm, pose=pose, geometry=geometry,
-            camera_height=camera_height, history=history,
+            camera_height=camera_height, history=history, fuse_depth=fuse_depth, fusion=fusion,
         )
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
@@ -200,6 +218,7 @@ class Odometry:
         self._K_hw = None if image_hw is None else (int(image_hw[0]), int(image_hw[1]))
         self._K_net = None
         self._geometry = None
+        self._depth_stage = None
         if self._K_hw is not None:
             self._update_net_K(self._K_hw)
 
@@ -216,6 +235,8 @@ class Odometry:
         self._native_hw: tuple[int, int] | None = None
         if self._geometry is not None:
             self._geometry.reset()
+        if self._depth_stage is not None:
+            self._depth_stage.reset()
 
     def close(self) -> None:
         """Remove the timing hooks from the model (only needed when the model is reused)
@@ -244,6 +265,16 @@ class Odometry:
     def intrinsics(self) -> np.ndarray | None:
         """(3, 3) K at the network size, or None (no K given, or its image size not yet known)."""
         return None if self._K_net is None else self._K_net.copy()
+
+    @property
+    def native_intrinsics(self) -> np.ndarray | None:
+        """(3, 3) K at the stream's native size (that of :attr:`FrameResult.depth_native`), or
+        None (no K given, or no frame yet)."""
+        if self._K_native is None or self._native_hw is None:
+            return None
+        if self._K_hw is None or self._K_hw == self._native_hw:
+            return self._K_native.copy()
+        return np.asarray(resize_intrinsics(self._K_native, self._K_hw, self._native_hw), dtype=np.float64)
 
     @property
     def frames(self) -> int:
@@ -311,7 +342,23 @@ class Odometry:
             if self._K_hw is not None and self._K_hw != native_hw:
                 K = np.asarray(resize_intrinsics(K, self._K_hw, native_hw), dtype=np.float64)
             self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height)
+        if self.fuse_depth and self._depth_stage is None:
+            self._depth_stage = DepthStage(self._geometry.K, native_hw, self.fusion_settings)
+            self._depth_stage.seed_scale(self._seed_scale)
         return self._geometry
+
+    @property
+    def uses_fusion(self) -> bool:
+        """Whether each frame's depth is fused with the geometry (the geometric stage runs and ``fuse_depth``)."""
+        return self.fuse_depth and self.uses_geometry
+
+    def seed_depth_scale(self, scale: float | None) -> None:
+        """The depth stage starts from this scale (the learned depth's factor to the trajectory's
+        units) until a frame's points give one: ``savo --resume`` passes the last frame's,
+        so the maps' scale goes on where the stopped run left it."""
+        self._seed_scale = scale
+        if self._depth_stage is not None:
+            self._depth_stage.seed_scale(scale)
 
     # ------------------------------------------------------------------ per frame
     def prepare(self, image: Any) -> np.ndarray:
@@ -349,6 +396,9 @@ class Odometry:
         observation = None if observing is None else observing.result()
         t_pose = time.perf_counter()
         relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation)
+        t_fusion = time.perf_counter()
+        depth = self._depth_step(net, observation, relative, source, native_hw)
+        ms_fusion = 1000.0 * (time.perf_counter() - t_fusion)
         history = self._history
         if relative is None:
             pose, network_pose = np.eye(4), np.eye(4)
@@ -362,7 +412,8 @@ class Odometry:
             **net.ms,
             "preprocess": net.ms["preprocess"] + 1000.0 * (t_net - t0),
             "geometry": 0.0 if observation is None else observation.ms,
-            "scale": 1000.0 * (time.perf_counter() - t_pose),
+            "scale": 1000.0 * (t_fusion - t_pose),
+            "fusion": ms_fusion,
         }
         ms["total"] = 1000.0 * (time.perf_counter() - t0)
         history.add(pose, network_pose, relative, source, length_source, ms)
@@ -379,8 +430,25 @@ class Odometry:
             pose_source=source,
             inliers=inliers,
             length_source=length_source,
+            depth_native=depth.depth,
+            depth_source=depth.source,
+            depth_coverage=depth.coverage,
+            depth_factor=depth.scale,
+            depth_scale_source=depth.scale_source,
         )
         return self.last
+
+    def _depth_step(self, net: NetworkFrame, observation: TwoViewObservation | None, relative: np.ndarray | None,
+                    source: str, native_hw: tuple[int, int]) -> DepthFrame:
+        """The native-size depth of the new frame (step 6 of the module docstring)."""
+        stage = self._depth_stage if self.uses_fusion else None
+        if stage is None:
+            t0 = time.perf_counter()
+            depth = resize_depth(net.depth * np.float32(self.depth_scale), native_hw)
+            return DepthFrame(depth, "learned", 0.0, self.depth_scale, "none", 1000.0 * (time.perf_counter() - t0))
+        trusted = relative is not None and observation is not None and source in TRUSTED_STEPS
+        return stage.process(net.depth, observation.flows if trusted else None, relative if trusted else None,
+                             unscaled=self.depth_scale)
 
     def _check_stream(self, rgb: np.ndarray) -> tuple[int, int]:
         """The frame's native (h, w): the first frame of a stream sets it (and K's size where

@@ -159,7 +159,9 @@ def frame_record(index: int, source_index: int, name: str, result, pose: np.ndar
     """The ``frames.jsonl`` line of one frame done: ``frame`` (output index, the depth map's
     number), ``source_index`` / ``source`` (where it came from), ``t`` (TUM timestamp, s),
     ``pose_source``, ``length_source`` and ``inliers`` (:class:`~savo.infer.engine.odometry.FrameResult`),
-    ``ms`` (stage timings) and ``pose`` (12 numbers, as the engine gave them, exact).
+    ``depth`` (where the written map came from: ``source``, ``coverage``, ``scale`` and
+    ``scale_source`` of :class:`~savo.infer.engine.depth_stage.DepthFrame`), ``ms`` (stage
+    timings) and ``pose`` (12 numbers, as the engine gave them, exact).
     ``savo infer`` adds ``wall_s``: seconds since this run (or this resume) started."""
     return {
         "frame": int(index),
@@ -169,6 +171,12 @@ def frame_record(index: int, source_index: int, name: str, result, pose: np.ndar
         "pose_source": result.pose_source,
         "length_source": result.length_source,
         "inliers": int(result.inliers),
+        "depth": {
+            "source": getattr(result, "depth_source", "learned"),
+            "coverage": round(float(getattr(result, "depth_coverage", 0.0)), 4),
+            "scale": float(getattr(result, "depth_factor", 1.0)),
+            "scale_source": getattr(result, "depth_scale_source", "none"),
+        },
         "ms": {k: round(float(v), 3) for k, v in ms.items()},
         "pose": [float(v) for v in np.asarray(pose, dtype=np.float64)[:3, :].reshape(-1)],
     }

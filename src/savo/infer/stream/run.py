@@ -36,7 +36,10 @@ from savo.infer.stream.run_files import (
 )
 from savo.infer.stream.summary import read_records, road_scale_summary, run_summary, write_outputs
 
-__all__ = ["infer_to_folder", "load_engine"]
+__all__ = ["infer_to_folder", "load_engine", "MAX_PENDING"]
+
+#: Depth maps kept (at the network size) to be written again once the first scale is known.
+MAX_PENDING = 1000
 
 log = logging.getLogger(__name__)
 
@@ -115,6 +118,8 @@ class _Loop:
         self.state = StreamState()
         self.screen = FrameScreen(skip_duplicates=opts.skip_duplicates, skip_blank=opts.skip_duplicates)
         self.ground = self.spill = self.files = None
+        self.direct = False  # the engine fuses: its native-size maps are written as they come
+        self.pending: list[tuple[int, np.ndarray]] = []  # (index, network-size learned depth) written before any scale
         self.pose: np.ndarray | None = None  # model-unit pose of the last frame done
         self.offset = 0  # added to a live source's positions on resume (the timestamps go on)
         self.resume = None
@@ -133,9 +138,10 @@ class _Loop:
                 f"{self.resume.native_hw[1]}x{self.resume.native_hw[0]}"
             )
         self.state.native_hw = native_hw
+        self.direct = self.state.depth_fused = bool(getattr(self.engine, "uses_fusion", False))
         self.files = StreamFiles(self.out, self.resume)
         self.files.write_info(StreamFiles.run_info(self.opts, self.source, native_hw, self.checkpoint))
-        if self.opts.camera_height is not None:
+        if self.opts.camera_height is not None and not self.direct:
             self._open_ground_scale()
             if self.opts.colormap:
                 writers.load_colormap()  # drawn at the end only: its import belongs to the start
@@ -164,6 +170,8 @@ class _Loop:
             log.warning("--resume: %s holds no frame done; starting from the first frame", self.out)
             return
         r = self.resume
+        if hasattr(self.engine, "seed_depth_scale"):
+            self.engine.seed_depth_scale(r.depth_scale)  # the maps' scale goes on where the run stopped
         self.state.frames = self.state.resumed_from = r.frames
         self.state.skipped.update(r.skipped)
         self.pose = r.last_pose
@@ -197,8 +205,11 @@ class _Loop:
         result = self.engine.process(frame.image)
         t2 = time.perf_counter()
         index = self.state.frames
-        if self.spill is None:
-            writers.write_depth_frame(self.out, index, result.depth, save_npy=self.opts.save_npy, colormap=self.opts.colormap)
+        if self.direct:
+            self._write_direct(index, result)
+        elif self.spill is None:
+            writers.write_depth_frame(self.out, index, self._native(result), save_npy=self.opts.save_npy,
+                                      colormap=self.opts.colormap)
         else:
             if self.ground is not None:
                 self.ground.add(result.depth, self.engine.intrinsics)
@@ -211,6 +222,33 @@ class _Loop:
         self.files.frame(self.pose, record)
         self.state.frames += 1
         self.state.new_frames += 1
+
+    def _native(self, result) -> np.ndarray:
+        """The frame's map at the native size (a stand-in engine may give only the network size)."""
+        from savo.geometry.depth_fusion import resize_depth
+
+        native = getattr(result, "depth_native", None)
+        return native if native is not None else resize_depth(result.depth, self.state.native_hw)
+
+    def _write_direct(self, index: int, result) -> None:
+        """A fused map as it comes; a map with no scale yet (no frame with points so far) is
+        kept at the network size and written again once a frame gives one."""
+        writers.write_depth_frame(self.out, index, result.depth_native, save_npy=self.opts.save_npy, colormap=self.opts.colormap)
+        if result.depth_scale_source == "none":
+            if len(self.pending) < MAX_PENDING:
+                self.pending.append((index, result.depth / np.float32(result.depth_factor)))
+            return
+        if self.pending and result.depth_scale_source == "frame":
+            self._rewrite_pending(result.depth_factor)
+
+    def _rewrite_pending(self, scale: float) -> None:
+        from savo.geometry.depth_fusion import resize_depth
+
+        for index, learned in self.pending:
+            depth = resize_depth(learned * np.float32(scale), self.state.native_hw)
+            writers.write_depth_frame(self.out, index, depth, save_npy=self.opts.save_npy, colormap=self.opts.colormap)
+        self.state.depth_rescaled += len(self.pending)
+        self.pending.clear()
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> StreamState:
@@ -268,6 +306,14 @@ class _Loop:
             state.stopped = "max_frames"
         if self.files is not None:
             self.files.close()
+        if self.pending:
+            log.info("%d depth maps written before any frame gave a scale stay in the model's units x depth_scale",
+                     len(self.pending))
+            self.pending.clear()
+        if self.direct and self.opts.camera_height is not None:
+            state.ground_fit = road_scale_summary(self.engine, self.opts.camera_height)
+            state.metric = state.ground_fit["scale"]  # the maps and the steps are metres already
+            return
         if self.spill is None:
             return
         t0 = time.perf_counter()
@@ -279,7 +325,7 @@ class _Loop:
             state.ground_fit = road_scale_summary(self.engine, self.opts.camera_height)
             state.metric = state.ground_fit["scale"]
         try:
-            _apply_ground_scale(self.opts, self.out, self.spill, state.metric or 1.0, state.trajectory_scale)
+            _apply_ground_scale(self.opts, self.out, self.spill, state.metric or 1.0, state.trajectory_scale, state.native_hw)
         finally:
             # Kept while the input is not done, for --resume to fit and scale every frame.
             self.spill.close(remove=state.stopped is None)
@@ -295,10 +341,14 @@ def _run_stream(opts: InferOptions, out: Path, source, engine, checkpoint, stop:
 
 
 
-def _apply_ground_scale(opts: InferOptions, out: Path, spill, metric: float, trajectory_scale: float) -> None:
-    """The depth maps of ``spill`` written scaled by ``metric``; the trajectory files rewritten
+def _apply_ground_scale(opts: InferOptions, out: Path, spill, metric: float, trajectory_scale: float,
+                        native_hw: tuple[int, int]) -> None:
+    """The depth maps of ``spill`` written scaled by ``metric`` at the native size; the trajectory files rewritten
     from the records scaled by ``trajectory_scale`` (``frames.jsonl`` keeps what the engine gave)."""
+    from savo.geometry.depth_fusion import resize_depth
+
     for i, depth in enumerate(spill.frames()):
-        writers.write_depth_frame(out, i, depth * np.float32(metric), save_npy=opts.save_npy, colormap=opts.colormap)
+        writers.write_depth_frame(out, i, resize_depth(depth * np.float32(metric), native_hw), save_npy=opts.save_npy,
+                                  colormap=opts.colormap)
     if trajectory_scale != 1.0:
         write_trajectories(out, iter_records(out / RECORDS), scale=trajectory_scale)

@@ -84,6 +84,7 @@ class ResumePoint:
     native_hw: tuple[int, int]
     skipped: Counter = field(default_factory=Counter)
     records: int = 0  # lines of frames.jsonl kept
+    depth_scale: float | None = None  # the depth stage's scale at the last frame done (None: none known)
 
 
 def _check_settings(out: Path, info: dict[str, Any], saved: dict[str, Any]) -> None:
@@ -125,7 +126,9 @@ def resume_point(out: Path, info: dict[str, Any]) -> ResumePoint | None:
     except (OSError, ValueError):
         raise DataError(out / RUN_INFO, "missing or damaged: the settings of the run to resume are unknown") from None
     _check_settings(out, info, saved)
+    depth = last.get("depth") or {}
     return ResumePoint(
+        depth_scale=float(depth["scale"]) if depth.get("scale_source") in ("frame", "last") else None,
         frames=frames,
         last_pose=pose_of(last),
         source_index=int(last["source_index"]),
@@ -219,6 +222,8 @@ class StreamState:
     resumed_from: int | None = None
     ground_fit: dict[str, Any] | None = None
     metric: float | None = None  # the metric scale applied to the depth maps (None: model units)
+    depth_fused: bool = False  # the maps are the engine's fused ones, each in the trajectory's units
+    depth_rescaled: int = 0  # frames written before the first scale was known, written again with it
     trajectory_scale: float = 1.0  # applied to the recorded trajectory (the geometric pose's road steps are metres already)
     error: SavoError | None = None
     wall_s: float = 0.0  # seconds of the stream loop (and of the rescaled depth writes)

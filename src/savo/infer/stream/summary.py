@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import logging
 from array import array
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,7 +20,7 @@ if TYPE_CHECKING:  # annotations only
     from savo.infer.stream.options import InferOptions
 
 __all__ = [
-    "RecordDigest", "read_records", "write_outputs", "road_scale_summary", "run_summary", "SUMMARY_SOURCES",
+    "RecordDigest", "read_records", "write_outputs", "road_scale_summary", "run_summary", "depth_summary", "SUMMARY_SOURCES",
     "trajectory_units", "records_units",
 ]
 
@@ -53,6 +54,10 @@ class RecordDigest:
     ms: dict[str, np.ndarray]  # each stage's ms of every frame done
     sources: list[str]  # the first SUMMARY_SOURCES sources
     frames: int
+    depth_sources: Counter = field(default_factory=Counter)  # where each written map came from
+    depth_scale_sources: Counter = field(default_factory=Counter)
+    depth_coverage: np.ndarray = field(default_factory=lambda: np.zeros(0))  # each frame's geometry share
+    depth_scales: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the learned-depth factor of each frame with one
 
 
 def read_records(out: Path, metric: float | None) -> RecordDigest:
@@ -60,10 +65,21 @@ def read_records(out: Path, metric: float | None) -> RecordDigest:
     ms: dict[str, array] = {}
     sources: list[str] = []
     frames = 0
+    depth_sources: Counter = Counter()
+    depth_scale_sources: Counter = Counter()
+    coverage: array = array("d")
+    scales: array = array("d")
     for rec in iter_records(out / RECORDS):
         if "frame" not in rec:
             continue
         frames += 1
+        depth = rec.get("depth")
+        if depth is not None:
+            depth_sources[depth["source"]] += 1
+            depth_scale_sources[depth["scale_source"]] += 1
+            coverage.append(depth["coverage"])
+            if depth["scale_source"] != "none":  # a scale from points (this frame's or the last)
+                scales.append(depth["scale"])
         pose = rec["pose"]
         xyz.extend((pose[3], pose[7], pose[11]))
         for k, v in rec["ms"].items():
@@ -72,7 +88,43 @@ def read_records(out: Path, metric: float | None) -> RecordDigest:
             sources.append(rec["source"])
     poses = np.tile(np.eye(4), (frames, 1, 1))
     poses[:, :3, 3] = np.frombuffer(xyz, dtype=np.float64).reshape(frames, 3) * (metric or 1.0)
-    return RecordDigest(poses, {k: np.frombuffer(v, dtype=np.float64) for k, v in ms.items()}, sources, frames)
+    return RecordDigest(poses, {k: np.frombuffer(v, dtype=np.float64) for k, v in ms.items()}, sources, frames,
+                        depth_sources, depth_scale_sources, np.frombuffer(coverage, dtype=np.float64),
+                        np.frombuffer(scales, dtype=np.float64))
+
+
+def depth_summary(engine, stream: StreamState, records: RecordDigest, camera_height: float | None) -> dict[str, Any]:
+    """The ``depth`` record of the summary: the written maps' size and units, where they
+    came from, how much of them the geometry covered."""
+    fused = stream.depth_fused
+    if fused:
+        units = ("metres, frame by frame: each map scaled to its frame's points triangulated with the metric steps"
+                 if camera_height is not None and stream.metric is not None
+                 else "the trajectory's units, frame by frame: each map scaled to its frame's points triangulated with the steps")
+    elif stream.metric is not None:
+        units = "metres: the learned depth times the stream's ground-plane scale (ground_plane)"
+    else:
+        units = "monocular: the learned depth in the model's units x depth_scale"
+    cov = records.depth_coverage
+    out: dict[str, Any] = {
+        "size": None if stream.native_hw is None else list(stream.native_hw),
+        "method": "learned depth fused with the geometric stage's triangulation (savo.geometry.depth_fusion)"
+        if fused else "learned depth, resized bilinearly to the native size",
+        "units": units,
+        "sources": dict(records.depth_sources),
+        "scale_sources": dict(records.depth_scale_sources),
+        "frames_without_geometry": int(records.depth_sources.get("learned", 0)),
+        "frames_without_geometry_note": "the learned depth, scaled as the last frame with points (scale_sources: last), "
+        "or, before the first such frame, written again with its scale (frames_rescaled)",
+        "frames_rescaled": stream.depth_rescaled,
+        "coverage_median": round(float(np.median(cov)), 4) if len(cov) else None,
+        "coverage_note": "the share of a map that is at least half geometry (median over the frames)",
+    }
+    scales = records.depth_scales[records.depth_scales > 0]
+    if fused and len(scales) > 1:
+        out["scale_median"] = float(np.median(scales))
+        out["scale_spread"] = round(float(np.std(np.log(scales))), 4)  # std of the per-frame log factor
+    return out
 
 
 def trajectory_units(metric: float | None, depth_scale: float) -> str:
@@ -109,8 +161,9 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
         outputs["depth_npy"] = "depth_npy/"
     if opts.colormap:
         outputs["depth_color"] = "depth_color/"
-    if engine.intrinsics is not None:
-        writers.write_calib(out / "calib.txt", engine.intrinsics)
+    K = getattr(engine, "native_intrinsics", None)  # the depth maps' size: the native one
+    if K is not None:
+        writers.write_calib(out / "calib.txt", K)
         outputs["calib"] = "calib.txt"
     if opts.plot and records.frames:
         title = f"{Path(str(opts.input)).name}: {records.frames} frames"
@@ -195,6 +248,7 @@ def run_summary(
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
+        "intrinsics_native": None if getattr(engine, "native_intrinsics", None) is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),
         "config": str(run_config) if run_config.is_file() else None,
         "model": {
@@ -206,6 +260,7 @@ def run_summary(
         "outputs": outputs,
         **_stream_summary(source, stream, records),
     }
+    summary["depth"] = depth_summary(engine, stream, records, opts.camera_height)
     if ground_fit is not None:
         summary["ground_plane"] = ground_fit
     return summary

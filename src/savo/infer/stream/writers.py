@@ -2,13 +2,15 @@
 
 Layout of the output folder::
 
-    depth/000000.png           16-bit KITTI depth PNG: round(depth * 256), 0 = none
-    depth_npy/000000.npy       (with --save-npy) float32 (h, w) depth
+    depth/000000.png           16-bit KITTI depth PNG: round(depth * 256), 0 = none, at the
+                               input's native size (H0, W0)
+    depth_npy/000000.npy       (with --save-npy) float32 (H0, W0) depth
     depth_color/000000.png     (unless --no-colormap) magma colour map of the disparity
     trajectory_kitti.txt       N lines of 12 numbers: row-major 3x4 camera-to-world
     trajectory_tum.txt         "timestamp tx ty tz qx qy qz qw", timestamp = index / fps
     trajectory_top.png         top view (x right, z forward) of the camera path
-    calib.txt                  (when intrinsics were given) "P2:" 3x4 K [I|0] at the network size
+    calib.txt                  (when intrinsics were given) "P2:" 3x4 K [I|0] at the native size
+                               (the depth maps'; summary.json also gives it at the network size)
     summary.json               frames, fps, ms/frame by stage, path length, checkpoint, config,
                                how the run ended (stopped, input_end), frames skipped
     frames.jsonl               one JSON line per frame done (source, pose_source, inliers, ms,
@@ -18,14 +20,19 @@ Layout of the output folder::
                                maps waiting for the scale, kept for --resume
 
 Depth and translations are in the model's (monocular, up-to-scale) units times the
-user's ``--scale``. Frame files are numbered by output position (0, 1, ...: the frames
+user's ``--scale``; with the geometric pose and the intrinsics each depth map is fused with
+the geometry and scaled to its own frame's triangulated points, so it is in the
+trajectory's units frame by frame (metres with ``--camera-height``; summary.json's
+``depth`` says which, and how much of each map the geometry covered). Frame files are numbered by output position (0, 1, ...: the frames
 processed; skipped input frames leave no gap), not by the source names; ``frames.jsonl``
 gives each one's source and ``summary.json`` lists the first 1000 sources.
 
 The depth maps, ``frames.jsonl`` and both trajectories are written as the frames finish
 (:mod:`savo.infer.stream.run_files`); with ``--camera-height`` the depth maps and trajectories
 are written in metres once the scale is known (at the end, or when the run is stopped),
-the trajectories holding the model-unit poses until then.
+the trajectories holding the model-unit poses until then; the fused maps are metres as they
+are written (a map before the stream's first triangulated frame is written again with that
+frame's scale).
 """
 
 from __future__ import annotations

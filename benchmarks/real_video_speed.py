@@ -6,7 +6,9 @@ geometric pose (:mod:`savo.infer.engine.geometric_pose`: DIS flow at half resolu
 essential matrix on a second thread beside the networks), the precision ``savo infer``
 picks on this machine, BatchNorm folded. Frames: the real KITTI odometry images of
 ``../shared/data`` (seq 07, 1226x370 grey as RGB), decoded before the clock starts (a camera
-hands over decoded frames). The classical pipeline is ``benchmarks/real_kitti_vo.py``'s
+hands over decoded frames). The default path includes the depth stage
+(:mod:`savo.infer.engine.depth_stage`: the fused native-size depth, ``fusion``); a row
+without it gives its cost in the same run. The classical pipeline is ``benchmarks/real_kitti_vo.py``'s
 (ORB 3000 features at full resolution, 5-point RANSAC), timed on the same frames.
 
 Usage::
@@ -77,7 +79,8 @@ def _run(args) -> int:
     frames = [read_image(f) for f in files]
     K = np.asarray(intrinsics_from_calib(seq / "calib.txt", "image_0"), dtype=np.float64)
     rows = {}
-    for name, kwargs in (("savo infer (default)", {}), ("savo infer --pose network", {"pose": "network"}),
+    for name, kwargs in (("savo infer (default)", {}), ("default without depth fusion", {"fuse_depth": False}),
+                         ("savo infer --pose network", {"pose": "network"}),
                          *((("savo infer --camera-height", {"camera_height": args.camera_height}),)
                            if args.camera_height else ())):
         engine = Odometry.from_checkpoint(weights.default_checkpoint(), K=K, **kwargs)

@@ -32,11 +32,12 @@ Rows:
   :data:`FAR_M` (50 m, the cap) for rows where that is farther (the horizon, the sky and
   everything standing above the road); metric by construction;
 - **each ``--run NAME=DIR``**: the ``depth_npy/*.npy`` maps of a ``savo infer --save-npy``
-  output folder (any: the shipped network, after ``savo adapt``, a wired depth stage);
-  ``--infer`` runs ``savo infer --calib --camera-height 1.65 --save-npy`` on the frames first
-  and adds it as ``savo infer (shipped)``;
+  output folder (any: the shipped network, after ``savo adapt``, ...); ``--infer`` runs
+  ``savo infer --calib --camera-height 1.65 --save-npy`` (shipped weights) on the frames
+  first, twice: with ``--no-depth-fusion`` (the network's 64x192 maps resized bilinearly,
+  times the stream's metric factor) and by default (the fused maps of the depth stage);
 - **``--fuse``**: the geometry fusion of :mod:`savo.geometry.depth_fusion` run offline on
-  the first run folder: DIS flows at the geometric stage's resolution and preset (as
+  the first run folder (with ``--infer``: the ``--no-depth-fusion`` one): DIS flows at the geometric stage's resolution and preset (as
   :meth:`savo.infer.engine.geometric_pose.GeometricPose.observe` computes them: 490x148 for KITTI),
   the run's metric trajectory and its depth maps; two reference rows (the learned map times
   its frame's scale from the triangulated points; the switch: triangulated depth where
@@ -158,28 +159,28 @@ def evaluate(gts: list[np.ndarray], preds: list[np.ndarray], *, metric: bool = T
     return out
 
 
-def run_infer(images: Path, calib: Path, out: Path) -> Path:
+def run_infer(images: Path, calib: Path, out: Path, *extra: str) -> Path:
     cmd = [sys.executable, "-m", "savo", "infer", "--input", str(images), "--calib", str(calib), "--camera-height",
-           str(CAMERA_HEIGHT_M), "--save-npy", "--out", str(out)]
+           str(CAMERA_HEIGHT_M), "--save-npy", "--no-colormap", "--out", str(out), *extra]
     print("$", " ".join(cmd), flush=True)
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return out
 
 
 def geometry_flows(left_files: list[Path], K: np.ndarray):
-    """The geometric stage's flows, recomputed: each frame at its resolution (``shrink``), DIS
-    ``F(t-1, t)`` and ``F(t, t-1)`` with its preset; its intrinsics and size."""
-    from savo.infer.engine.geometric_pose import _DIS_PRESETS, GeometricPose
+    """The geometric stage's flows of each pair, as the engine hands them to its depth stage
+    (:attr:`TwoViewObservation.flows`: DIS ``F(t-1, t)`` and ``F(t, t-1)`` at its
+    resolution); its intrinsics and size."""
+    from savo.infer.engine.geometric_pose import GeometricPose
 
     native = cv2.imread(str(left_files[0]), cv2.IMREAD_GRAYSCALE)
     gp = GeometricPose(K, native.shape)
-    preset = getattr(cv2, _DIS_PRESETS[gp.settings.flow_preset])
-    dis_f, dis_b = cv2.DISOpticalFlow_create(preset), cv2.DISOpticalFlow_create(preset)
-    greys = [gp.shrink(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)) for f in left_files]
     fwd, bwd = [None], [None]
-    for a, b in zip(greys[:-1], greys[1:]):
-        fwd.append(dis_f.calc(a, b, None))
-        bwd.append(dis_b.calc(b, a, None))
+    for f in left_files:
+        obs = gp.observe(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
+        if obs is not None:
+            fwd.append(obs.flows[0])
+            bwd.append(obs.flows[1])
     return fwd, bwd, gp.K, gp.geometry_hw
 
 
@@ -317,13 +318,15 @@ def main(argv: list[str] | None = None) -> int:
     tmp = None
     if args.infer:
         out = args.out or Path(tmp := tempfile.mkdtemp(prefix="savo_real_depth_")) / args.seq
-        runs.insert(0, ("savo infer (shipped)", run_infer(seq / "image_0", seq / "calib.txt", out)))
+        images, calib = seq / "image_0", seq / "calib.txt"
+        runs[:0] = [("the network alone (savo infer --no-depth-fusion)", run_infer(images, calib, out / "network", "--no-depth-fusion")),
+                    ("savo infer (default: fused)", run_infer(images, calib, out / "fused"))]
 
     rows: dict[str, dict] = {}
     rows["constant depth"] = evaluate(gts, [np.ones((8, 8), np.float32)] * n, metric=False)
     rows[f"flat-road prior ({CAMERA_HEIGHT_M} m, {FAR_M:g} m above the horizon)"] = evaluate(gts, [flat_road_prior(hw, K)] * n)
     for name, d in runs:
-        rows[f"{name}, 64x192 bilinear" if name.startswith("savo infer") else name] = evaluate(gts, read_run(d, n))
+        rows[name] = evaluate(gts, read_run(d, n))
     if args.fuse:
         if not runs:
             raise SystemExit("--fuse needs a run (--infer or --run)")

@@ -140,3 +140,17 @@ def test_savo_infer_writes_native_maps_says_where_they_came_from_and_resumes_the
     assert _infer(capsys, *common, "--out", part, "--resume")[0] == 0
     resumed = [json.loads(line) for line in (part / "frames.jsonl").read_text().splitlines()]
     assert [r["depth"]["scale_source"] for r in resumed[4:]].count("none") == 0
+
+
+def test_savo_infer_no_depth_fusion_writes_the_network_depth_at_the_native_size(tiny_ckpt, tmp_path, capsys):
+    folder = write_folder(tmp_path / "in", scene_frames(4))
+    out = tmp_path / "out"
+    rc, err = _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--fx", "100", "--save-npy", "--no-depth-fusion",
+                     "--out", out)
+    assert rc == 0, err
+    depth = json.loads((out / "summary.json").read_text())["depth"]
+    assert depth["method"].startswith("learned depth, resized") and depth["sources"] == {"learned": 4}
+    Kn = np.array([[100.0, 0.0, 74.5], [0.0, 100.0, 44.5], [0.0, 0.0, 1.0]])
+    vo = savo.Odometry.from_checkpoint(tiny_ckpt, K=Kn, fuse_depth=False)
+    for i, f in enumerate(scene_frames(4)):
+        np.testing.assert_allclose(np.load(out / "depth_npy" / f"{i:06d}.npy"), resize_depth(vo.process(f).depth, (90, 150)), rtol=1e-5)

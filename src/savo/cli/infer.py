@@ -59,6 +59,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "network: the paper's PoseMaskNet pose for every frame",
     )
     parser.add_argument(
+        "--no-depth-fusion", action="store_true",
+        help="write the network's depth (resized to the input's size) instead of the depth fused with the geometric "
+        "pose's triangulation (the default where the geometric pose runs)",
+    )
+    parser.add_argument(
         "--lstm-window", type=int, metavar="N",
         help="reset the CodeLSTM state every N frames (default: carry it over the whole stream)",
     )
@@ -95,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
             camera_height=args.camera_height,
             precision=args.precision,
             pose=args.pose,
+            fuse_depth=not args.no_depth_fusion,
             resume=args.resume,
             max_seconds=args.max_seconds,
             read_timeout=args.read_timeout,

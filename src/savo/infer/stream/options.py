@@ -53,6 +53,7 @@ class InferOptions:
     max_seconds: float | None = None  # stop after this many seconds of the stream (a live source)
     read_timeout: float = 10.0  # seconds a live source may go without a frame before it counts as stalled
     skip_duplicates: bool = True  # skip blank frames and frames repeating the last one (savo.infer.stream.frame_screen)
+    fuse_depth: bool = True  # with the geometric pose: each map fused with the geometry (savo.infer.engine.depth_stage)
 
 
 def check_device(spec: str, flag: str = "--device") -> None:

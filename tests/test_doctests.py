@@ -21,6 +21,7 @@ MODULES = [
     "savo.geometry",
     "savo.geometry.alignment",
     "savo.geometry.camera",
+    "savo.geometry.depth_fusion",
     "savo.geometry.epipolar",
     "savo.geometry.flow",
     "savo.geometry.ground_plane",

@@ -6,6 +6,7 @@ atomically; the format follows the file suffix (``.png``, ``.pdf``, ``.svg``).
 
 from __future__ import annotations
 
+import functools
 import io
 from pathlib import Path
 from typing import Sequence
@@ -43,27 +44,45 @@ def colorize_depth(
     Returns:
         (H, W, 3) uint8 RGB; near is bright, far is dark, no depth is black.
     """
-    import matplotlib
-
-    d = np.asarray(depth, dtype=np.float64)
+    d = np.asarray(depth, dtype=np.float32)
     if d.ndim != 2:
         raise ValueError(f"depth must be (H, W), got {d.shape}")
     valid = np.isfinite(d) & (d > 0)
     if is_disparity:
-        disp = np.where(valid, d, 0.0)
+        disp = np.where(valid, d, np.float32(0.0))
     else:
-        disp = np.zeros_like(d)
-        disp[valid] = 1.0 / d[valid]
+        disp = np.divide(1.0, d, out=np.zeros_like(d), where=valid)
     if vmin is None:
         vmin = float(disp.min())
     if vmax is None:
-        vmax = float(np.percentile(disp[valid], percentile)) if valid.any() else 1.0
+        values = disp[valid]
+        # A percentile of a regular subsample: the same colours to a grey level, a few ms
+        # less a frame for a native-size map written per frame.
+        values = values[:: max(1, values.size // 100_000)]
+        vmax = float(np.percentile(values, percentile)) if values.size else 1.0
     scale = max(vmax - vmin, 1e-12)
-    normalised = np.clip((disp - vmin) / scale, 0.0, 1.0)
-    rgba = matplotlib.colormaps["magma"](normalised, bytes=True)
-    rgb = np.ascontiguousarray(rgba[..., :3])
-    rgb[~valid] = 0
+    # matplotlib's lookup of a float in [0, 1] in its 256 colours: int(x * 256), at most 255.
+    index = np.clip((disp - np.float32(vmin)) * np.float32(256.0 / scale), 0, 255).astype(np.uint8)
+    rgb = _magma_lookup(index)
+    if not valid.all():
+        rgb[~valid] = 0
     return rgb
+
+
+@functools.lru_cache(maxsize=1)
+def _magma_table() -> np.ndarray:
+    """(256, 1, 3) uint8 RGB of matplotlib's magma colour map (OpenCV's lookup-table shape)."""
+    import matplotlib
+
+    return np.ascontiguousarray(matplotlib.colormaps["magma"](np.arange(256), bytes=True)[:, None, :3])
+
+
+def _magma_lookup(index: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 colour indices -> (H, W, 3) uint8 RGB (OpenCV's table lookup: a few times
+    faster than numpy's fancy indexing on a native-size map)."""
+    import cv2
+
+    return cv2.LUT(cv2.merge([index, index, index]), _magma_table())
 
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> None:

@@ -242,8 +242,9 @@ def read_depth_png(path: str | Path) -> np.ndarray:
     return raw.astype(np.float32) / np.float32(DEPTH_PNG_SCALE)
 
 
-def write_depth_png(path: str | Path, depth: np.ndarray) -> None:
-    """Write (H, W) depth in metres as a KITTI depth PNG, atomically.
+def write_depth_png(path: str | Path, depth: np.ndarray, fsync: bool = True) -> None:
+    """Write (H, W) depth in metres as a KITTI depth PNG, atomically (``fsync``: flushed to
+    the disk before the rename, :func:`savo.utils.atomic.atomic_open`).
 
     Pixels that are not finite or not positive are written as 0 (no depth); positive
     depths are stored as ``round(depth * 256)``, at least 1 and at most 65535
@@ -252,15 +253,20 @@ def write_depth_png(path: str | Path, depth: np.ndarray) -> None:
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise DataError(path, "a depth map must be written as .png")
-    depth = np.asarray(depth, dtype=np.float64)
+    depth = np.asarray(depth)
+    # float32 maps stay float32: times 256 (a power of two) and rounding are exact in it, so
+    # the codes are those of float64, at half the memory traffic of a native-size map.
+    depth = depth.astype(np.float32 if depth.dtype == np.float32 else np.float64, copy=False)
     if depth.ndim == 3 and depth.shape[0] == 1:
         depth = depth[0]
     if depth.ndim != 2:
         raise DataError(path, f"depth must have shape (H, W), got {depth.shape}")
     has_depth = np.isfinite(depth) & (depth > 0)
-    scaled = np.where(has_depth, depth, 0.0) * DEPTH_PNG_SCALE
-    encoded = np.where(has_depth, np.clip(np.round(scaled), 1, 65535), 0).astype(np.uint16)
-    atomic_save_image(path, encoded)
+    scaled = np.multiply(depth, DEPTH_PNG_SCALE, out=np.zeros_like(depth), where=has_depth)
+    np.clip(np.round(scaled, out=scaled), 1, 65535, out=scaled)
+    encoded = scaled.astype(np.uint16)
+    encoded[~has_depth] = 0
+    atomic_save_image(path, encoded, fsync=fsync)
 
 
 def read_times(path: str | Path) -> np.ndarray:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -124,6 +125,12 @@ class _Loop:
         self.offset = 0  # added to a live source's positions on resume (the timestamps go on)
         self.resume = None
         self.t_start = time.perf_counter()
+        # The depth maps of a frame are encoded and written on a thread of their own while the
+        # engine runs the next frame (native-size PNGs cost tens of ms; the networks' core idles
+        # while the geometry finishes); the frame is committed, its trajectory lines and record
+        # appended, once they are on disk: a kill still never records a frame whose maps are not.
+        self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-write")
+        self._in_flight: tuple[Future, Callable[[float], None]] | None = None
 
     # ------------------------------------------------------------------ setup
     def start(self, first) -> None:
@@ -188,6 +195,7 @@ class _Loop:
             more = f" (further {reason} frames are counted in summary.json, listed in {RECORDS})" if n == 3 and reason != "unreadable" else ""
             log.warning("%s: %s%s", where, detail, more)
         if self.files is not None:
+            self.commit()  # the records stay in the order of the input
             self.files.skip(skip_record(source_index, name, reason, detail))
 
     def prime(self, frame) -> None:
@@ -203,25 +211,49 @@ class _Loop:
             self.skip(src, frame.name, *why)
             return
         result = self.engine.process(frame.image)
-        t2 = time.perf_counter()
+        self.commit()  # the previous frame, whose maps were written while this one ran
         index = self.state.frames
-        if self.direct:
-            self._write_direct(index, result)
-        elif self.spill is None:
-            writers.write_depth_frame(self.out, index, self._native(result), save_npy=self.opts.save_npy,
-                                      colormap=self.opts.colormap)
-        else:
-            if self.ground is not None:
-                self.ground.add(result.depth, self.engine.intrinsics)
-            self.spill.write(result.depth)
-        ms = {k: v[-1] for k, v in self.engine.timings.items() if v}
-        ms.update(read=read_ms, write=1000.0 * (time.perf_counter() - t2))
         self.pose = np.eye(4) if self.pose is None or result.relative is None else self.pose @ result.relative
-        record = frame_record(index, src, frame.name, result, self.pose, src / self.source.fps, ms)
-        record["wall_s"] = round(time.perf_counter() - self.t_start, 4)
-        self.files.frame(self.pose, record)
+        pose = self.pose
+        ms = {k: v[-1] for k, v in self.engine.timings.items() if v}
+        ms.update(read=read_ms)
+
+        def write() -> float:
+            t0 = time.perf_counter()
+            if self.direct:
+                self._write_direct(index, result)
+            elif self.spill is None:
+                writers.write_depth_frame(self.out, index, self._native(result), save_npy=self.opts.save_npy,
+                                          colormap=self.opts.colormap)
+            else:
+                if self.ground is not None:
+                    self.ground.add(result.depth, self.engine.intrinsics)
+                self.spill.write(result.depth)
+            return 1000.0 * (time.perf_counter() - t0)
+
+        def record(write_ms: float) -> None:
+            rec = frame_record(index, src, frame.name, result, pose, src / self.source.fps, {**ms, "write": write_ms})
+            rec["wall_s"] = round(time.perf_counter() - self.t_start, 4)
+            self.files.frame(pose, rec)
+
+        self._in_flight = (self._writer.submit(write), record)
         self.state.frames += 1
         self.state.new_frames += 1
+
+    def commit(self) -> None:
+        """Wait for the frame in flight's maps and append its trajectory lines and record (a
+        write error is raised here, and that frame stays uncommitted)."""
+        if self._in_flight is None:
+            return
+        written, record = self._in_flight
+        self._in_flight = None
+        try:
+            write_ms = written.result()
+        except BaseException:
+            self.state.frames -= 1
+            self.state.new_frames -= 1
+            raise
+        record(write_ms)
 
     def _native(self, result) -> np.ndarray:
         """The frame's map at the native size (a stand-in engine may give only the network size)."""
@@ -281,12 +313,18 @@ class _Loop:
                 else:
                     self.frame(item, 1000.0 * (time.perf_counter() - t0))
                 bar.update(1)
+            self.commit()
         except DataError as e:  # a frame of another size, a full disk: what was done stays
             if self.files is None:
                 raise  # before the first frame (intrinsics that do not fit it): nothing to keep
             state.stopped, state.error = "error", e  # raised by infer_to_folder after the summary
+            try:
+                self.commit()  # the frame before the error, whose maps may be written
+            except DataError:
+                pass  # its maps failed too: it stays uncommitted, as the error says
         finally:
             bar.close()
+            self._writer.shutdown(wait=True)
         state.wall_s = time.perf_counter() - t_start
         self.finish()
         return state

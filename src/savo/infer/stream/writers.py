@@ -67,15 +67,20 @@ def frame_stem(index: int) -> str:
 def write_depth_frame(
     out_dir: str | Path, index: int, depth: np.ndarray, *, save_npy: bool = False, colormap: bool = True
 ) -> None:
-    """Write frame ``index``'s depth (h, w) as PNG (+ npy, + colour map) under ``out_dir``."""
+    """Write frame ``index``'s depth (h, w) as PNG (+ npy, + colour map) under ``out_dir``.
+
+    Each file is written whole and renamed into place, so a killed run never leaves a torn
+    map; they are not flushed to the disk one by one (an fsync per native-size map cost
+    about as much as encoding it): the frame's record in ``frames.jsonl``, fsynced every
+    100 lines, is what ``--resume`` goes by."""
     out_dir = Path(out_dir)
     stem = frame_stem(index)
-    write_depth_png(out_dir / "depth" / f"{stem}.png", depth)
+    write_depth_png(out_dir / "depth" / f"{stem}.png", depth, fsync=False)
     if save_npy:
-        with atomic_open(out_dir / "depth_npy" / f"{stem}.npy", "wb") as f:
+        with atomic_open(out_dir / "depth_npy" / f"{stem}.npy", "wb", fsync=False) as f:
             np.save(f, np.asarray(depth, dtype=np.float32))
     if colormap:
-        atomic_save_image(out_dir / "depth_color" / f"{stem}.png", colorize_depth(np.asarray(depth)))
+        atomic_save_image(out_dir / "depth_color" / f"{stem}.png", colorize_depth(np.asarray(depth)), fsync=False)
 
 
 def load_colormap() -> None:

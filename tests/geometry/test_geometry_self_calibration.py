@@ -1,0 +1,213 @@
+"""Self-calibration (savo.geometry.self_calibration): the focal length and principal point of
+a camera from its own video, on worlds with exact intrinsics (the ray-cast hall of
+calibration_world.py through the engine's DIS flow; exact projected tracks), a straight, a
+static and a blank video (the prior with the reason, never NaN), and real KITTI frames."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration_world import flows, intrinsics, path, render
+from savo.geometry.self_calibration import (
+    PRIOR_FX_RATIO,
+    SelfCalibrationSettings,
+    calibrate_window,
+    chain_tracks,
+    combine_windows,
+    estimate_intrinsics,
+    joint_principal_point,
+    prior_intrinsics,
+)
+
+
+def _drive(hfov: float, hw: tuple[int, int], yaw: float, frames: int = 28, offset=(0.0, 0.0)):
+    """(K, grey frames) of a drive through the hall."""
+    K = intrinsics(hfov, hw, offset)
+    images = [render(T, K, hw) for T in path(frames, yaw_deg_per_frame=yaw)]
+    return K, images
+
+
+# ------------------------------------------------------------------ turning drives: the estimate
+@pytest.mark.parametrize(
+    ("hfov", "hw", "yaw", "frames"),
+    [(40.0, (120, 360), 2.0, 36), (50.0, (120, 320), 2.0, 28), (60.0, (128, 320), 2.0, 28),
+     (80.0, (144, 256), 2.5, 28), (100.0, (144, 256), 3.0, 28)],
+)
+def test_turning_drive_gives_the_focal_length_within_2_percent(hfov, hw, yaw, frames):
+    """A drive that turns left and right by 2-3 deg a frame: the focal length within 2 % at
+    fields of view 40-100 deg and four sizes (the issue's goal on synthetic worlds; measured
+    -0.4 to +0.6 %), observed, with the principal point left at the centre (it is there) and
+    a finite confidence."""
+    K, images = _drive(hfov, hw, yaw, frames)
+    est = estimate_intrinsics(*flows(images))
+    assert est.source == "estimated" and est.observed and est.reason == ""
+    assert abs(est.fx / K[0, 0] - 1.0) < 0.02, (est.fx, K[0, 0])
+    assert est.K[1, 1] == est.K[0, 0]  # square pixels
+    assert est.principal_point == "centre"
+    assert est.K[0, 2] == (hw[1] - 1) / 2 and est.K[1, 2] == (hw[0] - 1) / 2
+    assert 0.0 < est.sd_log_f < 0.03 and 0.0 < est.confidence <= 1.0
+    assert est.windows >= 3 and est.frames >= 12
+
+
+def test_off_centre_principal_point_is_found():
+    """A camera whose principal point lies 30 px right of and 10 px above the centre of a
+    320 px wide image (a crop): the joint fit of the windows puts it within 2 px, and the focal
+    length stays within 2 %."""
+    K, images = _drive(60.0, (128, 320), 2.0, offset=(30.0, -10.0))
+    est = estimate_intrinsics(*flows(images))
+    assert est.observed and est.principal_point == "estimated"
+    assert abs(est.K[0, 2] - K[0, 2]) < 2.0 and abs(est.K[1, 2] - K[1, 2]) < 2.0, est.K
+    assert abs(est.fx / K[0, 0] - 1.0) < 0.02
+
+
+def test_window_fit_is_exact_on_exact_tracks():
+    """Noise-free projected tracks of random points seen from a turning, moving camera: the
+    window's bundle adjustment finds f within 0.1 % from the prior 20 % off, and with the
+    principal point free finds it within 0.2 px; the joint fit of two windows as well."""
+    rng = np.random.default_rng(0)
+    hw = (120, 320)
+    K = intrinsics(65.0, hw, (12.0, -6.0))
+    X = np.stack([rng.uniform(-8, 8, 400), rng.uniform(-3, 1.5, 400), rng.uniform(10, 40, 400)], axis=1)
+
+    def tracks_of(yaw_sign: float) -> np.ndarray:
+        poses = path(10, yaw_deg_per_frame=2.0 * yaw_sign)
+        out = []
+        for T in poses:  # camera-to-world; X is in the first camera's world frame
+            T_cw = np.linalg.inv(poses[0]) @ T
+            Xc = (X - T_cw[:3, 3]) @ T_cw[:3, :3]
+            p = Xc @ K.T
+            out.append(p[:, :2] / p[:, 2:3])
+        return np.stack(out, axis=1)
+
+    tr = tracks_of(1.0)
+    K0 = prior_intrinsics(hw)  # 0.7 w: 20 % off this camera's 0.78 w
+    K0[0, 2], K0[1, 2] = K[0, 2], K[1, 2]
+    fit = calibrate_window(tr, hw, K0, estimate_principal_point=False)
+    assert fit is not None and abs(fit.fx / K[0, 0] - 1.0) < 1e-3 and fit.rms_px < 1e-3
+    assert math.isfinite(fit.sd_log_f) and fit.rotation_deg > 5.0
+    free = calibrate_window(tr, hw, prior_intrinsics(hw), estimate_principal_point=True)
+    assert free is not None and abs(free.cx - K[0, 2]) < 0.2 and abs(free.cy - K[1, 2]) < 0.2
+    assert abs(free.fx / K[0, 0] - 1.0) < 1e-3
+    joint = joint_principal_point([tr, tracks_of(-1.0)], hw, prior_intrinsics(hw))
+    assert joint is not None
+    assert abs(joint[0] / K[0, 0] - 1.0) < 1e-3 and abs(joint[1] - K[0, 2]) < 0.2 and abs(joint[2] - K[1, 2]) < 0.2
+
+
+# -------------------------------------------------------------------------- lens distortion
+def test_barrel_distortion_is_detected_and_a_pinhole_camera_shows_none():
+    """An 80 deg camera rendered through a barrel lens (division model, k1 = -0.106 in half
+    widths: the side edges 10 % closer to the centre): the radial term is detected with the
+    right sign and at least a third of its size (measured -0.071), a warning names it, and the
+    focal length fitted with it is within 15 % (measured +9 %; the pinhole fit alone is
+    +34 % off). The same camera without distortion: none (measured +0.016; undistorted
+    renders and KITTI give up to 0.04, below the 0.06 threshold)."""
+    hw = (144, 256)
+    K = intrinsics(80.0, hw)
+    poses = path(28, yaw_deg_per_frame=2.5)
+    k1_true = -0.15 * (hw[1] / 2 / K[0, 0]) ** 2  # the renderer's k1 is in units of f
+    est = estimate_intrinsics(*flows([render(T, K, hw, distortion_k1=-0.15) for T in poses]))
+    assert est.observed and est.distortion == "detected"
+    assert k1_true < est.distortion_k1 < k1_true / 3.0, (est.distortion_k1, k1_true)
+    assert abs(est.fx / K[0, 0] - 1.0) < 0.15
+    plain = estimate_intrinsics(*flows([render(T, K, hw) for T in poses]))
+    assert plain.distortion == "none" and abs(plain.distortion_k1) < 0.06
+    assert abs(plain.fx / K[0, 0] - 1.0) < 0.02
+
+
+# ------------------------------------------------------- what does not show it: the stated prior
+def test_straight_drive_keeps_the_prior_and_says_so():
+    """A straight drive through the hall with a 90 deg camera (f = 0.5 w, 29 % below the
+    prior): the focal length is not observed, the prior (0.7 w, principal point at the centre)
+    is kept, and the reason names the missing turns."""
+    hw = (128, 320)
+    K, images = _drive(90.0, hw, 0.0)
+    est = estimate_intrinsics(*flows(images))
+    assert est.source == "prior" and not est.observed and est.confidence == 0.0
+    np.testing.assert_array_equal(est.K, prior_intrinsics(hw))
+    assert est.fx == pytest.approx(PRIOR_FX_RATIO * hw[1])
+    assert "does not show the focal length" in est.reason and est.windows == 0
+    assert math.isinf(est.sd_log_f) and est.distortion == "not checked"
+
+
+@pytest.mark.parametrize("kind", ["static", "blank", "short"])
+def test_static_blank_or_short_video_gives_the_prior_with_a_reason(kind):
+    """A camera that does not move, a blank video and one shorter than a window: the prior,
+    a reason, no NaN anywhere."""
+    hw = (96, 256)
+    K = intrinsics(60.0, hw)
+    if kind == "static":
+        images = [render(path(1)[0], K, hw)] * 16
+    elif kind == "blank":
+        images = [np.full(hw, 128, np.uint8)] * 16
+    else:
+        images = [render(T, K, hw) for T in path(6, yaw_deg_per_frame=3.0)]
+    est = estimate_intrinsics(*flows(images))
+    assert est.source == "prior" and not est.observed and est.reason
+    assert np.all(np.isfinite(est.K))
+    np.testing.assert_array_equal(est.K, prior_intrinsics(hw))
+    assert "no window" in est.reason
+
+
+def test_combine_windows_of_nothing_and_of_disagreeing_windows():
+    """No window: the prior; windows that disagree by far more than their spread allows (a
+    zoom, a broken video): the prior with the reason, not an average."""
+    from savo.geometry.self_calibration import WindowCalibration
+
+    hw = (100, 200)
+    assert combine_windows([], hw).source == "prior"
+    wins = [WindowCalibration(4 * i, f, 99.5, 49.5, 0.005, 8.0, 0.3, 200) for i, f in enumerate([100, 160, 250, 130, 210])]
+    est = combine_windows(wins, hw, SelfCalibrationSettings())
+    assert est.source == "prior" and "disagree" in est.reason
+    agree = [WindowCalibration(4 * i, f, 99.5, 49.5, 0.005, 8.0, 0.3, 200) for i, f in enumerate([150, 151, 149, 150.5])]
+    est = combine_windows(agree, hw, SelfCalibrationSettings())
+    assert est.observed and est.fx == pytest.approx(150.1, rel=0.01)
+
+
+# ------------------------------------------------------------------------------------ pieces
+def test_chain_tracks_follow_a_constant_flow_and_drop_inconsistent_points():
+    """A constant flow of (1.5, 0.5) px a frame carries every grid point by that much a
+    frame; points that leave the image are dropped; a backward flow that disagrees drops all."""
+    h, w = 40, 64
+    fw = np.zeros((h, w, 2), np.float32)
+    fw[..., 0], fw[..., 1] = 1.5, 0.5
+    bw = -fw
+    tr = chain_tracks([fw, fw, fw], [bw, bw, bw], step=8)
+    assert tr.shape[1:] == (4, 2) and len(tr) > 0
+    np.testing.assert_allclose(tr[:, 3] - tr[:, 0], np.tile([4.5, 1.5], (len(tr), 1)), atol=1e-5)
+    assert tr[:, 3, 0].max() <= w - 1 and len(tr) < (h // 8) * (w // 8)  # the right column left the image
+    assert len(chain_tracks([fw], [fw], step=8)) == 0  # forward-backward inconsistent
+    with pytest.raises(ValueError, match="one size"):
+        chain_tracks([fw], [bw[:, :10]])
+    with pytest.raises(ValueError, match="tracks must be"):
+        calibrate_window(np.zeros((10, 2, 2)), (h, w))
+
+
+def test_prior_and_settings_check_their_arguments():
+    np.testing.assert_allclose(prior_intrinsics((370, 1226)), [[858.2, 0, 612.5], [0, 858.2, 184.5], [0, 0, 1]])
+    with pytest.raises(ValueError, match="image_hw"):
+        prior_intrinsics((1, 10))
+    with pytest.raises(ValueError, match="window"):
+        SelfCalibrationSettings(window=2)
+
+
+# -------------------------------------------------------------------------------- real frames
+def test_kitti_07_second_turn_focal_within_3_percent(kitti_data):
+    """The second turn of real KITTI seq 07 (frames 112-159, about 40 deg), at the engine's
+    geometry resolution (0.4 of 1226x370): fx within 3 % of calib.txt's (measured -0.6 %,
+    the whole sequence -1.5 %: docs/experiments/real_video.md)."""
+    from savo.geometry import resize_intrinsics
+    from savo.io.kitti import intrinsics_from_calib
+
+    seq = kitti_data / "kitti_odometry" / "sequences" / "07"
+    paths = sorted((seq / "image_0").glob("*.png"))[112:160]
+    if len(paths) < 48:
+        pytest.skip(f"seq 07 frames 112-159 not found under {seq}")
+    K = np.asarray(resize_intrinsics(np.asarray(intrinsics_from_calib(seq / "calib.txt", "image_0")), (370, 1226), (148, 490)))
+    images = [cv2.resize(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE), (490, 148), interpolation=cv2.INTER_AREA) for p in paths]
+    est = estimate_intrinsics(*flows(images))
+    assert est.observed
+    assert abs(est.fx / K[0, 0] - 1.0) < 0.03, (est.fx, K[0, 0])

@@ -9,7 +9,8 @@ point's depth across the window, and that pins the focal length:
 
 1. :func:`chain_tracks`: the grid points of a window's first frame carried through the
    consecutive dense flows (forward-backward consistent at every step, inside the image,
-   on texture), complete tracks only.
+   on texture), complete tracks only; a window ends early where most tracks leave the image
+   (a narrow camera turning by its field of view).
 2. :func:`calibrate_window`: Levenberg-Marquardt over the focal length (log ``f``, square
    pixels), optionally the principal point, each frame's pose relative to the first
    (``T_k_0``; the second frame's translation has unit length: the gauge) and each track's
@@ -24,6 +25,15 @@ point's depth across the window, and that pins the focal length:
    3 robust deviations dropped), and the confidence is the *empirical* spread of the windows
    (on real video the formal deviation is several times too small: the flow's errors are
    correlated). Fewer than ``min_windows`` observing windows: the prior, with the reason.
+4. The principal point (:func:`joint_principal_point`): one window hardly separates it from
+   f, but turns in both directions pull f in opposite directions where it is wrong, so the
+   observing windows are fitted together with (f, cx, cy) shared; off the centre by more than
+   3 % of the width (a crop), the windows are fitted again with it.
+5. Lens distortion: one radial term of the division model ``p = c + (p_d - c) / (1 + k1 r^2)``
+   (``r`` in half image widths) fitted jointly with f over the observing windows; detected
+   above ``|k1| = 0.06`` (renders through a barrel lens: found with the right sign at 35-75 %
+   of its size; undistorted renders and KITTI: up to 0.04). Detection, not correction: the
+   answer's K stays a pinhole K (with the jointly fitted f where distortion is detected).
 
 Pixels follow :mod:`savo.geometry` (centres at integers); the image centre is
 ``((w - 1) / 2, (h - 1) / 2)``. Nothing here returns NaN: every non-finite intermediate drops

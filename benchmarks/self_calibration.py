@@ -3,7 +3,7 @@
 the frames as they are, cropped and resized, against the truth of ``calib.txt`` (P0).
 
 Each case makes its frames at the native size (a crop of the 1226x370 frames, a resize), then
-does what the engine's geometric stage does (:class:`savo.infer.geometric_pose.GeometricPose`):
+does what the engine's geometric stage does (:class:`savo.infer.engine.geometric_pose.GeometricPose`):
 the grey frames at its geometry resolution (0.4 of native, at least 320 px wide), OpenCV DIS
 ``medium`` flows forward and backward of every consecutive pair, the Sobel gradient; then
 :func:`savo.geometry.self_calibration.estimate_intrinsics`. The estimate is brought back to the
@@ -46,7 +46,7 @@ import numpy as np
 
 from savo.geometry import resize_intrinsics
 from savo.geometry.self_calibration import SelfCalibrationSettings, estimate_intrinsics
-from savo.infer.geometric_pose import GeometricPose
+from savo.infer.engine.geometric_pose import GeometricPose
 from savo.io.kitti import intrinsics_from_calib
 from savo.io.poses import read_trajectory
 
@@ -111,7 +111,8 @@ def estimate(frames: list[np.ndarray], settings: SelfCalibrationSettings):
 
 def snippet_re(frames: list[np.ndarray], K: np.ndarray, seq: str, out: Path) -> float:
     """Snippet RE (deg) of savo infer (default geometric pose) over the frames with K."""
-    from savo.infer.predict import InferOptions, infer_to_folder
+    from savo.infer.stream.options import InferOptions
+    from savo.infer.stream.run import infer_to_folder
 
     images = out / "images"
     images.mkdir(parents=True, exist_ok=True)

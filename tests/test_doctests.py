@@ -26,6 +26,7 @@ MODULES = [
     "savo.geometry.flow",
     "savo.geometry.ground_plane",
     "savo.geometry.precision",
+    "savo.geometry.self_calibration",
     "savo.geometry.transforms",
     "savo.geometry.two_view",
     "savo.geometry.warp",

@@ -77,21 +77,29 @@ def test_infer_folder_writes_everything(tiny_ckpt, tmp_path, capsys):
     assert sum(summary["pose"]["sources"].values()) == 4 and "network" not in summary["pose"]["sources"]
     assert not list(out.rglob(".*.tmp"))  # atomic writes leave no temporaries
 
-    # no intrinsics: the default geometric pose cannot run, every step says so;
+    # no intrinsics: the self-calibration's warm-up finds no focal length in 5 frames, the
+    # geometric pose runs with the stated prior (0.7 w, the centre: summary.json says so);
     # --pose network: the network's steps
+    from savo.geometry.self_calibration import prior_intrinsics
+
     for pose, calib in (("geometric", []), ("network", ["--fx", "100"])):
         rc, _, err = _infer(
             capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / pose, *calib,
             "--max-frames", "5", "--pose", pose,
         )
         assert rc == 0, err
-        ref = savo.Odometry.from_checkpoint(tiny_ckpt, K=K if calib else None, pose=pose)
+        ref = savo.Odometry.from_checkpoint(tiny_ckpt, K=K if calib else prior_intrinsics((90, 150)), pose=pose)
         for name in names[:5]:
             ref.step(read_image(folder / name))
         written = read_kitti_poses(tmp_path / pose / "trajectory_kitti.txt")
         np.testing.assert_allclose(written, ref.trajectory, atol=1e-6)
-        counts = json.loads((tmp_path / pose / "summary.json").read_text())["pose"]["sources"]
-        assert counts == ({"network": 4} if pose == "network" else {"fallback:no_intrinsics": 4})
+        summary = json.loads((tmp_path / pose / "summary.json").read_text())
+        counts = summary["pose"]["sources"]
+        if pose == "network":
+            assert counts == {"network": 4} and summary["intrinsics"]["source"] == "given"
+        else:
+            assert sum(counts.values()) == 4 and "fallback:no_intrinsics" not in counts
+            assert summary["intrinsics"]["source"] == "prior" and "no window" in summary["intrinsics"]["reason"]
     with pytest.raises(SystemExit) as stop:  # argparse: one usage line naming the flag
         _infer(capsys, "--checkpoint", tiny_ckpt, "--input", folder, "--out", tmp_path / "x", "--pose", "magic")
     assert stop.value.code == 2 and "argument --pose: invalid choice: 'magic'" in capsys.readouterr().err

@@ -34,6 +34,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("train", "train", "train a model from a config preset"),
     ("model-summary", "model_summary", "parameters and FLOPs per module at the configured size"),
     ("infer", "infer", "run a checkpoint online over a video, image folder, camera or stream: depth + trajectory"),
+    ("calibrate", "calibrate", "estimate a camera's intrinsics from its video alone and write them as a calib file"),
     ("adapt", "adapt", "train self-supervised on one video for a few minutes, then infer over all of it"),
     ("eval-depth", "eval_depth", "evaluate depth with the Eigen-split protocol"),
     ("eval-pose", "eval_pose", "evaluate a trajectory (KITTI odometry metrics or 5-frame snippet ATE)"),

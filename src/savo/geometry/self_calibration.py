@@ -63,6 +63,7 @@ __all__ = [
     "combine_windows",
     "window_tracks",
     "estimate_intrinsics",
+    "estimate_from_windows",
 ]
 
 log = logging.getLogger(__name__)
@@ -867,8 +868,18 @@ def estimate_intrinsics(
     if len(flows_forward) == 0:
         raise ValueError("need at least one flow (two frames)")
     hw = np.shape(flows_forward[0])[:2]
+    return estimate_from_windows(window_tracks(flows_forward, flows_backward, gradients, st), hw, st)
+
+
+def estimate_from_windows(
+    windows: list[tuple[int, np.ndarray]], image_hw: tuple[int, int], settings: SelfCalibrationSettings | None = None
+) -> IntrinsicsEstimate:
+    """:func:`estimate_intrinsics` from the windows' tracks (``(first_frame, (N, n, 2)
+    tracks)``, :func:`window_tracks`; a stream collects them as its frames come) of frames of
+    ``image_hw`` (h, w)."""
+    st = settings or SelfCalibrationSettings()
+    hw = _check_hw(image_hw)
     K0 = prior_intrinsics(hw, st.prior_fx_ratio)
-    windows = window_tracks(flows_forward, flows_backward, gradients, st)
     # A window that hardly turns does not observe f: its fit would cost for nothing.
     turning = [
         (s, tr) for s, tr in windows

@@ -45,6 +45,10 @@ MAX_PENDING = 1000
 log = logging.getLogger(__name__)
 
 
+#: Frames the warm-up of the self-calibration reads at most (30 s of 10 Hz video).
+SELF_CALIBRATION_FRAMES = 300
+
+
 def load_engine(checkpoint, device, **kwargs):
     """The engine of a run: an :class:`~savo.infer.engine.odometry.Odometry` loaded from
     ``checkpoint`` (tests replace this function with a stand-in engine)."""
@@ -135,8 +139,14 @@ class _Loop:
     # ------------------------------------------------------------------ setup
     def start(self, first) -> None:
         """Open the outputs at the first frame (its size gives K), resuming when asked."""
+        from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
+
         native_hw = first.image.shape[:2]
         K = resolve_intrinsics(self.opts.calib, self.opts.fx, self.opts.fy, self.opts.cx, self.opts.cy, native_hw)
+        if K is not None:
+            self.state.intrinsics = intrinsics_record(K, "given")
+        elif self.opts.pose == "geometric" and not self.source.live:
+            K = self._self_calibrate(native_hw)
         if K is not None:
             self.engine.set_intrinsics(K, native_hw)
         if self.resume is not None and tuple(self.resume.native_hw) != tuple(native_hw):
@@ -152,6 +162,28 @@ class _Loop:
             self._open_ground_scale()
             if self.opts.colormap:
                 writers.load_colormap()  # drawn at the end only: its import belongs to the start
+
+    def _self_calibrate(self, native_hw: tuple[int, int]) -> np.ndarray:
+        """No intrinsics given: the warm-up over the input's first frames (read once more: a
+        file or folder can be) estimates them, or keeps the stated prior where the motion
+        does not show the focal length; every frame of the run then uses the answer."""
+        from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
+        from savo.infer.stream.calibration import calibrate_input
+
+        limit = SELF_CALIBRATION_FRAMES if self.opts.max_frames is None else min(self.opts.max_frames, SELF_CALIBRATION_FRAMES)
+        cal = calibrate_input(self.opts.input, max_frames=limit, fps=self.opts.fps, read_timeout=self.opts.read_timeout)
+        est = cal.estimate
+        if tuple(cal.native_hw) != tuple(native_hw):
+            raise DataError(self.opts.input, f"the self-calibration read {cal.native_hw[1]}x{cal.native_hw[0]} frames, "
+                            f"the run's are {native_hw[1]}x{native_hw[0]}")
+        self.state.intrinsics = intrinsics_record(cal.K, est.source, cal)
+        if est.observed:
+            log.info("intrinsics estimated from the video (%d frames, %d windows): fx = fy = %.1f, cx = %.1f, cy = %.1f (+-%.1f %%)",
+                     cal.frames, est.windows, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
+        else:
+            log.warning("no intrinsics given and %s: the prior fx = %.1f (0.7 x width) is used; give --calib or --fx "
+                        "for a better trajectory", est.reason, cal.K[0, 0])
+        return cal.K
 
     def _open_ground_scale(self) -> None:
         """The depth spill and, with the network's pose, the ground fit (on resume the spilled

@@ -227,3 +227,4 @@ class StreamState:
     trajectory_scale: float = 1.0  # applied to the recorded trajectory (the geometric pose's road steps are metres already)
     error: SavoError | None = None
     wall_s: float = 0.0  # seconds of the stream loop (and of the rescaled depth writes)
+    intrinsics: dict[str, Any] | None = None  # summary.json's intrinsics (given / estimated / prior), None: none

@@ -247,6 +247,7 @@ def run_summary(
         "pose": _pose_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
+        "intrinsics": stream.intrinsics,
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
         "intrinsics_native": None if getattr(engine, "native_intrinsics", None) is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),

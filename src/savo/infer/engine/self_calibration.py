@@ -1,0 +1,201 @@
+"""The self-calibration stage: the camera's intrinsics from the stream itself, for a video
+that comes without them (:mod:`savo.geometry.self_calibration` holds the method).
+
+Per frame, :meth:`SelfCalibrationStage.add` does what the geometric stage does first (the
+grey frame at its geometry resolution, OpenCV DIS ``medium`` flows forward and backward of the
+pair, the Sobel gradient) and keeps only the last window's flows: every ``stride`` frames the
+window that ends there becomes tracks (:func:`savo.geometry.self_calibration.chain_tracks`),
+so memory stays bounded however long the warm-up. :meth:`SelfCalibrationStage.estimate`
+fits the windows collected so far and answers at the native size.
+
+**Warm-up** (:func:`calibrate_frames`, used by ``savo calibrate`` and by ``savo infer``
+before its run when no intrinsics are given and the input can be read twice): frames are
+added until the estimate is observed with its standard deviation at most
+``target_sd`` (tried every ``check_every`` frames from ``min_frames`` on) or ``max_frames``
+are read; the run then uses the estimate (or the stated prior, when the motion never showed
+the focal length) for every frame from the first, so the trajectory never changes its
+intrinsics midway (no jump, nothing to re-solve).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Iterable
+
+import numpy as np
+
+from savo.geometry import resize_intrinsics
+from savo.geometry.self_calibration import (
+    IntrinsicsEstimate,
+    SelfCalibrationSettings,
+    chain_tracks,
+    estimate_from_windows,
+)
+from savo.infer.engine.geometric_pose import GeometricPoseSettings
+
+__all__ = ["SelfCalibrationStage", "Calibration", "calibrate_frames", "intrinsics_record"]
+
+log = logging.getLogger(__name__)
+
+
+def _geometry_hw(native_hw: tuple[int, int], settings: GeometricPoseSettings) -> tuple[int, int]:
+    """The geometric stage's resolution of native frames (:class:`GeometricPose`'s rule)."""
+    h0, w0 = native_hw
+    scale = min(1.0, max(settings.scale, settings.min_width / w0))
+    return max(8, round(h0 * scale)), max(8, round(w0 * scale))
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The answer of the stage at the native size.
+
+    Attributes:
+        K: (3, 3) float64 intrinsics of the native frames (the prior where not observed).
+        estimate: the estimate at the geometry resolution (source, reason, windows, per-window fits).
+        frames: frames read.
+        ms_per_frame: wall time of the stage per frame read (flows, tracks and the fits).
+        native_hw: (h, w) of the frames read.
+    """
+
+    K: np.ndarray
+    estimate: IntrinsicsEstimate
+    frames: int
+    ms_per_frame: float
+    native_hw: tuple[int, int] = (0, 0)
+
+
+class SelfCalibrationStage:
+    """Collects a stream's windows of tracks and estimates its intrinsics.
+
+    Args:
+        native_hw: (h, w) of the native frames.
+        settings: the estimate's (:class:`SelfCalibrationSettings`).
+        geometry: the geometric stage's settings (its resolution and DIS preset).
+    """
+
+    def __init__(
+        self,
+        native_hw: tuple[int, int],
+        settings: SelfCalibrationSettings | None = None,
+        geometry: GeometricPoseSettings | None = None,
+    ):
+        import cv2
+
+        self.settings = settings or SelfCalibrationSettings()
+        self.geometry = geometry or GeometricPoseSettings()
+        self.native_hw = (int(native_hw[0]), int(native_hw[1]))
+        self.hw = _geometry_hw(self.native_hw, self.geometry)
+        preset = getattr(cv2, f"DISOPTICAL_FLOW_PRESET_{self.geometry.flow_preset.upper()}")
+        self._forward = cv2.DISOpticalFlow_create(preset)
+        self._backward = cv2.DISOpticalFlow_create(preset)
+        span = self.settings.window - 1
+        self._flows: deque = deque(maxlen=span)  # (forward, backward) of the last pairs
+        self._gradients: deque = deque(maxlen=span + 1)  # of the last frames
+        self._prev: np.ndarray | None = None
+        self.windows: list[tuple[int, np.ndarray]] = []
+        self.frames = 0
+        self.seconds = 0.0
+
+    def add(self, grey_native: np.ndarray) -> None:
+        """One more frame ((h0, w0) uint8 grey at the native size)."""
+        import cv2
+
+        t0 = time.perf_counter()
+        grey = np.asarray(grey_native)
+        if grey.shape != self.native_hw:
+            raise ValueError(f"frame {self.frames} is {grey.shape}, the stream's frames are {self.native_hw}")
+        h, w = self.hw
+        small = grey if grey.shape == (h, w) else cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA)
+        gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+        self._gradients.append(cv2.magnitude(gx, gy) / 8.0)
+        if self._prev is not None:
+            self._flows.append((self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None)))
+        self._prev = small
+        self.frames += 1
+        st = self.settings
+        first = self.frames - st.window
+        if len(self._flows) == st.window - 1 and first % st.stride == 0:
+            tracks = chain_tracks(
+                [f for f, _ in self._flows], [b for _, b in self._flows], self._gradients[0],
+                step=st.track_step, max_fb_error=st.max_fb_error_px, min_gradient=st.min_gradient,
+                min_tracks=st.min_tracks, min_share=st.min_track_share,
+            )
+            moved = len(tracks) and np.median(np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)) >= st.min_motion_px
+            if tracks.shape[1] >= 3 and len(tracks) >= st.min_tracks and moved:
+                self.windows.append((first, tracks))
+        self.seconds += time.perf_counter() - t0
+
+    def estimate(self) -> Calibration:
+        """The intrinsics from the windows so far, at the native size."""
+        t0 = time.perf_counter()
+        est = estimate_from_windows(self.windows, self.hw, self.settings)
+        self.seconds += time.perf_counter() - t0
+        K = np.asarray(resize_intrinsics(est.K, self.hw, self.native_hw), dtype=np.float64)
+        K[1, 1] = K[0, 0]  # square pixels (the geometry size's rounding differs between the axes)
+        return Calibration(K, est, self.frames, 1000.0 * self.seconds / max(1, self.frames), self.native_hw)
+
+
+def calibrate_frames(
+    greys: Iterable[np.ndarray],
+    *,
+    settings: SelfCalibrationSettings | None = None,
+    geometry: GeometricPoseSettings | None = None,
+    max_frames: int = 300,
+    min_frames: int = 48,
+    check_every: int = 48,
+    target_sd: float = 0.01,
+) -> Calibration:
+    """The warm-up: grey native frames added until the estimate is observed with a standard
+    deviation of log f at most ``target_sd`` (tried every ``check_every`` frames from
+    ``min_frames`` on) or ``max_frames`` are read (or the frames end).
+
+    Raises:
+        ValueError: no frame at all.
+    """
+    stage: SelfCalibrationStage | None = None
+    result: Calibration | None = None
+    for grey in greys:
+        if stage is None:
+            stage = SelfCalibrationStage(np.shape(grey)[:2], settings, geometry)
+        stage.add(grey)
+        n = stage.frames
+        if n >= min_frames and (n - min_frames) % check_every == 0:
+            result = stage.estimate()
+            if result.estimate.observed and result.estimate.sd_log_f <= target_sd:
+                return result
+        if n >= max_frames:
+            break
+    if stage is None:
+        raise ValueError("no frame to calibrate from")
+    if result is not None and result.frames == stage.frames:
+        return result
+    return stage.estimate()
+
+
+def intrinsics_record(K: np.ndarray, source: str, calibration: Calibration | None = None) -> dict:
+    """summary.json's ``intrinsics``: ``{fx, fy, cx, cy, source, ...}`` at the native size;
+    ``source``: ``given``, ``estimated`` or ``prior``; with a calibration, how many frames it
+    read and how many its observing windows span, its confidence, standard deviation of log
+    f, principal point, lens distortion and, for the prior, the reason."""
+    K = np.asarray(K, dtype=np.float64)
+    rec = {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]), "source": source}
+    if calibration is not None:
+        est = calibration.estimate
+        rec.update(
+            frames_read=calibration.frames,
+            frames_observing=est.frames,
+            windows=est.windows,
+            windows_tried=est.windows_tried,
+            confidence=round(est.confidence, 4),
+            sd_log_f=None if not np.isfinite(est.sd_log_f) else round(est.sd_log_f, 5),
+            principal_point=est.principal_point,
+            distortion=est.distortion,
+            distortion_k1=round(est.distortion_k1, 5),
+            reason=est.reason or None,
+            ms_per_frame=round(calibration.ms_per_frame, 2),
+        )
+    return rec

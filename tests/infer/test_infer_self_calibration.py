@@ -1,0 +1,151 @@
+"""The self-calibration stage (savo.infer.engine.self_calibration), ``savo calibrate`` and
+``savo infer`` without intrinsics, on the ray-cast hall of calibration_world.py (exact K)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration_world import flows, intrinsics, path, render
+from savo.cli.main import main
+from savo.geometry.self_calibration import estimate_intrinsics, prior_intrinsics
+from savo.infer.engine.self_calibration import SelfCalibrationStage, calibrate_frames, intrinsics_record
+from savo.infer.stream.calibration import DISAGREEMENT, check_given_intrinsics
+
+HW = (128, 320)  # at least 320 wide: the geometry resolution is the native one
+K_TRUE = intrinsics(60.0, HW)
+
+
+def _frames(n: int = 28, yaw: float = 2.0) -> list[np.ndarray]:
+    return [render(T, K_TRUE, HW) for T in path(n, yaw_deg_per_frame=yaw)]
+
+
+@pytest.fixture(scope="module")
+def turning() -> list[np.ndarray]:
+    return _frames()
+
+
+def _folder(tmp_path, frames) -> str:
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(folder / f"{i:06d}.png"), f)
+    return str(folder)
+
+
+def test_stage_gives_what_the_geometry_gives_on_the_whole_clip(turning):
+    """Frame by frame, keeping only the last window's flows, the stage's windows and answer
+    are those of estimate_intrinsics over all the clip's flows (the same DIS flows), and the
+    answer is within 2 % at the native size, square pixels."""
+    stage = SelfCalibrationStage(HW)
+    for f in turning:
+        stage.add(f)
+        assert len(stage._flows) <= stage.settings.window - 1  # bounded memory
+    cal = stage.estimate()
+    whole = estimate_intrinsics(*flows(turning))
+    np.testing.assert_allclose(cal.K, whole.K, rtol=1e-9)
+    assert cal.estimate.observed and cal.frames == len(turning) and cal.native_hw == HW
+    assert abs(cal.K[0, 0] / K_TRUE[0, 0] - 1.0) < 0.02 and cal.K[1, 1] == cal.K[0, 0]
+    with pytest.raises(ValueError, match="stream's frames"):
+        stage.add(turning[0][:64])
+
+
+def test_warm_up_stops_once_settled_and_reads_at_most_max_frames(turning):
+    """calibrate_frames stops at the first check whose estimate is settled (sd within
+    target_sd) and otherwise reads up to max_frames."""
+    settled = calibrate_frames(iter(turning), min_frames=20, check_every=8, target_sd=0.05)
+    assert settled.frames == 20 and settled.estimate.observed
+    capped = calibrate_frames(iter(turning), min_frames=20, check_every=8, target_sd=1e-9, max_frames=24)
+    assert capped.frames == 24
+    with pytest.raises(ValueError, match="no frame"):
+        calibrate_frames(iter([]))
+
+
+def test_straight_warm_up_keeps_the_prior_and_the_record_says_why():
+    """A straight drive: the prior at the native size, the record's source 'prior' with the
+    reason, JSON without NaN or infinity."""
+    cal = calibrate_frames(iter(_frames(20, yaw=0.0)), min_frames=20)
+    assert not cal.estimate.observed
+    np.testing.assert_allclose(cal.K, prior_intrinsics(HW))
+    rec = intrinsics_record(cal.K, cal.estimate.source, cal)
+    assert rec["source"] == "prior" and "does not show" in rec["reason"] and rec["sd_log_f"] is None
+    json.dumps(rec, allow_nan=False)
+    assert intrinsics_record(K_TRUE, "given") == {
+        "fx": K_TRUE[0, 0], "fy": K_TRUE[1, 1], "cx": K_TRUE[0, 2], "cy": K_TRUE[1, 2], "source": "given"}
+
+
+def test_given_intrinsics_that_disagree_with_the_video_get_a_warning(turning, caplog):
+    """A focal length 20 % off what the video shows: a warning naming both; 5 % off: none;
+    nothing against the prior of a video that does not show it."""
+    cal = calibrate_frames(iter(turning))
+    wrong = K_TRUE.copy()
+    wrong[0, 0] = wrong[1, 1] = 1.2 * cal.K[0, 0]
+    with caplog.at_level("WARNING"):
+        text = check_given_intrinsics(wrong, cal, "--fx")
+    assert text is not None and f"{wrong[0, 0]:.1f}" in text and f"{cal.K[0, 0]:.1f}" in caplog.text
+    close = K_TRUE.copy()
+    close[0, 0] = close[1, 1] = 1.05 * cal.K[0, 0]
+    assert 1.05 < DISAGREEMENT and check_given_intrinsics(close, cal, "--fx") is None
+    straight = calibrate_frames(iter(_frames(20, yaw=0.0)))
+    assert check_given_intrinsics(wrong, straight, "--fx") is None
+
+
+def test_savo_calibrate_writes_a_calib_file_savo_reads(turning, tmp_path, capsys):
+    """savo calibrate on a folder of the turning drive: a calib file whose K (read by
+    savo.io.kitti.intrinsics_from_calib, as savo infer --calib does) is within 2 % of the
+    truth, and the record beside it; on a straight drive: an error naming the reason and
+    nothing written, unless --allow-prior."""
+    from savo.io.kitti import intrinsics_from_calib
+
+    out = tmp_path / "calib.txt"
+    rc = main(["calibrate", "--input", _folder(tmp_path, turning), "--out", str(out), "--json", str(tmp_path / "c.json")])
+    stdout = capsys.readouterr().out
+    assert rc == 0 and "estimated from" in stdout
+    K = np.asarray(intrinsics_from_calib(out))
+    assert abs(K[0, 0] / K_TRUE[0, 0] - 1.0) < 0.02 and K[1, 1] == K[0, 0]
+    assert json.loads((tmp_path / "c.json").read_text())["source"] == "estimated"
+    wrong = tmp_path / "wrong.txt"
+    wrong.write_text(f"P2: {1.3 * K[0, 0]} 0 {K[0, 2]} 0 0 {1.3 * K[0, 0]} {K[1, 2]} 0 0 0 1 0\n")
+    capsys.readouterr()
+    rc = main(["calibrate", "--input", str(tmp_path / "frames"),
+               "--out", str(tmp_path / "c2.txt"), "--check", str(wrong)])
+    assert rc == 0 and "differs from the one the video shows" in capsys.readouterr().err
+
+    straight = tmp_path / "straight"
+    straight.mkdir()
+    folder = _folder(straight, _frames(20, yaw=0.0))
+    rc = main(["calibrate", "--input", folder, "--out", str(straight / "calib.txt")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "does not show the focal length" in err and not (straight / "calib.txt").exists()
+    rc = main(["calibrate", "--input", folder, "--out", str(straight / "calib.txt"), "--allow-prior"])
+    assert rc == 0
+    np.testing.assert_allclose(intrinsics_from_calib(straight / "calib.txt"), prior_intrinsics(HW), atol=1e-6)
+
+
+def test_savo_infer_without_intrinsics_estimates_them(turning, tiny_ckpt, tmp_path, capsys):
+    """savo infer on the turning drive with no --calib / --fx: the warm-up estimates K
+    (summary.json's intrinsics: source estimated, frames, confidence), calib.txt holds it at
+    the native size, and the geometric pose runs (no step falls back for want of intrinsics);
+    given --fx, the record says 'given'."""
+    from savo.io.kitti import intrinsics_from_calib
+
+    folder = _folder(tmp_path, turning)
+    out = tmp_path / "out"
+    rc = main(["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(out),
+               "--no-colormap", "--no-plot"])
+    assert rc == 0, capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    rec = summary["intrinsics"]
+    assert rec["source"] == "estimated" and rec["frames_read"] == len(turning) and 0 < rec["confidence"] <= 1
+    assert abs(rec["fx"] / K_TRUE[0, 0] - 1.0) < 0.02
+    np.testing.assert_allclose(intrinsics_from_calib(out / "calib.txt"), [[rec["fx"], 0, rec["cx"]], [0, rec["fy"], rec["cy"]],
+                                                                        [0, 0, 1]], rtol=1e-9)
+    assert "fallback:no_intrinsics" not in summary["pose"]["sources"]
+    given = tmp_path / "given"
+    rc = main(["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(given),
+               "--fx", "250", "--no-colormap", "--no-plot", "--max-frames", "4"])
+    assert rc == 0
+    assert json.loads((given / "summary.json").read_text())["intrinsics"]["source"] == "given"

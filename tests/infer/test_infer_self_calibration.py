@@ -149,3 +149,29 @@ def test_savo_infer_without_intrinsics_estimates_them(turning, tiny_ckpt, tmp_pa
                "--fx", "250", "--no-colormap", "--no-plot", "--max-frames", "4"])
     assert rc == 0
     assert json.loads((given / "summary.json").read_text())["intrinsics"]["source"] == "given"
+
+
+def test_odometry_without_intrinsics_calibrates_its_stream(turning, tiny_ckpt):
+    """savo.Odometry with no K: the warm-up's frames take the network's pose, the frame whose
+    estimate settles fixes the intrinsics (within 2 %), and from the next frame the geometric
+    stage runs; the trajectory is continuous (each pose is the last one times the step, so
+    nothing jumps when the intrinsics arrive); self_calibrate=False keeps the network's pose."""
+    from savo.infer.engine.odometry import Odometry
+    from savo.infer.engine.self_calibration import WarmUp
+
+    rule = WarmUp(max_frames=28, min_frames=20, check_every=4, target_sd=0.05)
+    vo = Odometry.from_checkpoint(tiny_ckpt, warm_up=rule)
+    for f in turning:
+        vo.step(np.repeat(f[..., None], 3, axis=2))
+    assert vo.intrinsics_source == "estimated" and vo.calibration.frames == 20
+    assert abs(vo.native_intrinsics[0, 0] / K_TRUE[0, 0] - 1.0) < 0.02
+    sources = vo.pose_sources
+    # frames 1-19 are the warm-up (the 20th frame, index 19, settles it and starts the geometric stage)
+    assert sources[1:20] == ["fallback:no_intrinsics"] * 19
+    assert "fallback:no_intrinsics" not in sources[20:] and "geometric" in sources[20:]
+    traj, rel = vo.trajectory, vo.relative_poses
+    np.testing.assert_allclose(traj[1:], traj[:-1] @ rel, atol=1e-9)
+    off = Odometry.from_checkpoint(tiny_ckpt, warm_up=rule, self_calibrate=False)
+    for f in turning[:22]:
+        off.step(np.repeat(f[..., None], 3, axis=2))
+    assert off.intrinsics_source is None and set(off.pose_sources[1:]) == {"fallback:no_intrinsics"}

@@ -81,6 +81,7 @@ from savo.infer.engine.geometric_pose import POSE_MODES, GeometricPose, Geometri
 from savo.infer.engine.history import StreamHistory
 from savo.infer.engine.networks import NetworkFrame, NetworkStage
 from savo.infer.engine.precision import PRECISIONS, Precision, choose_precision
+from savo.infer.engine.self_calibration import Calibration, SelfCalibrationStage, WarmUp
 from savo.infer.engine.threads import Worker, give_geometry_a_core
 
 log = logging.getLogger(__name__)
@@ -118,6 +119,16 @@ class Odometry:
             :attr:`frames` and the source counts still count them all.
         fuse_depth: with the geometric stage, fuse each frame's depth with the geometry (step
             6 of the module docstring; False: the learned depth, resized).
+        self_calibrate: with the geometric pose and no ``K``, the stream calibrates itself
+            (:mod:`savo.infer.engine.self_calibration`): its first frames (the
+            :class:`WarmUp` rule: up to 300, an estimate every 48 from the 48th) take the
+            network's pose (``fallback:no_intrinsics``) while their flows are collected; from
+            the frame whose estimate settles (or the 300th, with the stated prior where the
+            motion never showed the focal length) the intrinsics are fixed and the geometric
+            stage runs. Earlier steps are not re-solved and the trajectory goes on from them:
+            the intrinsics change once, and no pose jumps. :attr:`calibration` holds the
+            answer; :meth:`reset` keeps the intrinsics found (the same camera).
+        warm_up: the warm-up's rule (None: :class:`WarmUp`'s defaults).
         fusion: settings of the fusion (None: its defaults).
     """
 
@@ -141,6 +152,8 @@ class Odometry:
         history: int | None = None,
         fuse_depth: bool = True,
         fusion: FusionSettings | None = None,
+        self_calibrate: bool = True,
+        warm_up: WarmUp | None = None,
     ):
         if history is not None and history < 2:
             raise ArgumentError(f"history must be at least 2 frames (or None), got {history}")
@@ -172,6 +185,10 @@ class Odometry:
         self._K_native: np.ndarray | None = None
         self._K_hw: tuple[int, int] | None = None
         self._K_net: np.ndarray | None = None
+        self.self_calibrate = bool(self_calibrate)
+        self.warm_up = warm_up or WarmUp()
+        self._calibrating: SelfCalibrationStage | None = None
+        self.calibration: Calibration | None = None  # the self-calibration's answer, once adopted
         if K is not None:
             self.set_intrinsics(K, K_image_hw)
         self.reset()
@@ -196,6 +213,8 @@ class Odometry:
         history: int | None = None,
         fuse_depth: bool = True,
         fusion: FusionSettings | None = None,
+        self_calibrate: bool = True,
+        warm_up: WarmUp | None = None,
     ) -> "Odometry":
         """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
 
@@ -207,6 +226,7 @@ class Odometry:
             lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
             fold_batchnorm=fold_batchnorm, pose=pose, geometry=geometry,
             camera_height=camera_height, history=history, fuse_depth=fuse_depth, fusion=fusion,
+            self_calibrate=self_calibrate, warm_up=warm_up,
         )
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
@@ -233,6 +253,7 @@ class Odometry:
         self._history = StreamHistory(self.history)
         self.last: FrameResult | None = None
         self._native_hw: tuple[int, int] | None = None
+        self._calibrating = None  # a warm-up in progress starts again with the new stream
         if self._geometry is not None:
             self._geometry.reset()
         if self._depth_stage is not None:
@@ -389,6 +410,7 @@ class Odometry:
         t0 = time.perf_counter()
         rgb = to_uint8_rgb(image)
         native_hw = self._check_stream(rgb)
+        self._self_calibration_step(rgb, native_hw)
         geometry = self._geometric_stage(native_hw)
         observing = None if geometry is None else self._worker.submit(geometry.observe, to_grey(rgb))
         t_net = time.perf_counter()
@@ -437,6 +459,37 @@ class Odometry:
             depth_scale_source=depth.scale_source,
         )
         return self.last
+
+    def _self_calibration_step(self, rgb: np.ndarray, native_hw: tuple[int, int]) -> None:
+        """The warm-up of a stream without intrinsics: the frame's flows collected; once the
+        :class:`WarmUp` rule settles an estimate, it becomes the stream's intrinsics."""
+        if not (self.self_calibrate and self.pose_mode == "geometric" and self._K_native is None):
+            return
+        if self._calibrating is None:
+            self._calibrating = SelfCalibrationStage(native_hw, geometry=self.geometry_settings)
+        stage = self._calibrating
+        stage.add(to_grey(rgb))
+        if not self.warm_up.due(stage.frames):
+            return
+        cal = stage.estimate()
+        if not self.warm_up.settled(cal):
+            return
+        self._calibrating = None
+        self.calibration = cal
+        self.set_intrinsics(cal.K, native_hw)
+        est = cal.estimate
+        if est.observed:
+            log.info("intrinsics estimated from the first %d frames: fx = fy = %.1f, cx = %.1f, cy = %.1f (+-%.1f %%)",
+                     cal.frames, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
+        else:
+            log.warning("%s after %d frames: the prior fx = %.1f (0.7 x width) from here on", est.reason, cal.frames, cal.K[0, 0])
+
+    @property
+    def intrinsics_source(self) -> str | None:
+        """``given``, ``estimated`` or ``prior`` (the self-calibration's), None: none yet."""
+        if self._K_native is None:
+            return None
+        return "given" if self.calibration is None else self.calibration.estimate.source
 
     def _depth_step(self, net: NetworkFrame, observation: TwoViewObservation | None, relative: np.ndarray | None,
                     source: str, native_hw: tuple[int, int]) -> DepthFrame:

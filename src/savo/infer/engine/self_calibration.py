@@ -36,7 +36,7 @@ from savo.geometry.self_calibration import (
 )
 from savo.infer.engine.geometric_pose import GeometricPoseSettings
 
-__all__ = ["SelfCalibrationStage", "Calibration", "calibrate_frames", "intrinsics_record"]
+__all__ = ["SelfCalibrationStage", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +139,32 @@ class SelfCalibrationStage:
         return Calibration(K, est, self.frames, 1000.0 * self.seconds / max(1, self.frames), self.native_hw)
 
 
+@dataclass(frozen=True)
+class WarmUp:
+    """When the warm-up asks for an estimate and when it accepts one.
+
+    Attributes:
+        max_frames: frames read at most; then the estimate (or the prior) is taken as it is.
+        min_frames: the first estimate after this many frames (4 windows of 12 every 4).
+        check_every: the next ones every this many frames.
+        target_sd: an observed estimate with a deviation of log f at most this ends it.
+    """
+
+    max_frames: int = 300
+    min_frames: int = 48
+    check_every: int = 48
+    target_sd: float = 0.01
+
+    def due(self, frames: int) -> bool:
+        """An estimate is due after ``frames`` frames."""
+        return frames >= self.max_frames or (frames >= self.min_frames and (frames - self.min_frames) % self.check_every == 0)
+
+    def settled(self, calibration: Calibration) -> bool:
+        """The warm-up ends with ``calibration``."""
+        est = calibration.estimate
+        return calibration.frames >= self.max_frames or (est.observed and est.sd_log_f <= self.target_sd)
+
+
 def calibrate_frames(
     greys: Iterable[np.ndarray],
     *,
@@ -156,19 +182,17 @@ def calibrate_frames(
     Raises:
         ValueError: no frame at all.
     """
+    rule = WarmUp(max_frames, min_frames, check_every, target_sd)
     stage: SelfCalibrationStage | None = None
     result: Calibration | None = None
     for grey in greys:
         if stage is None:
             stage = SelfCalibrationStage(np.shape(grey)[:2], settings, geometry)
         stage.add(grey)
-        n = stage.frames
-        if n >= min_frames and (n - min_frames) % check_every == 0:
+        if rule.due(stage.frames):
             result = stage.estimate()
-            if result.estimate.observed and result.estimate.sd_log_f <= target_sd:
+            if rule.settled(result):
                 return result
-        if n >= max_frames:
-            break
     if stage is None:
         raise ValueError("no frame to calibrate from")
     if result is not None and result.frames == stage.frames:

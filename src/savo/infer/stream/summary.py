@@ -215,6 +215,17 @@ def _stream_summary(source, stream: StreamState, records: RecordDigest) -> dict[
     return out
 
 
+def _engine_intrinsics(engine) -> dict[str, Any] | None:
+    """The record of intrinsics the engine found itself (a live source's warm-up), or None."""
+    cal = getattr(engine, "calibration", None)
+    K = getattr(engine, "native_intrinsics", None)
+    if cal is None or K is None:
+        return None
+    from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
+
+    return intrinsics_record(K, cal.estimate.source, cal)
+
+
 def run_summary(
     opts: InferOptions, source, engine, checkpoint, stream: StreamState, outputs: dict[str, str], records: RecordDigest
 ) -> dict[str, Any]:
@@ -247,7 +258,7 @@ def run_summary(
         "pose": _pose_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
-        "intrinsics": stream.intrinsics,
+        "intrinsics": stream.intrinsics or _engine_intrinsics(engine),
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
         "intrinsics_native": None if getattr(engine, "native_intrinsics", None) is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),

@@ -351,7 +351,7 @@ def test_adapt_errors_are_one_line(tiny_ckpt, clip, tmp_path, capsys):
     assert "calibration file (data.calib) not found" in _error(capsys, *base, "--input", clip, "--calib", tmp_path / "none.txt")
     for minutes in ("0", "-2", "nan"):
         assert "--minutes must be a positive number of minutes" in _error(capsys, *base, "--input", clip, "--fx", "100", "--minutes", minutes)
-    assert "needs the camera intrinsics" in _error(capsys, *base, "--input", clip)
+    assert "--fy/--cx/--cy need --fx too" in _error(capsys, *base, "--input", clip, "--cy", "40")
     assert "not both" in _error(capsys, *base, "--input", clip, "--fx", "100", "--calib", bad)
     assert "--max-steps must be at least 1" in _error(capsys, *base, "--input", clip, "--fx", "100", "--max-steps", "0")
     assert "cannot be overridden" in _error(capsys, *base, "--input", clip, "--fx", "100", "model.code_dim=8")
@@ -388,3 +388,15 @@ def test_adapt_a_video_with_the_default_weights(monkeypatch, tiny_ckpt, tmp_path
     assert summary["frames"] == FRAMES and summary["input_kind"] == "video" and summary["fps"] == 25.0
     # A second adaptation into the same folder is refused, before any work.
     assert "already holds an adaptation" in _error(capsys, "--input", video, "--out", tmp_path / "o", "--fx", "100")
+
+
+def test_adapt_without_intrinsics_takes_the_videos_own(clip):
+    """No --calib, no --fx: savo adapt estimates the intrinsics from the video before training
+    (its views are warped with K), or takes the stated prior, and records which."""
+    from savo.infer.adapt import AdaptOptions, _self_calibrated
+
+    opts, record = _self_calibrated(AdaptOptions(input=clip, out="unused", progress=False))
+    assert record["source"] in ("estimated", "prior") and record["fx"] == opts.fx > 0
+    assert (opts.fy, opts.cx, opts.cy) == (record["fy"], record["cx"], record["cy"])
+    if record["source"] == "prior":
+        assert record["reason"]  # a prior always says why the video did not show the focal length

@@ -240,7 +240,9 @@ def test_camera_height_argument_errors(tiny_ckpt, tmp_path, capsys):
 
     for bad in ("0", "-1.65", "nan", "inf"):
         assert "--camera-height must be a positive number of metres" in error("--fx", FX, "--camera-height", bad)
-    assert "--camera-height needs the camera intrinsics" in error("--camera-height", "1.65")
+    # The network's pose fits the ground in the back-projected depth: it needs K (the geometric
+    # pose calibrates a camera given without one).
+    assert "--camera-height with --pose network needs the camera intrinsics" in error("--camera-height", "1.65", "--pose", "network")
     assert "give --scale or --camera-height, not both" in error("--fx", FX, "--camera-height", "1.65", "--scale", "2")
     assert not (tmp_path / "o").exists()  # nothing written before the arguments are checked
 

@@ -7,7 +7,8 @@
    optimiser settings;
 2. the data section is pointed at the input: ``data.kind=folder`` (an image folder) or
    ``video`` (a video file), ``data.root`` the input, the intrinsics from ``--calib`` or
-   ``--fx/--fy/--cx/--cy`` (needed: view synthesis warps with K). No ground truth is read:
+   ``--fx/--fy/--cx/--cy``, or without them estimated from the video's first frames
+   (:mod:`savo.infer.stream.calibration`; view synthesis warps with K). No ground truth is read:
    those datasets have none. As for ``savo train`` on a folder or video, the last
    ``max(10 %, one clip)`` frames are held out of training when the video is at least two
    clips long (a shorter one trains and measures on all its frames);
@@ -97,12 +98,8 @@ def check_adapt_arguments(opts: AdaptOptions) -> None:
     manual = [v is not None for v in (opts.fx, opts.fy, opts.cx, opts.cy)]
     if opts.calib is not None and any(manual):
         raise ArgumentError("give either --calib FILE or --fx/--fy/--cx/--cy, not both")
-    if opts.calib is None and opts.fx is None:
-        extra = " (--fy/--cx/--cy need --fx too)" if any(manual) else ""
-        raise ArgumentError(
-            "savo adapt needs the camera intrinsics: --calib FILE (KITTI calib, 9 or 12 numbers) or --fx F "
-            f"[--fy F] [--cx X --cy Y] in pixels at the frames' own size (training warps views with them){extra}"
-        )
+    if opts.calib is None and opts.fx is None and any(manual):
+        raise ArgumentError("--fy/--cx/--cy need --fx too")
     for name in ("fx", "fy"):
         v = getattr(opts, name)
         if v is not None and not (math.isfinite(v) and v > 0):
@@ -111,7 +108,9 @@ def check_adapt_arguments(opts: AdaptOptions) -> None:
         v = getattr(opts, name)
         if v is not None and not math.isfinite(v):
             raise ArgumentError(f"--{name} must be a finite number of pixels, got {v}")
-    check_camera_height(opts.camera_height, opts.calib, opts.fx)
+    # Without intrinsics adapt estimates them before training (its views are warped with K), so a
+    # camera height never lacks them here, whichever pose the inference takes.
+    check_camera_height(opts.camera_height, opts.calib, opts.fx, pose="geometric")
     if opts.lstm_window is not None and opts.lstm_window < 1:
         raise ArgumentError(f"--lstm-window must be at least 1 frame, got {opts.lstm_window}")
     if opts.fps is not None and not (math.isfinite(opts.fps) and opts.fps > 0):
@@ -213,6 +212,9 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
         raise DataError(out, "output path exists and is not a folder")
     if ckpt_io.CheckpointDir(out / "checkpoints").has_any():
         raise SavoError(f"{out} already holds an adaptation (checkpoints/); choose another --out")
+    calibration = None
+    if opts.calib is None and opts.fx is None:
+        opts, calibration = _self_calibrated(opts)
     init_path = Path(opts.checkpoint) if opts.checkpoint is not None else weights.default_checkpoint()
     state = ckpt_io.load_checkpoint(init_path)
     cfg = adapt_config(state["config"], opts, source.kind, str(init_path))
@@ -296,5 +298,29 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             "after": after,
         },
     }
+    if calibration is not None:  # the run was given the estimate: the record says where it came from
+        summary["intrinsics"] = calibration
     writers.write_summary(out / "summary.json", summary)
     return summary
+
+
+def _self_calibrated(opts: AdaptOptions) -> tuple[AdaptOptions, dict[str, Any]]:
+    """No intrinsics given: the video's own (:func:`savo.infer.stream.calibration.calibrate_input`,
+    the prior fx = 0.7 x width where its motion does not show the focal length), for the
+    training's view synthesis and the inference after it; with their record for the summary."""
+    import dataclasses
+
+    from savo.infer.engine.self_calibration import intrinsics_record
+    from savo.infer.stream.calibration import calibrate_input
+
+    _say(opts, f"[0/4] no intrinsics given: estimating them from the first frames of {opts.input}")
+    cal = calibrate_input(opts.input, fps=opts.fps)
+    K = cal.K
+    if cal.estimate.observed:
+        log.info("intrinsics estimated from the video (%d frames): fx = fy = %.1f, cx = %.1f, cy = %.1f",
+                 cal.frames, K[0, 0], K[0, 2], K[1, 2])
+    else:
+        log.warning("no intrinsics given and %s: training and inference use the prior fx = %.1f (0.7 x width); "
+                    "give --calib or --fx for a better model", cal.estimate.reason, K[0, 0])
+    given = dataclasses.replace(opts, fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
+    return given, intrinsics_record(K, cal.estimate.source, cal)

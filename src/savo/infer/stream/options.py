@@ -84,7 +84,7 @@ def check_infer_arguments(opts: InferOptions) -> None:
         raise ArgumentError(f"--max-seconds must be a positive number, got {opts.max_seconds}")
     if not (math.isfinite(opts.read_timeout) and opts.read_timeout > 0):
         raise ArgumentError(f"--read-timeout must be a positive number of seconds, got {opts.read_timeout}")
-    check_camera_height(opts.camera_height, opts.calib, opts.fx, scale)
+    check_camera_height(opts.camera_height, opts.calib, opts.fx, scale, opts.pose)
     check_pose_mode(opts.pose)
     check_device(opts.device)
 
@@ -97,17 +97,18 @@ def check_pose_mode(pose: str) -> None:
         raise ArgumentError(f"--pose must be one of {', '.join(POSE_MODES)}, got {pose!r}")
 
 
-def check_camera_height(height: float | None, calib, fx, depth_scale: float = 1.0) -> None:
+def check_camera_height(height: float | None, calib, fx, depth_scale: float = 1.0, pose: str = "geometric") -> None:
     """ArgumentError for a ``--camera-height`` that is not a positive number of metres, that
-    comes without intrinsics (the ground is found by back-projecting the depth with K) or
-    together with ``--scale``."""
+    comes with the network's pose but without intrinsics (its ground plane is found by
+    back-projecting the depth with K; the geometric pose calibrates a camera without them,
+    :mod:`savo.infer.stream.calibration`) or together with ``--scale``."""
     if height is None:
         return
     if not (isinstance(height, (int, float)) and math.isfinite(height) and height > 0):
         raise ArgumentError(f"--camera-height must be a positive number of metres, got {height}")
-    if calib is None and fx is None:
+    if calib is None and fx is None and pose != "geometric":
         raise ArgumentError(
-            "--camera-height needs the camera intrinsics (--calib FILE or --fx F [--cx X --cy Y]): "
+            "--camera-height with --pose network needs the camera intrinsics (--calib FILE or --fx F [--cx X --cy Y]): "
             "the ground plane is found by back-projecting the predicted depth"
         )
     if depth_scale != 1.0:

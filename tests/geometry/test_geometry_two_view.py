@@ -6,6 +6,7 @@ import pytest
 from savo.geometry.two_view import (
     backproject_points,
     derotated_parallax,
+    epipolar_distance,
     essential_pose,
     fit_road_plane,
     flow_correspondences,
@@ -115,3 +116,28 @@ def test_flow_correspondences_keep_only_consistent_points():
     assert np.all(p_prev % 4 == 2)  # the grid
     with pytest.raises(ValueError, match="two \\(H, W, 2\\) arrays of one size"):
         flow_correspondences(forward, backward[:10])
+
+
+def test_forward_only_correspondences_keep_every_grid_point_that_lands_inside():
+    h, w = 40, 60
+    forward = np.zeros((h, w, 2), np.float32)
+    forward[..., 0] = 2.0
+    forward[:, 40:, 0] = 30.0  # these land outside the 60-pixel-wide image
+    p_prev, p_new = flow_correspondences(forward, None, step=4)
+    cols = np.arange(2, w, 4)
+    assert len(p_prev) == len(np.arange(2, h, 4)) * int((cols < 40).sum())  # no consistency test, only the border
+    np.testing.assert_allclose(p_new - p_prev, [[2.0, 0.0]] * len(p_prev))
+
+
+def test_epipolar_distance_is_zero_on_the_epipolar_line_and_the_offset_off_it():
+    T = _pose(2.0, (0.2, -0.05, 1.0))  # a forward step with a turn
+    p_prev, p_new, _, _ = _scene(T, n=50, seed=3)
+    np.testing.assert_allclose(epipolar_distance(p_prev, p_new, K, T), 0.0, atol=1e-6)  # at any depth
+    scaled = T.copy()
+    scaled[:3, 3] *= 7.0  # the translation's length does not matter
+    np.testing.assert_allclose(epipolar_distance(p_prev, p_new, K, scaled), 0.0, atol=1e-6)
+    # A sideways step: the epipolar lines are the rows, so a point 1.5 px up lies 1.5 px off its line.
+    side = _pose(0.0, (1.0, 0.0, 0.0))
+    p_prev, p_new, _, _ = _scene(side, n=50, seed=4)
+    np.testing.assert_allclose(epipolar_distance(p_prev - [0.0, 1.5], p_new, K, side), 1.5, rtol=1e-9)
+    np.testing.assert_allclose(epipolar_distance(p_prev + [3.0, 0.0], p_new, K, side), 0.0, atol=1e-9)  # along it

@@ -41,12 +41,13 @@ def _stream(poses, stage: DepthStage, geometry: GeometricPose):
     observe / decide (metric steps from the road) and the depth stage."""
     out = []
     for i, T in enumerate(poses):
-        obs = geometry.observe(render(T)[..., 0])
+        grey = render(T)[..., 0]
+        obs, road = geometry.observe(grey), geometry.track_road(grey)
         learned = _network(depth_of(T), seed=i)
         if obs is None:
             out.append((stage.process(learned, None, None), depth_of(T), None))
             continue
-        step = geometry.decide(obs, learned, NETWORK_T)
+        step = geometry.decide(obs, learned, NETWORK_T, road)
         trusted = step.source in ("geometric", "stationary", "rotation")
         frame = stage.process(learned, obs.flows if trusted else None, step.T_prev_new if trusted else None)
         out.append((frame, depth_of(T), float(np.linalg.norm(step.T_prev_new[:3, 3]))))

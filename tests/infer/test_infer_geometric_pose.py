@@ -20,9 +20,10 @@ def _run(poses, camera_height=None, settings=None, depth_scale=1.0):
     stage = GeometricPose(K, HW, settings, camera_height)
     steps = []
     for T in poses:
-        obs = stage.observe(render(T)[..., 0])
+        grey = render(T)[..., 0]
+        obs, road = stage.observe(grey), stage.track_road(grey)
         if obs is not None:
-            steps.append(stage.decide(obs, depth_of(T) * depth_scale, NETWORK_T))
+            steps.append(stage.decide(obs, depth_of(T) * depth_scale, NETWORK_T, road))
     return stage, steps
 
 

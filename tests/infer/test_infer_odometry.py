@@ -111,9 +111,9 @@ def test_timings_by_stage(tiny_ckpt, frames):
     for f in frames[:3]:
         vo.step(f)
     ms = vo.median_timings()
-    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "fusion", "total"}
+    assert set(ms) == {"preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "road", "scale", "fusion", "total"}
     assert ms["encoder"] > 0 and ms["depth"] > 0 and ms["pose"] > 0 and ms["flow"] > 0
-    assert ms["geometry"] == 0.0  # no intrinsics: the steps are the network's
+    assert ms["geometry"] == 0.0 and ms["road"] == 0.0  # no intrinsics (nor camera height): the steps are the network's
     parts = sum(ms[k] for k in ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "scale", "fusion"))
     assert parts <= ms["total"] * 1.05 + 0.5
     assert len(vo.timings["total"]) == 3 and vo.timings["pose"][0] == 0.0  # no pose for frame 0
@@ -205,3 +205,41 @@ def test_give_geometry_a_core_puts_the_thread_counts_back():
     assert (torch.get_num_threads(), cv2.getNumThreads()) == before
     with give_geometry_a_core(enabled=False):
         assert (torch.get_num_threads(), cv2.getNumThreads()) == before
+
+
+def test_the_road_flow_gives_the_same_metric_steps_on_either_thread(tiny_ckpt, monkeypatch):
+    """With a camera height the road's flow runs on whichever thread is free first (queued on
+    the worker behind the pose flow, taken back by the caller's thread when that one is free
+    first); the steps must not depend on which: forced onto each thread in turn, the
+    trajectories are equal and their lengths come from the road."""
+    from concurrent.futures import Future
+
+    from two_view_scenes import CAMERA_HEIGHT, K, pose, render
+
+    frames = [render(pose(z=0.8 * i)) for i in range(5)]
+
+    def run(where: str) -> savo.Odometry:
+        vo = savo.Odometry.from_checkpoint(tiny_ckpt, K=K, camera_height=CAMERA_HEIGHT)
+        submit = vo._worker.submit
+
+        def routed(fn, *args):
+            if getattr(fn, "__name__", "") != "track_road":
+                return submit(fn, *args)
+            if where == "caller":
+                return Future()  # never started: cancel() succeeds and the caller's thread runs it
+            future = submit(fn, *args)
+            monkeypatch.setattr(future, "cancel", lambda: False)  # the caller waits for the worker's
+            return future
+
+        vo._worker.submit = routed
+        for f in frames:
+            vo.step(f)
+        vo.close()
+        return vo
+
+    on_worker, on_caller = run("worker"), run("caller")
+    np.testing.assert_allclose(on_worker.trajectory, on_caller.trajectory, atol=1e-12)
+    assert on_worker.length_counts["road"] == 4 and on_caller.length_counts["road"] == 4
+    step = np.linalg.norm(on_worker.relative_poses[:, :3, 3], axis=1)
+    np.testing.assert_allclose(step, 0.8, rtol=0.1)  # metres from the road (the world's 0.8 m steps)
+    assert on_worker.median_timings()["road"] > 0 and on_caller.median_timings()["road"] > 0

@@ -46,6 +46,7 @@ __all__ = [
     "derotated_parallax",
     "rotation_between_rays",
     "rotation_angle_deg",
+    "epipolar_distance",
     "backproject_points",
     "fit_road_plane",
 ]
@@ -67,14 +68,16 @@ def _check_K(K: np.ndarray) -> np.ndarray:
 
 
 def flow_correspondences(
-    flow_forward: np.ndarray, flow_backward: np.ndarray, *, step: int = 4, max_fb_error: float = 1.0
+    flow_forward: np.ndarray, flow_backward: np.ndarray | None, *, step: int = 4, max_fb_error: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Grid points of the previous image and where the flow takes them, kept where the flow
     is forward-backward consistent.
 
     Args:
         flow_forward: (H, W, 2) float flow ``F(prev, new)`` in pixels (``(du, dv)``).
-        flow_backward: (H, W, 2) float flow ``F(new, prev)``, same size.
+        flow_backward: (H, W, 2) float flow ``F(new, prev)``, same size; None: no consistency
+            test (every grid point whose flow stays inside the image; test the points
+            otherwise, e.g. with :func:`epipolar_distance`).
         step: grid spacing in pixels (points at ``step // 2 + k * step``).
         max_fb_error: a point is kept where ``|F_fw(p) + F_bw(p + F_fw(p))| < max_fb_error`` px
             and ``p + F_fw(p)`` lies inside the image.
@@ -83,18 +86,23 @@ def flow_correspondences(
     """
     import cv2
 
-    f, b = np.asarray(flow_forward), np.asarray(flow_backward)
-    if f.ndim != 3 or f.shape[2] != 2 or b.shape != f.shape:
-        raise ValueError(f"flows must be two (H, W, 2) arrays of one size, got {f.shape} and {b.shape}")
+    f = np.asarray(flow_forward)
+    b = None if flow_backward is None else np.asarray(flow_backward)
+    if f.ndim != 3 or f.shape[2] != 2 or (b is not None and b.shape != f.shape):
+        raise ValueError(
+            f"flows must be two (H, W, 2) arrays of one size (or one and None), got {f.shape} and "
+            f"{None if b is None else b.shape}"
+        )
     if step < 1:
         raise ValueError(f"step must be at least 1 pixel, got {step}")
     h, w = f.shape[:2]
     ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
     d = f[ys, xs].astype(np.float32)
     x2, y2 = xs + d[..., 0], ys + d[..., 1]
-    back = cv2.remap(b.astype(np.float32, copy=False), x2.astype(np.float32), y2.astype(np.float32), cv2.INTER_LINEAR)
-    fb = np.hypot(d[..., 0] + back[..., 0], d[..., 1] + back[..., 1])
-    ok = (x2 >= 0) & (x2 <= w - 1) & (y2 >= 0) & (y2 <= h - 1) & (fb < max_fb_error)
+    ok = (x2 >= 0) & (x2 <= w - 1) & (y2 >= 0) & (y2 <= h - 1)
+    if b is not None:
+        back = cv2.remap(b.astype(np.float32, copy=False), x2.astype(np.float32), y2.astype(np.float32), cv2.INTER_LINEAR)
+        ok &= np.hypot(d[..., 0] + back[..., 0], d[..., 1] + back[..., 1]) < max_fb_error
     p_prev = np.stack([xs[ok], ys[ok]], axis=1).astype(np.float64)
     p_new = np.stack([x2[ok], y2[ok]], axis=1).astype(np.float64)
     return p_prev, p_new
@@ -247,6 +255,34 @@ def rotation_angle_deg(R: np.ndarray) -> float:
     """The angle of a (3, 3) rotation matrix in degrees."""
     c = (np.trace(np.asarray(R, dtype=np.float64)[:3, :3]) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def epipolar_distance(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_prev_new: np.ndarray) -> np.ndarray:
+    """(N,) pixels from each ``p_prev`` to the epipolar line of its ``p_new`` in the previous
+    image, ``|p_prev^T F p_new| / |(F p_new)_{1,2}|`` with ``F = K^-T [t]_x R K^-1`` of
+    ``T_prev_new = [[R, t], [0, 1]]`` (any translation length; a zero one gives NaN: no
+    epipolar geometry). A correspondence of a static scene point lies on its line whatever
+    its depth: a flow vector off it is wrong or on a moving object.
+
+    >>> K = np.array([[100.0, 0, 50], [0, 100.0, 20], [0, 0, 1]])
+    >>> T = np.eye(4); T[0, 3] = 1.0  # a sideways step: epipolar lines are rows
+    >>> epipolar_distance(np.array([[30.0, 10.0]]), np.array([[20.0, 11.0]]), K, T).round(4)
+    array([1.])
+    """
+    p_prev = _check_points("p_prev", p_prev)
+    p_new = _check_points("p_new", p_new, len(p_prev))
+    K = _check_K(K)
+    T = np.asarray(T_prev_new, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"T_prev_new must be (4, 4), got shape {T.shape}")
+    t = T[:3, 3]
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    K_inv = np.linalg.inv(K)
+    F = K_inv.T @ tx @ T[:3, :3] @ K_inv
+    lines = np.concatenate([p_new, np.ones((len(p_new), 1))], axis=1) @ F.T  # F p_new, in the previous image
+    algebraic = np.abs(np.einsum("ij,ij->i", p_prev, lines[:, :2]) + lines[:, 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return algebraic / np.hypot(lines[:, 0], lines[:, 1])
 
 
 def backproject_points(p: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:

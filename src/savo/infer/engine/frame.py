@@ -15,7 +15,7 @@ __all__ = ["FrameResult", "STAGES", "to_uint8_rgb"]
 
 
 #: Stage names of :attr:`Odometry.timings`, in pipeline order.
-STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "scale", "fusion", "total")
+STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "road", "scale", "fusion", "total")
 
 
 @dataclass

@@ -17,9 +17,11 @@ networks (:class:`savo.infer.engine.odometry.Odometry` puts it on a second threa
    carried one with the weight ``length_anchor`` (in log space), so the whole trajectory
    keeps the learned depth's scale without taking its frame-to-frame wobble.
 
-**Metric scale** (``camera_height`` H metres): :meth:`observe` also triangulates the road in
-front of the car with the pair's unit-length pose (:class:`savo.infer.engine.road_scale.RoadScale`),
-and :meth:`decide` takes the step's length in metres from it.
+**Metric scale** (``camera_height`` H metres): :meth:`GeometricPose.track_road` follows the
+road in front of the car with a finer flow of its own, on the caller's thread while
+:meth:`observe` runs on the worker (:class:`savo.infer.engine.road_scale.RoadScale`), and
+:meth:`decide` triangulates it with the pair's unit-length pose and takes the step's length
+in metres from the road's height.
 
 Each frame gets one source (:attr:`GeometricStep.source`):
 
@@ -58,7 +60,7 @@ from savo.geometry.two_view import (
     rotation_between_rays,
     triangulate_depth,
 )
-from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, dis_flow
+from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, RoadTrack, dis_flow
 
 __all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES"]
 
@@ -94,6 +96,14 @@ class GeometricPoseSettings:
             of the native image: rows from ``cy + road_below_centre * h`` down, columns
             within ``road_half_width * w`` of ``cx``.
         road_grid_step: grid spacing of the road correspondences (native pixels).
+        road_width: the road crop's flow runs at this width in pixels (the native crop where
+            that is narrower), down to its finest pyramid level: KITTI's 613-pixel crop at 400
+            gives path lengths within 2 % of the native flow's at a quarter of its time
+            (docs/experiments/real_video.md, "Metres at full speed"); a width in pixels keeps
+            the road's flow, and the smoothing of its large near flow, alike on cameras of
+            any resolution.
+        road_epipolar_px: a road correspondence further than this (native pixels) from its
+            epipolar line under the pair's pose does not vote on the road's height.
         length_anchor: weight of the depth's length of each step against the length carried
             over from the previous step by the relative scale of the two pairs (see
             :meth:`GeometricPose.decide`): 1 takes each step's length from the depth alone; a
@@ -119,11 +129,15 @@ class GeometricPoseSettings:
     road_below_centre: float = 0.12
     road_half_width: float = 0.25
     road_grid_step: int = 8
+    road_width: int = 400
+    road_epipolar_px: float = 1.0
     length_anchor: float = 0.03
 
     def __post_init__(self):
         if not 0.05 <= self.scale <= 1.0:
             raise ValueError(f"geometry scale must be in [0.05, 1], got {self.scale}")
+        if self.road_width < 16:
+            raise ValueError(f"road_width must be at least 16 pixels, got {self.road_width}")
         if self.flow_preset not in DIS_PRESETS:
             raise ValueError(f"flow_preset must be one of {', '.join(DIS_PRESETS)}, got {self.flow_preset!r}")
 
@@ -137,7 +151,6 @@ class TwoViewObservation:
     median_flow_px: float
     pose: TwoViewPose | None  # None: no essential matrix (or too few points to try, or a pure rotation)
     ms: float  # wall time of observe
-    road_step_m: float | None = None  # the step's metric length from the road's height (camera_height)
     relative_length: float | None = None  # this step's length over the previous pair's (shared frame's depths)
     rotation_only: np.ndarray | None = None  # T_prev_new of a pure rotation (no parallax left without it)
     inliers_3d: Triangulation | None = None  # the pose's inliers triangulated with its unit step
@@ -226,7 +239,6 @@ class GeometricPose:
         prev, self._prev = self._prev, grey
         gradient = self._gradient(grey)
         prev_gradient, self._prev_gradient = self._prev_gradient, gradient
-        road_prev, road = (None, None) if self.road is None else self.road.advance(grey_native)
         if prev is None:
             return None
         st = self.settings
@@ -241,16 +253,20 @@ class GeometricPose:
             if np.median(derotated_parallax(p_prev, p_new, self.K, rotation)) >= st.rotation_only_px:
                 rotation = None
                 pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
-        road_step = relative = tri = None
+        relative = tri = None
         if pose is not None:
             tri = triangulate_depth(p_prev[pose.inliers], p_new[pose.inliers], self.K, pose.T_prev_new)
-            if road_prev is not None:
-                road_step = self.road.step_metres(road_prev, road, pose.T_prev_new)
             if self._prev_pair is not None:
                 relative = self._relative_length(p_prev[pose.inliers], tri)
         self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
         ms = 1000.0 * (time.perf_counter() - t0)
-        return TwoViewObservation(p_prev, p_new, median, pose, ms, road_step, relative, rotation, tri, (forward, backward))
+        return TwoViewObservation(p_prev, p_new, median, pose, ms, relative, rotation, tri, (forward, backward))
+
+    def track_road(self, grey_native: np.ndarray) -> RoadTrack | None:
+        """The road's flow from the previous frame to this (h0, w0) uint8 grey frame (None for
+        the first frame or without ``camera_height``): independent of :meth:`observe`, so it
+        runs on another thread beside it; :meth:`decide` takes it."""
+        return None if self.road is None else self.road.track(grey_native)
 
     @staticmethod
     def _gradient(image: np.ndarray) -> np.ndarray:
@@ -313,9 +329,12 @@ class GeometricPose:
             return None
         return float(np.median(ratio))
 
-    def decide(self, obs: TwoViewObservation, depth_new: np.ndarray, network_T: np.ndarray) -> GeometricStep:
-        """The pose of the pair from ``obs``, the new frame's predicted ``depth_new`` and the
-        network's ``network_T`` ((4, 4) ``T_{t-1}_t`` in the depth's units, the fallback)."""
+    def decide(
+        self, obs: TwoViewObservation, depth_new: np.ndarray, network_T: np.ndarray, road: RoadTrack | None = None
+    ) -> GeometricStep:
+        """The pose of the pair from ``obs``, the new frame's predicted ``depth_new``, the
+        network's ``network_T`` ((4, 4) ``T_{t-1}_t`` in the depth's units, the fallback) and,
+        with ``camera_height``, the pair's ``road`` (:meth:`track_road`; None: no road fit)."""
         st = self.settings
 
         def fallback(reason: str, inliers: int = 0) -> GeometricStep:
@@ -351,7 +370,8 @@ class GeometricPose:
             length, length_source = float(np.linalg.norm(np.asarray(network_T)[:3, 3])), "network"
         self._last_length = length
         if self.camera_height is not None:
-            length, length_source = self.road.metric_length(length, length_source, obs.road_step_m)
+            road_m = None if road is None else self.road.step_metres(road, obs.pose.T_prev_new)
+            length, length_source = self.road.metric_length(length, length_source, road_m)
         T[:3, 3] *= length
         if not np.all(np.isfinite(T)):
             return fallback("no_essential", n)

@@ -14,7 +14,10 @@
    worker thread (:mod:`savo.infer.engine.threads`): the essential matrix of a dense flow
    at a finer resolution gives the rotation and the direction;
 3. meanwhile the networks run here (:mod:`savo.infer.engine.networks`: the training resize,
-   the optical flow, FlowEncoder, CodeLSTM, DepthNet, PoseMaskNet's pose head);
+   the optical flow, FlowEncoder, CodeLSTM, DepthNet, PoseMaskNet's pose head), and with
+   ``camera_height`` the geometric stage's road flow (:mod:`savo.infer.engine.road_scale`)
+   on whichever thread is free first: it waits on the worker behind the pose flow and is
+   taken back here when the networks finish before the worker has begun it;
 4. the step's pose: the geometric stage decides with the new frame's predicted depth (the
    step's length) and the network's pose (its fallback where it declines a pair,
    ``fallback:REASON``); ``pose="network"`` is the paper's PoseMaskNet pose for every step;
@@ -53,9 +56,11 @@ thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNe
 decoder only when the encoder overlapped the flow), ``pose``
 (PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
 pose-vector-to-matrix glue), ``geometry`` (the geometric stage's flow and essential matrix,
-on its own thread: wall time beside the networks; 0 with ``pose="network"``), ``scale``
-(the geometric step's length from the depth and its checks), ``fusion`` (the depth stage,
-the native-size resize included), ``total``. Network stages are measured with forward hooks on the model's components; on
+on its own thread: wall time beside the networks; 0 with ``pose="network"``), ``road``
+(the road's flow of ``camera_height``, on whichever thread took it; 0 without),
+``scale`` (the geometric step's length from the depth, the road's height, and its checks),
+``fusion`` (the depth stage, the native-size resize included), ``total``. Network stages are
+measured with forward hooks on the model's components; on
 CUDA each boundary synchronises the device, so the stage times are the GPU's, not the
 launch times.
 """
@@ -81,6 +86,7 @@ from savo.infer.engine.geometric_pose import POSE_MODES, GeometricPose, Geometri
 from savo.infer.engine.history import StreamHistory
 from savo.infer.engine.networks import NetworkFrame, NetworkStage
 from savo.infer.engine.precision import PRECISIONS, Precision, choose_precision
+from savo.infer.engine.road_scale import RoadTrack
 from savo.infer.engine.self_calibration import Calibration, SelfCalibrationStage, WarmUp
 from savo.infer.engine.threads import Worker, give_geometry_a_core
 
@@ -412,12 +418,17 @@ class Odometry:
         native_hw = self._check_stream(rgb)
         self._self_calibration_step(rgb, native_hw)
         geometry = self._geometric_stage(native_hw)
-        observing = None if geometry is None else self._worker.submit(geometry.observe, to_grey(rgb))
+        grey = None if geometry is None else to_grey(rgb)
+        observing = None if geometry is None else self._worker.submit(geometry.observe, grey)
+        tracking = None if geometry is None or geometry.road is None else self._worker.submit(geometry.track_road, grey)
         t_net = time.perf_counter()
         net = self.networks.run(rgb, self.frames, worker=self._worker if observing is None else None)
+        # The road's flow runs on whichever thread is free first: queued behind the pose flow on
+        # the worker, taken back here if the networks finish before the worker has begun it.
+        road = None if tracking is None else geometry.track_road(grey) if tracking.cancel() else tracking.result()
         observation = None if observing is None else observing.result()
         t_pose = time.perf_counter()
-        relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation)
+        relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation, road)
         t_fusion = time.perf_counter()
         depth = self._depth_step(net, observation, relative, source, native_hw)
         ms_fusion = 1000.0 * (time.perf_counter() - t_fusion)
@@ -434,6 +445,7 @@ class Odometry:
             **net.ms,
             "preprocess": net.ms["preprocess"] + 1000.0 * (t_net - t0),
             "geometry": 0.0 if observation is None else observation.ms,
+            "road": 0.0 if road is None else road.ms,
             "scale": 1000.0 * (t_fusion - t_pose),
             "fusion": ms_fusion,
         }
@@ -522,7 +534,10 @@ class Odometry:
             )
         return native_hw
 
-    def _pose_step(self, net: NetworkFrame, geometry: GeometricPose | None, observation: TwoViewObservation | None):
+    def _pose_step(
+        self, net: NetworkFrame, geometry: GeometricPose | None, observation: TwoViewObservation | None,
+        road: RoadTrack | None = None,
+    ):
         """(relative, network_relative, source, inliers, length_source) of the new frame: the
         geometric stage's decision where it observed the pair, the network's pose otherwise;
         translations times ``depth_scale``. The first frame of a stream has no step."""
@@ -531,7 +546,7 @@ class Odometry:
         if net.T is None:
             raise RuntimeError("SequenceModel.step returned no pose for a frame with a predecessor")
         if observation is not None:
-            step = geometry.decide(observation, net.depth, net.T)
+            step = geometry.decide(observation, net.depth, net.T, road)
             relative, source, inliers, length_source = step.T_prev_new.copy(), step.source, step.inliers, step.length_source
         else:
             relative, source, inliers = net.T.copy(), ("network" if self.pose_mode == "network" else "fallback:no_intrinsics"), 0

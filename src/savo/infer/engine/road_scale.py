@@ -1,25 +1,41 @@
 """The metric scale of the geometric stage: each step's length in metres from the road.
 
 With the camera ``camera_height`` H metres above a flat road, the road in front of the car
-(a crop below the principal point, at the native resolution: at half resolution the road's
-large near flow is smoothed, which biases its height) is triangulated with the pair's
-unit-length pose and its plane fitted (:func:`savo.geometry.two_view.fit_road_plane`); its
-height ``h`` in units of the step gives the step's length in metres, ``H / h``. The ratio
-of that length to the depth's length is the metres per depth unit,
-:attr:`RoadScale.metric_factor` (the running median over the stream); a step whose road fit
-fails or disagrees with the factor by more than :data:`ROAD_AGREEMENT` takes the depth's
-length times the factor (``length_source``: ``road`` or the depth's source).
+(a crop below the principal point) is tracked by a DIS flow of its own, finer than the pose
+flow's: the crop at ``road_width`` pixels (400, 0.65 of KITTI's 613-pixel native crop)
+down to the flow's finest pyramid level (at the pose flow's 0.4 and its finest level, 0.2 of the native
+size, the road's large near flow is smoothed: the steps come out a quarter too short). The flow is
+forward only; its grid points are kept where they lie within ``road_epipolar_px`` of their
+epipolar line under the pair's pose (:func:`savo.geometry.two_view.epipolar_distance`: the
+test of a flow error or a moving car that needs no backward flow). :meth:`RoadScale.track`
+runs beside the pose flow, on whichever of the engine's two threads is free first
+(:meth:`savo.infer.engine.odometry.Odometry.process`). The points are triangulated
+with the pair's unit-length pose and the road's plane fitted
+(:func:`savo.geometry.two_view.fit_road_plane`); its height ``h`` in units of the step gives
+the step's length in metres, ``H / h``. The ratio of that length to the depth's length is the
+metres per depth unit, :attr:`RoadScale.metric_factor` (the running median over the stream);
+a step whose road fit fails or disagrees with the factor by more than
+:data:`ROAD_AGREEMENT` takes the depth's length times the factor (``length_source``:
+``road`` or the depth's source).
 """
 
 from __future__ import annotations
 
 import bisect
+import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from savo.geometry.two_view import backproject_points, fit_road_plane, flow_correspondences, triangulate_depth
+from savo.geometry.two_view import (
+    backproject_points,
+    epipolar_distance,
+    fit_road_plane,
+    flow_correspondences,
+    triangulate_depth,
+)
 
-__all__ = ["RoadScale", "ROAD_AGREEMENT", "dis_flow"]
+__all__ = ["RoadScale", "RoadTrack", "ROAD_AGREEMENT", "dis_flow"]
 
 #: A road-height step length within this factor of the depth's length times the running
 #: metric factor is accepted; further off, the fit is taken for a failure (a car in front).
@@ -38,6 +54,15 @@ def dis_flow(preset: str, *, finest_scale: int | None = None):
     return dis
 
 
+@dataclass
+class RoadTrack:
+    """The road crop's flow of one pair (:meth:`RoadScale.track`), native pixels."""
+
+    p_prev: np.ndarray  # (N, 2) grid points of the previous frame's road crop
+    p_new: np.ndarray  # (N, 2) where the forward flow takes them in the new frame
+    ms: float  # wall time of the track
+
+
 class RoadScale:
     """The road's metric step lengths of one stream.
 
@@ -45,8 +70,7 @@ class RoadScale:
         K_native: (3, 3) intrinsics of the native frames.
         native_hw: (h, w) of the native frames.
         settings: the geometric stage's settings (``road_*``, ``flow_preset``,
-            ``max_fb_error_px``, ``min_parallax_deg``:
-            :class:`savo.infer.engine.geometric_pose.GeometricPoseSettings`).
+            ``min_parallax_deg``: :class:`savo.infer.engine.geometric_pose.GeometricPoseSettings`).
         camera_height: metres above the road.
     """
 
@@ -60,22 +84,62 @@ class RoadScale:
         left = int(np.clip(round(cx - st.road_half_width * w0), 0, w0 - 16))
         right = int(np.clip(round(cx + st.road_half_width * w0), left + 16, w0))
         self.road_window = (top, h0, left, right)  # rows, columns of the native frame
-        # The road's flow at full resolution (the presets stop one pyramid level above it):
-        # its height sets the metric scale, and a smoothed large flow reads as a higher road.
+        # The crop's size at road_width (at least 16 pixels a side, DIS's smallest).
+        scale = min(1.0, st.road_width / (right - left))
+        self.flow_hw = (max(16, round((h0 - top) * scale)), max(16, round((right - left) * scale)))
+        self._grid_step = max(1, round(st.road_grid_step * scale))
+        # The flow down to its finest level (the presets stop one above it): the road's
+        # height sets the metric scale, and a smoothed large flow reads as a higher road. Two
+        # variational refinement iterations, not the preset's 5: a fifth of the flow's time
+        # saved, the same path lengths on KITTI 06 and 07; none smooths a small image's road
+        # (the 384x128 ray-cast world's steps 5 % short, against 3 % with two).
         self._forward = dis_flow(st.flow_preset, finest_scale=0)
-        self._backward = dis_flow(st.flow_preset, finest_scale=0)
+        self._forward.setVariationalRefinementIterations(2)
         self.reset()
 
     def reset(self) -> None:
         self._prev_road: np.ndarray | None = None
         self._factors: list[float] = []  # kept sorted: the median of an endless stream in O(1)
 
-    def advance(self, grey_native: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
-        """(the previous frame's road crop or None, this frame's) of a (h0, w0) uint8 grey frame."""
+    def _crop(self, grey_native: np.ndarray) -> np.ndarray:
+        """The road crop of a (h0, w0) uint8 grey frame at :attr:`flow_hw` (area interpolation)."""
+        import cv2
+
         top, bottom, left, right = self.road_window
-        road = np.ascontiguousarray(grey_native[top:bottom, left:right])
-        road_prev, self._prev_road = self._prev_road, road
-        return road_prev, road
+        road = grey_native[top:bottom, left:right]
+        h, w = self.flow_hw
+        if road.shape != (h, w):
+            road = cv2.resize(road, (w, h), interpolation=cv2.INTER_AREA)
+        return np.ascontiguousarray(road)
+
+    def track(self, grey_native: np.ndarray) -> RoadTrack | None:
+        """The road crop's forward flow from the previous frame to this (h0, w0) uint8 grey
+        frame, on a grid of ``road_grid_step`` native pixels; None for the first frame."""
+        t0 = time.perf_counter()
+        road = self._crop(grey_native)
+        prev, self._prev_road = self._prev_road, road
+        if prev is None:
+            return None
+        forward = self._forward.calc(prev, road, None)
+        p_prev, p_new = flow_correspondences(forward, None, step=self._grid_step)
+        top, bottom, left, right = self.road_window
+        h, w = self.flow_hw
+        to_native = np.array([(right - left) / w, (bottom - top) / h])  # pixel centres at integers
+        offset = np.array([left, top], dtype=np.float64) + 0.5 * to_native - 0.5
+        p_prev, p_new = p_prev * to_native + offset, p_new * to_native + offset
+        return RoadTrack(p_prev, p_new, 1000.0 * (time.perf_counter() - t0))
+
+    def step_metres(self, track: RoadTrack, T_prev_new: np.ndarray) -> float | None:
+        """The step's length in metres from the road plane triangulated from ``track``, or
+        None; ``T_prev_new``: (4, 4) the pair's pose with a unit translation."""
+        st = self.settings
+        on_line = epipolar_distance(track.p_prev, track.p_new, self.K_native, T_prev_new) < st.road_epipolar_px
+        p_prev, p_new = track.p_prev[on_line], track.p_new[on_line]
+        tri = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
+        z = tri.depth_new
+        good = np.isfinite(z) & (tri.parallax_deg >= st.min_parallax_deg)
+        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native))
+        return None if fit is None else self.camera_height / fit[0]
 
     @property
     def metric_factor(self) -> float | None:
@@ -85,22 +149,6 @@ class RoadScale:
         if n == 0:
             return None
         return f[n // 2] if n % 2 else 0.5 * (f[n // 2 - 1] + f[n // 2])
-
-    def step_metres(self, road_prev: np.ndarray, road_new: np.ndarray, T_prev_new: np.ndarray) -> float | None:
-        """The step's length in metres from the road plane triangulated in the crop, or None;
-        ``T_prev_new``: (4, 4) the pair's pose with a unit translation."""
-        st = self.settings
-        top, _, left, _ = self.road_window
-        forward = self._forward.calc(road_prev, road_new, None)
-        backward = self._backward.calc(road_new, road_prev, None)
-        p_prev, p_new = flow_correspondences(forward, backward, step=st.road_grid_step, max_fb_error=st.max_fb_error_px)
-        offset = np.array([left, top], dtype=np.float64)
-        p_prev, p_new = p_prev + offset, p_new + offset
-        tri = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
-        z = tri.depth_new
-        good = np.isfinite(z) & (tri.parallax_deg >= st.min_parallax_deg)
-        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native))
-        return None if fit is None else self.camera_height / fit[0]
 
     def metric_length(self, length: float, source: str, road_m: float | None) -> tuple[float, str]:
         """(metres, ``road`` | ``source``) of a step whose length in depth units is ``length``

@@ -246,6 +246,14 @@ def _grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     return u, v
 
 
+def _follow(flow: np.ndarray):
+    """(u, v, flow, u', v'): the float32 pixel grid of an (H, W, 2) flow, the flow as float32,
+    and where each pixel lands in the other frame (u + flow_x, v + flow_y)."""
+    u, v = _grid(flow.shape[0], flow.shape[1])
+    f = flow.astype(np.float32, copy=False)
+    return u, v, f, u + f[..., 0], v + f[..., 1]
+
+
 def triangulate_flow(flow_cur_ref: np.ndarray, flow_ref_cur: np.ndarray, K: np.ndarray, T_ref_cur: np.ndarray) -> DenseTriangulation:
     """Every pixel of the current frame triangulated against a reference frame.
 
@@ -273,9 +281,7 @@ def triangulate_flow(flow_cur_ref: np.ndarray, flow_ref_cur: np.ndarray, K: np.n
     K = _check_K(K, "triangulate_flow")
     T = _check_T(T_ref_cur, "triangulate_flow")
     h, w = dims["H"], dims["W"]
-    u, v = _grid(h, w)
-    f = flow_cur_ref.astype(np.float32, copy=False)
-    qu, qv = u + f[..., 0], v + f[..., 1]
+    u, v, f, qu, qv = _follow(flow_cur_ref)
     back = cv2.remap(flow_ref_cur.astype(np.float32, copy=False), qu, qv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     fb = np.hypot(f[..., 0] + back[..., 0], f[..., 1] + back[..., 1])
     outside = (qu < 0) | (qu > w - 1) | (qv < 0) | (qv > h - 1)
@@ -400,9 +406,7 @@ def propagate_depth(prev_depth: np.ndarray, prev_sigma: np.ndarray, flow_cur_pre
     K = _check_K(K, "propagate_depth")
     T = _check_T(T_cur_prev, "propagate_depth")
     h, w = dims["H"], dims["W"]
-    u, v = _grid(h, w)
-    f = flow_cur_prev.astype(np.float32, copy=False)
-    qu, qv = u + f[..., 0], v + f[..., 1]
+    u, v, f, qu, qv = _follow(flow_cur_prev)
     log_prev = np.log(np.maximum(np.where(np.isfinite(prev_depth), prev_depth, 1.0), 1e-6)).astype(np.float32)
     z = np.exp(cv2.remap(log_prev, qu, qv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
     sg = cv2.remap(np.minimum(prev_sigma, 1e3).astype(np.float32), qu, qv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

@@ -14,7 +14,18 @@ from savo.errors import ArgumentError
 __all__ = ["FrameResult", "STAGES", "to_uint8_rgb"]
 
 
-#: Stage names of :attr:`Odometry.timings`, in pipeline order.
+#: Stage names of :attr:`Odometry.timings` (ms per frame), in pipeline order: ``preprocess``
+#: (resize, grey, tensor), ``flow`` (the optical flow; with ``overlap_flow``, its wall time on a
+#: second thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
+#: decoder only when the encoder overlapped the flow), ``pose`` (PoseMaskNet pose head), ``lstm``
+#: (the rest of the model step: one CodeLSTM step and the pose-vector-to-matrix glue),
+#: ``geometry`` (the geometric stage's flow and essential matrix, on its own thread: wall time
+#: beside the networks; 0 with ``pose="network"``), ``road`` (the road's flow of
+#: ``camera_height``, on whichever thread took it; 0 without), ``scale`` (the geometric step's
+#: length from the depth, the road's height, and its checks), ``fusion`` (the depth stage, the
+#: native-size resize included), ``total``. Network stages are measured with forward hooks on the
+#: model's components; on CUDA each boundary synchronises the device, so the stage times are the
+#: GPU's, not the launch times.
 STAGES = ("preprocess", "flow", "encoder", "lstm", "depth", "pose", "geometry", "road", "scale", "fusion", "total")
 
 

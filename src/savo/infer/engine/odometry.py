@@ -30,10 +30,8 @@
    and step triangulate and fused with them (:mod:`savo.infer.engine.depth_stage`), in the
    trajectory's units frame by frame; otherwise the learned depth resized.
 
-**Precision** (``precision``, :mod:`savo.infer.engine.precision`): ``fp32``; ``bf16``
-(autocast to bfloat16 for the convolutions, channels-last memory; depth, poses and the
-trajectory stay float32/64); ``auto`` (the default) picks bf16 where the hardware makes it
-faster; :attr:`Odometry.precision` says what was chosen and why.
+**Precision** (``precision``, :mod:`savo.infer.engine.precision`): ``fp32``, ``bf16`` or
+``auto`` (bf16 where the hardware makes it faster); :attr:`Odometry.precision` says which and why.
 
 **Scale.** A monocular model recovers depth and translation only up to one unknown
 global scale: the returned depth is the network's depth in [min_depth, max_depth] "metres"
@@ -44,25 +42,13 @@ and the translations; the rotations are scale-free. With ``camera_height`` the g
 steps come out in metres (the road's plane, :mod:`savo.infer.engine.road_scale`).
 
 **Intrinsics.** The networks take no camera intrinsics: depth and pose are predicted from
-the images alone. K is needed by the geometric pose (without it every step is
-``fallback:no_intrinsics``), to write calibrated outputs (``calib.txt`` of ``savo infer``)
-and to back-project the depth into points; pass the intrinsics of the input images at
-their native size as ``K`` and :attr:`Odometry.intrinsics` gives them at the network size
-(:func:`savo.geometry.resize_intrinsics`).
+the images alone. K is needed by the geometric pose, the depth fusion, ``calib.txt`` and the
+back-projection of the depth; pass the intrinsics of the input images at their native size as
+``K`` (:attr:`Odometry.intrinsics` gives them at the network size). Without ``K`` (and with
+``self_calibrate``) the stream calibrates itself (:mod:`savo.infer.engine.self_calibration`):
+the network's pose until the estimate settles, the geometric pose with the estimate after.
 
-Stage timings (ms per frame; :attr:`Odometry.timings`): ``preprocess`` (resize, grey,
-tensor), ``flow`` (the optical flow; with ``overlap_flow``, its wall time on a second
-thread beside DepthNet's encoder), ``encoder`` (FlowEncoder), ``depth`` (DepthNet; its
-decoder only when the encoder overlapped the flow), ``pose``
-(PoseMaskNet pose head), ``lstm`` (the rest of the model step: one CodeLSTM step and the
-pose-vector-to-matrix glue), ``geometry`` (the geometric stage's flow and essential matrix,
-on its own thread: wall time beside the networks; 0 with ``pose="network"``), ``road``
-(the road's flow of ``camera_height``, on whichever thread took it; 0 without),
-``scale`` (the geometric step's length from the depth, the road's height, and its checks),
-``fusion`` (the depth stage, the native-size resize included), ``total``. Network stages are
-measured with forward hooks on the model's components; on
-CUDA each boundary synchronises the device, so the stage times are the GPU's, not the
-launch times.
+Stage timings (ms per frame, :attr:`Odometry.timings`): :data:`savo.infer.engine.frame.STAGES`.
 """
 
 from __future__ import annotations

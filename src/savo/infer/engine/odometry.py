@@ -465,22 +465,10 @@ class Odometry:
             return
         if self._calibrating is None:
             self._calibrating = SelfCalibrationStage(native_hw, geometry=self.geometry_settings)
-        stage = self._calibrating
-        stage.add(to_grey(rgb))
-        if not self.warm_up.due(stage.frames):
-            return
-        cal = stage.estimate()
-        if not self.warm_up.settled(cal):
-            return
-        self._calibrating = None
-        self.calibration = cal
-        self.set_intrinsics(cal.K, native_hw)
-        est = cal.estimate
-        if est.observed:
-            log.info("intrinsics estimated from the first %d frames: fx = fy = %.1f, cx = %.1f, cy = %.1f (+-%.1f %%)",
-                     cal.frames, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
-        else:
-            log.warning("%s after %d frames: the prior fx = %.1f (0.7 x width) from here on", est.reason, cal.frames, cal.K[0, 0])
+        cal = self._calibrating.offer(to_grey(rgb), self.warm_up)
+        if cal is not None:
+            self._calibrating, self.calibration = None, cal
+            self.set_intrinsics(cal.K, native_hw)
 
     @property
     def intrinsics_source(self) -> str | None:

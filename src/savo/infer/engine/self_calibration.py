@@ -138,6 +138,22 @@ class SelfCalibrationStage:
         K[1, 1] = K[0, 0]  # square pixels (the geometry size's rounding differs between the axes)
         return Calibration(K, est, self.frames, 1000.0 * self.seconds / max(1, self.frames), self.native_hw)
 
+    def offer(self, grey_native: np.ndarray, warm_up: "WarmUp") -> Calibration | None:
+        """:meth:`add` the next frame; the calibration once ``warm_up`` settles one (logged), else None."""
+        self.add(grey_native)
+        if not warm_up.due(self.frames):
+            return None
+        cal = self.estimate()
+        if not warm_up.settled(cal):
+            return None
+        est = cal.estimate
+        if est.observed:
+            log.info("intrinsics estimated from the first %d frames: fx = fy = %.1f, cx = %.1f, cy = %.1f (+-%.1f %%)",
+                     cal.frames, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
+        else:
+            log.warning("%s after %d frames: the prior fx = %.1f (0.7 x width) from here on", est.reason, cal.frames, cal.K[0, 0])
+        return cal
+
 
 @dataclass(frozen=True)
 class WarmUp:

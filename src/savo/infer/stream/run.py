@@ -155,7 +155,7 @@ class _Loop:
                 f"{self.resume.native_hw[1]}x{self.resume.native_hw[0]}"
             )
         self.state.native_hw = native_hw
-        self.direct = self.state.depth_fused = bool(getattr(self.engine, "uses_fusion", False))
+        self.direct = self.state.depth_fused = self.engine.uses_fusion
         self.files = StreamFiles(self.out, self.resume)
         self.files.write_info(StreamFiles.run_info(self.opts, self.source, native_hw, self.checkpoint))
         if self.opts.camera_height is not None and not self.direct:
@@ -209,8 +209,7 @@ class _Loop:
             log.warning("--resume: %s holds no frame done; starting from the first frame", self.out)
             return
         r = self.resume
-        if hasattr(self.engine, "seed_depth_scale"):
-            self.engine.seed_depth_scale(r.depth_scale)  # the maps' scale goes on where the run stopped
+        self.engine.seed_depth_scale(r.depth_scale)  # the maps' scale goes on where the run stopped
         self.state.frames = self.state.resumed_from = r.frames
         self.state.skipped.update(r.skipped)
         self.pose = r.last_pose
@@ -255,7 +254,7 @@ class _Loop:
             if self.direct:
                 self._write_direct(index, result)
             elif self.spill is None:
-                writers.write_depth_frame(self.out, index, self._native(result), save_npy=self.opts.save_npy,
+                writers.write_depth_frame(self.out, index, result.depth_native, save_npy=self.opts.save_npy,
                                           colormap=self.opts.colormap)
             else:
                 if self.ground is not None:
@@ -286,13 +285,6 @@ class _Loop:
             self.state.new_frames -= 1
             raise
         record(write_ms)
-
-    def _native(self, result) -> np.ndarray:
-        """The frame's map at the native size (a stand-in engine may give only the network size)."""
-        from savo.geometry.depth_fusion import resize_depth
-
-        native = getattr(result, "depth_native", None)
-        return native if native is not None else resize_depth(result.depth, self.state.native_hw)
 
     def _write_direct(self, index: int, result) -> None:
         """A fused map as it comes; a map with no scale yet (no frame with points so far) is

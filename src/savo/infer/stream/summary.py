@@ -161,7 +161,7 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
         outputs["depth_npy"] = "depth_npy/"
     if opts.colormap:
         outputs["depth_color"] = "depth_color/"
-    K = getattr(engine, "native_intrinsics", None)  # the depth maps' size: the native one
+    K = engine.native_intrinsics  # the depth maps' size: the native one
     if K is not None:
         writers.write_calib(out / "calib.txt", K)
         outputs["calib"] = "calib.txt"
@@ -217,8 +217,7 @@ def _stream_summary(source, stream: StreamState, records: RecordDigest) -> dict[
 
 def _engine_intrinsics(engine) -> dict[str, Any] | None:
     """The record of intrinsics the engine found itself (a live source's warm-up), or None."""
-    cal = getattr(engine, "calibration", None)
-    K = getattr(engine, "native_intrinsics", None)
+    cal, K = engine.calibration, engine.native_intrinsics
     if cal is None or K is None:
         return None
     from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
@@ -260,7 +259,7 @@ def run_summary(
         "precision_reason": engine.precision_reason,
         "intrinsics": stream.intrinsics or _engine_intrinsics(engine),
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
-        "intrinsics_native": None if getattr(engine, "native_intrinsics", None) is None else engine.native_intrinsics.tolist(),
+        "intrinsics_native": None if engine.native_intrinsics is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),
         "config": str(run_config) if run_config.is_file() else None,
         "model": {

@@ -46,7 +46,7 @@ import numpy as np
 
 from savo.geometry import resize_intrinsics
 from savo.geometry.self_calibration import SelfCalibrationSettings, estimate_intrinsics
-from savo.infer.engine.geometric_pose import GeometricPose
+from savo.infer.engine.geometric_pose import GeometricPose, texture_gradient
 from savo.io.kitti import intrinsics_from_calib
 from savo.io.poses import read_trajectory
 
@@ -95,7 +95,7 @@ def estimate(frames: list[np.ndarray], settings: SelfCalibrationSettings):
     native_hw = frames[0].shape
     gp = GeometricPose(np.eye(3), native_hw)  # only its geometry size and shrink are used
     small = [gp.shrink(f) for f in frames]
-    gradients = [GeometricPose._gradient(s) for s in small]
+    gradients = [texture_gradient(s) for s in small]
     fw_dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     bw_dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     t0 = time.perf_counter()

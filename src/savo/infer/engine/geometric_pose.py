@@ -62,7 +62,8 @@ from savo.geometry.two_view import (
 )
 from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, RoadTrack, dis_flow
 
-__all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES"]
+__all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "geometry_hw",
+           "texture_gradient"]
 
 log = logging.getLogger(__name__)
 
@@ -175,6 +176,24 @@ class GeometricStep:
     length_source: str
 
 
+def geometry_hw(native_hw: tuple[int, int], settings: GeometricPoseSettings) -> tuple[int, int]:
+    """(h, w) of the geometry resolution of (h0, w0) native frames: ``settings.scale`` of them,
+    but at least ``min_width`` wide (at most the native size), at least 8 pixels a side."""
+    h0, w0 = int(native_hw[0]), int(native_hw[1])
+    scale = min(1.0, max(settings.scale, settings.min_width / w0))
+    return max(8, round(h0 * scale)), max(8, round(w0 * scale))
+
+
+def texture_gradient(image: np.ndarray) -> np.ndarray:
+    """(H, W) float32 gradient magnitude of a grey image (Sobel, in grey levels a pixel): where
+    it is below ``min_gradient`` the image has no texture for a flow to follow."""
+    import cv2
+
+    gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=3)
+    return cv2.magnitude(gx, gy) / 8.0
+
+
 class GeometricPose:
     """The stateful geometric stage of one stream (the previous frame, the last accepted step).
 
@@ -198,8 +217,7 @@ class GeometricPose:
             raise ValueError(f"camera_height must be a positive number of metres, got {camera_height}")
         self.camera_height = camera_height
         h0, w0 = int(native_hw[0]), int(native_hw[1])
-        scale = min(1.0, max(st.scale, st.min_width / w0))
-        self.geometry_hw = (max(8, round(h0 * scale)), max(8, round(w0 * scale)))
+        self.geometry_hw = geometry_hw((h0, w0), st)
         self.K_native = np.asarray(K_native, dtype=np.float64)
         self.K = np.asarray(resize_intrinsics(self.K_native, (h0, w0), self.geometry_hw))
         self.road = None if camera_height is None else RoadScale(self.K_native, (h0, w0), st, camera_height)
@@ -237,7 +255,7 @@ class GeometricPose:
         t0 = time.perf_counter()
         grey = self.shrink(grey_native)
         prev, self._prev = self._prev, grey
-        gradient = self._gradient(grey)
+        gradient = texture_gradient(grey)
         prev_gradient, self._prev_gradient = self._prev_gradient, gradient
         if prev is None:
             return None
@@ -268,20 +286,11 @@ class GeometricPose:
         runs on another thread beside it; :meth:`decide` takes it."""
         return None if self.road is None else self.road.track(grey_native)
 
-    @staticmethod
-    def _gradient(image: np.ndarray) -> np.ndarray:
-        """(H, W) float32 gradient magnitude (Sobel, in grey levels a pixel)."""
-        import cv2
-
-        gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=3)
-        return cv2.magnitude(gx, gy) / 8.0
-
     def _textured(
         self, prev_gradient: np.ndarray, gradient: np.ndarray, p_prev: np.ndarray, p_new: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """The correspondences that lie where both images have texture (gradients of
-        :meth:`_gradient`; each frame's is computed once and kept for the next pair)."""
+        :func:`texture_gradient`; each frame's is computed once and kept for the next pair)."""
         keep = np.ones(len(p_prev), dtype=bool)
         for g, p in ((prev_gradient, p_prev), (gradient, p_new)):
             cols, rows = np.rint(p[:, 0]).astype(np.int64), np.rint(p[:, 1]).astype(np.int64)

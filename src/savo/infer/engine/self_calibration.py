@@ -34,18 +34,12 @@ from savo.geometry.self_calibration import (
     chain_tracks,
     estimate_from_windows,
 )
-from savo.infer.engine.geometric_pose import GeometricPoseSettings
+from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
+from savo.infer.engine.road_scale import dis_flow
 
 __all__ = ["SelfCalibrationStage", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
 
 log = logging.getLogger(__name__)
-
-
-def _geometry_hw(native_hw: tuple[int, int], settings: GeometricPoseSettings) -> tuple[int, int]:
-    """The geometric stage's resolution of native frames (:class:`GeometricPose`'s rule)."""
-    h0, w0 = native_hw
-    scale = min(1.0, max(settings.scale, settings.min_width / w0))
-    return max(8, round(h0 * scale)), max(8, round(w0 * scale))
 
 
 @dataclass(frozen=True)
@@ -82,20 +76,17 @@ class SelfCalibrationStage:
         settings: SelfCalibrationSettings | None = None,
         geometry: GeometricPoseSettings | None = None,
     ):
-        import cv2
-
         self.settings = settings or SelfCalibrationSettings()
         self.geometry = geometry or GeometricPoseSettings()
         self.native_hw = (int(native_hw[0]), int(native_hw[1]))
-        self.hw = _geometry_hw(self.native_hw, self.geometry)
-        preset = getattr(cv2, f"DISOPTICAL_FLOW_PRESET_{self.geometry.flow_preset.upper()}")
-        self._forward = cv2.DISOpticalFlow_create(preset)
-        self._backward = cv2.DISOpticalFlow_create(preset)
+        self.hw = geometry_hw(self.native_hw, self.geometry)
+        self._forward, self._backward = dis_flow(self.geometry.flow_preset), dis_flow(self.geometry.flow_preset)
         span = self.settings.window - 1
         self._flows: deque = deque(maxlen=span)  # (forward, backward) of the last pairs
         self._gradients: deque = deque(maxlen=span + 1)  # of the last frames
         self._prev: np.ndarray | None = None
         self.windows: list[tuple[int, np.ndarray]] = []
+        self.last: Calibration | None = None  # the last estimate :meth:`offer` tried
         self.frames = 0
         self.seconds = 0.0
 
@@ -109,9 +100,7 @@ class SelfCalibrationStage:
             raise ValueError(f"frame {self.frames} is {grey.shape}, the stream's frames are {self.native_hw}")
         h, w = self.hw
         small = grey if grey.shape == (h, w) else cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA)
-        gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
-        self._gradients.append(cv2.magnitude(gx, gy) / 8.0)
+        self._gradients.append(texture_gradient(small))
         if self._prev is not None:
             self._flows.append((self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None)))
         self._prev = small
@@ -139,20 +128,13 @@ class SelfCalibrationStage:
         return Calibration(K, est, self.frames, 1000.0 * self.seconds / max(1, self.frames), self.native_hw)
 
     def offer(self, grey_native: np.ndarray, warm_up: "WarmUp") -> Calibration | None:
-        """:meth:`add` the next frame; the calibration once ``warm_up`` settles one (logged), else None."""
+        """:meth:`add` the next frame; the calibration once ``warm_up`` settles one, else None
+        (the last estimate tried is :attr:`last`)."""
         self.add(grey_native)
         if not warm_up.due(self.frames):
             return None
-        cal = self.estimate()
-        if not warm_up.settled(cal):
-            return None
-        est = cal.estimate
-        if est.observed:
-            log.info("intrinsics estimated from the first %d frames: fx = fy = %.1f, cx = %.1f, cy = %.1f (+-%.1f %%)",
-                     cal.frames, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
-        else:
-            log.warning("%s after %d frames: the prior fx = %.1f (0.7 x width) from here on", est.reason, cal.frames, cal.K[0, 0])
-        return cal
+        self.last = self.estimate()
+        return self.last if warm_up.settled(self.last) else None
 
 
 @dataclass(frozen=True)
@@ -200,19 +182,16 @@ def calibrate_frames(
     """
     rule = WarmUp(max_frames, min_frames, check_every, target_sd)
     stage: SelfCalibrationStage | None = None
-    result: Calibration | None = None
     for grey in greys:
         if stage is None:
             stage = SelfCalibrationStage(np.shape(grey)[:2], settings, geometry)
-        stage.add(grey)
-        if rule.due(stage.frames):
-            result = stage.estimate()
-            if rule.settled(result):
-                return result
+        settled = stage.offer(grey, rule)
+        if settled is not None:
+            return settled
     if stage is None:
         raise ValueError("no frame to calibrate from")
-    if result is not None and result.frames == stage.frames:
-        return result
+    if stage.last is not None and stage.last.frames == stage.frames:
+        return stage.last
     return stage.estimate()
 
 

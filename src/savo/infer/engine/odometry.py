@@ -188,38 +188,16 @@ class Odometry:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_checkpoint(
-        cls,
-        path: str | Path,
-        device: str | torch.device = "cpu",
-        *,
-        K: np.ndarray | None = None,
-        K_image_hw: tuple[int, int] | None = None,
-        depth_scale: float = 1.0,
-        lstm_window: int | None = None,
-        precision: Precision = "auto",
-        overlap_flow: bool = True,
-        fold_batchnorm: bool = True,
-        pose: str = "geometric",
-        geometry: GeometricPoseSettings | None = None,
-        camera_height: float | None = None,
-        history: int | None = None,
-        fuse_depth: bool = True,
-        fusion: FusionSettings | None = None,
-        self_calibrate: bool = True,
-        warm_up: WarmUp | None = None,
+        cls, path: str | Path, device: str | torch.device = "cpu", *, fold_batchnorm: bool = True, **options
     ) -> "Odometry":
-        """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`).
+        """Load a ``savo-checkpoint/1`` file (:func:`savo.checkpoint_io.load_model`) into an
+        engine; ``options`` are the keyword arguments of :class:`Odometry` (``K``, ``pose``,
+        ``camera_height``, ...), and ``fold_batchnorm`` is on: the model is the engine's own.
 
         Raises SavoError naming the file when it is missing, corrupt or does not fit its config.
         """
         model, cfg = load_model(path, device)
-        return cls(
-            model, cfg, device=device, K=K, K_image_hw=K_image_hw, depth_scale=depth_scale,
-            lstm_window=lstm_window, checkpoint=path, precision=precision, overlap_flow=overlap_flow,
-            fold_batchnorm=fold_batchnorm, pose=pose, geometry=geometry,
-            camera_height=camera_height, history=history, fuse_depth=fuse_depth, fusion=fusion,
-            self_calibrate=self_calibrate, warm_up=warm_up,
-        )
+        return cls(model, cfg, device=device, checkpoint=path, fold_batchnorm=fold_batchnorm, **options)
 
     def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
         """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's)."""
@@ -466,9 +444,16 @@ class Odometry:
         if self._calibrating is None:
             self._calibrating = SelfCalibrationStage(native_hw, geometry=self.geometry_settings)
         cal = self._calibrating.offer(to_grey(rgb), self.warm_up)
-        if cal is not None:
-            self._calibrating, self.calibration = None, cal
-            self.set_intrinsics(cal.K, native_hw)
+        if cal is None:
+            return
+        self._calibrating, self.calibration = None, cal
+        self.set_intrinsics(cal.K, native_hw)
+        est = cal.estimate
+        if est.observed:
+            log.info("intrinsics estimated from the first %d frames: fx = fy = %.1f, cx = %.1f, cy = %.1f (+-%.1f %%)",
+                     cal.frames, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
+        else:
+            log.warning("%s after %d frames: the prior fx = %.1f (0.7 x width) from here on", est.reason, cal.frames, cal.K[0, 0])
 
     @property
     def intrinsics_source(self) -> str | None:

@@ -37,10 +37,13 @@ def intrinsics(hfov_deg: float, hw: tuple[int, int], principal_offset: tuple[flo
     return np.array([[f, 0.0, (w - 1) / 2.0 + principal_offset[0]], [0.0, f, (h - 1) / 2.0 + principal_offset[1]], [0.0, 0.0, 1.0]])
 
 
-def render(cam_to_world: np.ndarray, K: np.ndarray, hw: tuple[int, int], distortion_k1: float = 0.0) -> np.ndarray:
+def render(cam_to_world: np.ndarray, K: np.ndarray, hw: tuple[int, int], distortion_k1: float = 0.0,
+           lens: np.ndarray | None = None) -> np.ndarray:
     """(h, w) uint8 grey image of the hall from a camera-to-world pose (x right, y down, z
     forward). ``distortion_k1``: a one-parameter division model (the ideal normalised point
-    ``p`` appears at ``p_d`` with ``p = p_d / (1 + k1 |p_d|^2)``): k1 < 0 is a barrel lens."""
+    ``p`` appears at ``p_d`` with ``p = p_d / (1 + k1 |p_d|^2)``): k1 < 0 is a barrel lens.
+    ``lens``: OpenCV distortion coefficients instead (each pixel's ray by OpenCV's own
+    iterative undistortion of the pixel)."""
     import cv2
 
     h, w = hw
@@ -50,6 +53,11 @@ def render(cam_to_world: np.ndarray, K: np.ndarray, hw: tuple[int, int], distort
     if distortion_k1:
         s = 1.0 + distortion_k1 * (x**2 + y**2)
         x, y = x / s, y / s
+    if lens is not None:
+        pixels = np.stack([u, v], -1).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
+        ideal = cv2.undistortPoints(pixels, K, np.asarray(lens, dtype=np.float64), None, None, criteria=crit).reshape(h, w, 2)
+        x, y = ideal[..., 0], ideal[..., 1]
     rays = np.stack([x, y, np.ones_like(x)], -1)
     d = rays @ cam_to_world[:3, :3].T
     o = cam_to_world[:3, 3]

@@ -24,6 +24,7 @@ MODULES = [
     "savo.geometry.depth_fusion",
     "savo.geometry.epipolar",
     "savo.geometry.flow",
+    "savo.geometry.lens",
     "savo.geometry.ground_plane",
     "savo.geometry.precision",
     "savo.geometry.self_calibration",

@@ -85,3 +85,24 @@ def test_video_decodes_on_demand(tmp_path):
     assert torch.equal(a["images"], b["images"]) and a["frame_ids"].tolist() == [3, 4, 5]
     with pytest.raises(DataError, match="frame 10"):
         ds.load_frames("clip", [10])
+
+
+def test_calib_with_lens_distortion_undistorts_the_frames(folder, tmp_path):
+    """data.calib with distortion coefficients (savo adapt --calib, savo train): the frames the
+    dataset loads are the pinhole camera's (undistorted with the same K), and K is the file's;
+    without coefficients they are the files' own pixels."""
+    from savo.geometry.lens import undistort_image, undistortion_maps
+    from savo.io.kitti import read_image
+
+    K = np.array([[120.0, 0.0, 64.5], [0.0, 120.0, 19.5], [0.0, 0.0, 1.0]])
+    lens = np.array([-0.3, 0.05, 0.0, 0.0])
+    calib = tmp_path / "lens.txt"
+    calib.write_text("K: " + " ".join(map(str, K.reshape(-1))) + "\nD: " + " ".join(map(str, lens)) + "\n")
+    ds = build_dataset(cfg_for("folder", folder, f"data.calib={calib}"), "train")
+    raw = read_image(folder / "img3.png")
+    np.testing.assert_array_equal(ds.load_image("frames", 3), undistort_image(raw, undistortion_maps(K, lens, raw.shape[:2])))
+    assert np.abs(ds.load_image("frames", 3).astype(float) - raw).mean() > 1.0
+    np.testing.assert_allclose(ds.intrinsics("frames"), K)
+    plain = tmp_path / "plain.txt"
+    plain.write_text(" ".join(map(str, K.reshape(-1))))
+    np.testing.assert_array_equal(build_dataset(cfg_for("folder", folder, f"data.calib={plain}"), "train").load_image("frames", 3), raw)

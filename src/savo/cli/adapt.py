@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input", required=True, metavar="DIR|VIDEO", help="folder of images (natural name order) or a video file")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (a new one, or one without checkpoints/)")
     cam = parser.add_argument_group("intrinsics (required: training warps views with them), at the frames' own size")
-    cam.add_argument("--calib", metavar="FILE", help="KITTI calib file (P2, else P0) or 9 (K) / 12 (P) numbers")
+    cam.add_argument("--calib", metavar="FILE", help="KITTI calib file (P2, else P0, or K; an optional D line of OpenCV distortion coefficients), an OpenCV / ROS camera YAML (with distortion_coefficients: frames are undistorted first) or 9 (K) / 12 (P) numbers")
     cam.add_argument("--fx", type=float, help="focal length in pixels")
     cam.add_argument("--fy", type=float, help="default: fx")
     cam.add_argument("--cx", type=float, help="default: (width-1)/2")

@@ -35,13 +35,18 @@ def run(args: argparse.Namespace) -> int:
 
     if args.max_frames < 3:
         raise ArgumentError(f"--max-frames must be at least 3, got {args.max_frames}")
-    cal = calibrate_input(args.input, max_frames=args.max_frames, fps=args.fps)
+    lens = None
+    if args.check is not None:
+        from savo.infer.stream.intrinsics import resolve_camera
+
+        K_file, distortion = resolve_camera(args.check, None, None, None, None, (1, 1), check=False)
+        lens = None if distortion is None else (K_file, distortion)  # the check sees the frames undistorted
+    cal = calibrate_input(args.input, max_frames=args.max_frames, fps=args.fps, lens=lens)
     est = cal.estimate
     if args.check is not None:
         from savo.infer.stream.calibration import check_given_intrinsics
-        from savo.infer.stream.intrinsics import resolve_intrinsics
 
-        given = resolve_intrinsics(args.check, None, None, None, None, cal.native_hw)
+        given, _ = resolve_camera(args.check, None, None, None, None, cal.native_hw)
         if check_given_intrinsics(given, cal, args.check) is None and est.observed:
             print(f"{args.check}: fx {given[0, 0]:.1f} agrees with the video's {cal.K[0, 0]:.1f} (within 10 %)")
     record = intrinsics_record(cal.K, est.source, cal)

@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cam = parser.add_argument_group(
         "intrinsics (optional: the networks do not use them; given, calib.txt at the native size is written)"
     )
-    cam.add_argument("--calib", metavar="FILE", help="KITTI calib file (P2, else P0) or 9 (K) / 12 (P) numbers")
+    cam.add_argument("--calib", metavar="FILE", help="KITTI calib file (P2, else P0, or K; an optional D line of OpenCV distortion coefficients), an OpenCV / ROS camera YAML (with distortion_coefficients: frames are undistorted first) or 9 (K) / 12 (P) numbers")
     cam.add_argument("--fx", type=float, help="focal length in pixels at the native resolution")
     cam.add_argument("--fy", type=float, help="default: fx")
     cam.add_argument("--cx", type=float, help="default: (width-1)/2")

@@ -35,9 +35,10 @@ from savo.config import DataConfig
 from savo.data.base import SequenceDataset
 from savo.data.flow_cache import source_signature
 from savo.errors import ConfigError, DataError
-from savo.io.kitti import intrinsics_from_calib, read_image
+from savo.io.camera_file import CameraFile, read_camera_file
+from savo.io.kitti import read_image
 
-__all__ = ["ImageFolderDataset", "VideoDataset", "read_intrinsics_file", "check_video_file", "IMAGE_EXTENSIONS"]
+__all__ = ["ImageFolderDataset", "VideoDataset", "read_intrinsics_file", "read_camera", "check_video_file", "IMAGE_EXTENSIONS"]
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
 
@@ -47,38 +48,19 @@ def _natural_key(name: str):
 
 
 def read_intrinsics_file(path: str | Path) -> np.ndarray:
-    """(3, 3) K from a KITTI calib file (P2, else P0) or a text file of 9 (K) or 12 (P) numbers.
+    """(3, 3) K of a calibration file (:func:`savo.io.camera_file.read_camera_file`: a KITTI
+    calib file (P2, else P0, or K), an OpenCV / ROS YAML file, or 9 (K) / 12 (P) numbers).
 
     A P2 line that is there but malformed is an error (P0 is used only when P2 is absent)."""
+    return read_camera(path).K
+
+
+def read_camera(path: str | Path) -> CameraFile:
+    """K, lens distortion and image size of a calibration file (data.calib, ``--calib``)."""
     path = Path(path).expanduser()
     if not path.is_file():
         raise DataError(path, "calibration file (data.calib) not found")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataError(path, f"cannot read calibration file ({e})") from None
-    if ":" in text:
-        for camera in ("image_2", "image_0"):
-            try:
-                return intrinsics_from_calib(path, camera)
-            except DataError as e:
-                if "no projection matrix" not in e.problem:
-                    raise  # a P2 (or P0) line that is there but malformed: never another camera's K
-        raise DataError(
-            path,
-            "no P2 / P_rect_02 (colour camera) and no P0 / P_rect_00 line: expected a KITTI calib file "
-            "with one of them (12 numbers each), or a file of 9 (K) / 12 (P) numbers",
-        )
-    try:
-        values = np.array([float(t) for t in text.replace(",", " ").split()], dtype=np.float64)
-    except ValueError:
-        raise DataError(path, "expected a KITTI calib file or 9 (K) / 12 (P) numbers") from None
-    if values.size not in (9, 12):
-        raise DataError(path, f"expected 9 numbers (a 3x3 K) or 12 (a 3x4 P), found {values.size}")
-    K = values.reshape(3, -1)[:, :3].copy()
-    if not (np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0 and abs(K[2, 2] - 1.0) < 1e-6 and not K[2, :2].any()):
-        raise DataError(path, f"does not look like intrinsics (need fx, fy > 0 and last row 0 0 1): {K.tolist()}")
-    return K
+    return read_camera_file(path)
 
 
 def check_video_file(path: str | Path) -> None:
@@ -120,6 +102,30 @@ class _SingleSequence(SequenceDataset):
 
     def native_size(self) -> tuple[int, int]:
         raise NotImplementedError
+
+    def _undistorted(self, image: np.ndarray) -> np.ndarray:
+        """A native frame through the pinhole camera, where data.calib gives lens distortion
+        (:mod:`savo.geometry.lens`: the same K, so view synthesis warps a pinhole image)."""
+        if self.cfg.calib is None:
+            return image
+        if getattr(self, "_lens_maps", None) is None:
+            from savo.geometry.lens import check_distortion, undistortion_maps  # lazy: OpenCV
+
+            camera = read_camera(self.cfg.calib)
+            maps = False
+            if camera.distortion is not None:
+                hw = image.shape[:2]
+                try:
+                    check_distortion(camera.K, camera.distortion, hw)
+                except ValueError as e:
+                    raise DataError(self.cfg.calib, str(e)) from None
+                maps = undistortion_maps(camera.K, camera.distortion, hw)
+            self._lens_maps = maps
+        if self._lens_maps is False:
+            return image
+        from savo.geometry.lens import undistort_image
+
+        return undistort_image(image, self._lens_maps)
 
     def intrinsics(self, seq: str) -> np.ndarray:
         c = self.cfg
@@ -176,7 +182,7 @@ class ImageFolderDataset(_SingleSequence):
         return self.root / self.files[frame]
 
     def load_image(self, seq: str, frame: int) -> np.ndarray:
-        return read_image(self.image_path(seq, frame))
+        return self._undistorted(read_image(self.image_path(seq, frame)))
 
     def native_size(self) -> tuple[int, int]:
         if self._size is None:
@@ -264,5 +270,5 @@ class VideoDataset(_SingleSequence):
                 self._cap = None
                 raise DataError(self.root, f"cannot decode frame {fid} (the video reports {self.frame_count} frames)")
             self._pos += 1
-            out.append(np.ascontiguousarray(bgr[:, :, ::-1]))
+            out.append(self._undistorted(np.ascontiguousarray(bgr[:, :, ::-1])))
         return out

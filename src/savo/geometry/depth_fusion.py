@@ -47,6 +47,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from savo.geometry.arrays import check_array, check_pinhole_K
+
 __all__ = [
     "FusionSettings",
     "DenseTriangulation",
@@ -64,33 +66,6 @@ __all__ = [
     "fuse_frame",
     "resize_depth",
 ]
-
-
-def _check(name: str, a, spec: tuple, func: str, dims: dict | None = None) -> dict:
-    """``a`` a numpy array of shape ``spec`` (ints, or names bound in ``dims``)."""
-    dims = {} if dims is None else dims
-    shape = getattr(a, "shape", None)
-    ok = isinstance(a, np.ndarray) and len(shape) == len(spec)
-    if ok:
-        for s, n in zip(spec, shape):
-            if isinstance(s, str):
-                ok &= dims.setdefault(s, n) == n
-            else:
-                ok &= s == n
-    if not ok:
-        want = "(" + ", ".join(str(dims.get(s, s)) for s in spec) + ")"
-        got = type(a).__name__ if shape is None else tuple(shape)
-        raise ValueError(f"{func}: {name} must be a numpy array of shape {want}, got {got}")
-    return dims
-
-
-def _check_K(K, func: str) -> np.ndarray:
-    K = np.asarray(K, dtype=np.float64)
-    if (K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or K[0, 1] != 0
-            or not np.array_equal(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0):
-        raise ValueError(f"{func}: K must be a finite 3x3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, "
-                         f"got {K.tolist()}")
-    return K
 
 
 def _check_T(T, func: str) -> np.ndarray:
@@ -276,9 +251,9 @@ def triangulate_flow(flow_cur_ref: np.ndarray, flow_ref_cur: np.ndarray, K: np.n
     """
     import cv2
 
-    dims = _check("flow_cur_ref", flow_cur_ref, ("H", "W", 2), "triangulate_flow")
-    _check("flow_ref_cur", flow_ref_cur, ("H", "W", 2), "triangulate_flow", dims)
-    K = _check_K(K, "triangulate_flow")
+    dims = check_array("flow_cur_ref", flow_cur_ref, ("H", "W", 2), "triangulate_flow")
+    check_array("flow_ref_cur", flow_ref_cur, ("H", "W", 2), "triangulate_flow", dims)
+    K = check_pinhole_K(K, "triangulate_flow")
     T = _check_T(T_ref_cur, "triangulate_flow")
     h, w = dims["H"], dims["W"]
     u, v, f, qu, qv = _follow(flow_cur_ref)
@@ -336,9 +311,9 @@ def triangulation_confidence(tri: DenseTriangulation, settings: FusionSettings |
     ``sigma = hypot(sigma_floor, (flow_sigma_px + fb_px / 2) / parallax_px)``.
     """
     st = settings or FusionSettings()
-    dims = _check("tri.depth", tri.depth, ("H", "W"), "triangulation_confidence")
+    dims = check_array("tri.depth", tri.depth, ("H", "W"), "triangulation_confidence")
     for name in ("parallax_px", "fb_px", "epipolar_px"):
-        _check(f"tri.{name}", getattr(tri, name), ("H", "W"), "triangulation_confidence", dims)
+        check_array(f"tri.{name}", getattr(tri, name), ("H", "W"), "triangulation_confidence", dims)
     ok = np.isfinite(tri.depth) & (tri.fb_px < st.max_fb_px) & (tri.epipolar_px < st.max_epipolar_px)
     ok &= tri.parallax_px >= st.min_parallax_px
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -359,12 +334,12 @@ def combine_measurements(depths: Sequence[np.ndarray], sigmas: Sequence[np.ndarr
     """
     if len(depths) == 0 or len(depths) != len(sigmas):
         raise ValueError(f"combine_measurements: need as many depth maps as sigma maps (at least one), got {len(depths)} and {len(sigmas)}")
-    dims = _check("depths[0]", depths[0], ("H", "W"), "combine_measurements")
+    dims = check_array("depths[0]", depths[0], ("H", "W"), "combine_measurements")
     num = np.zeros(depths[0].shape, np.float32)
     den = np.zeros(depths[0].shape, np.float32)
     for i, (d, sg) in enumerate(zip(depths, sigmas)):
-        _check(f"depths[{i}]", d, ("H", "W"), "combine_measurements", dims)
-        _check(f"sigmas[{i}]", sg, ("H", "W"), "combine_measurements", dims)
+        check_array(f"depths[{i}]", d, ("H", "W"), "combine_measurements", dims)
+        check_array(f"sigmas[{i}]", sg, ("H", "W"), "combine_measurements", dims)
         ok = np.isfinite(sg) & np.isfinite(d) & (d > 0)
         w = np.where(ok, 1.0 / np.maximum(sg, 1e-3) ** 2, 0.0).astype(np.float32)
         num += w * np.log(np.where(ok, d, 1.0))
@@ -400,10 +375,10 @@ def propagate_depth(prev_depth: np.ndarray, prev_sigma: np.ndarray, flow_cur_pre
     """
     import cv2
 
-    dims = _check("prev_depth", prev_depth, ("H", "W"), "propagate_depth")
-    _check("prev_sigma", prev_sigma, ("H", "W"), "propagate_depth", dims)
-    _check("flow_cur_prev", flow_cur_prev, ("H", "W", 2), "propagate_depth", dims)
-    K = _check_K(K, "propagate_depth")
+    dims = check_array("prev_depth", prev_depth, ("H", "W"), "propagate_depth")
+    check_array("prev_sigma", prev_sigma, ("H", "W"), "propagate_depth", dims)
+    check_array("flow_cur_prev", flow_cur_prev, ("H", "W", 2), "propagate_depth", dims)
+    K = check_pinhole_K(K, "propagate_depth")
     T = _check_T(T_cur_prev, "propagate_depth")
     h, w = dims["H"], dims["W"]
     u, v, f, qu, qv = _follow(flow_cur_prev)
@@ -429,7 +404,7 @@ def resize_depth(depth: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     """
     import cv2
 
-    _check("depth", depth, ("h", "w"), "resize_depth")
+    check_array("depth", depth, ("h", "w"), "resize_depth")
     H, W = int(hw[0]), int(hw[1])
     depth = depth.astype(np.float32, copy=False)
     if depth.shape == (H, W):
@@ -450,9 +425,9 @@ def frame_scale(learned: np.ndarray, depth: np.ndarray, sigma: np.ndarray, setti
         The factor, or None with fewer than ``min_scale_points`` trusted points.
     """
     st = settings or FusionSettings()
-    dims = _check("learned", learned, ("H", "W"), "frame_scale")
-    _check("depth", depth, ("H", "W"), "frame_scale", dims)
-    _check("sigma", sigma, ("H", "W"), "frame_scale", dims)
+    dims = check_array("learned", learned, ("H", "W"), "frame_scale")
+    check_array("depth", depth, ("H", "W"), "frame_scale", dims)
+    check_array("sigma", sigma, ("H", "W"), "frame_scale", dims)
     with np.errstate(invalid="ignore"):
         ok = np.isfinite(sigma) & np.isfinite(depth) & (depth > 0) & (learned > 0)
     if ok.sum() < st.min_scale_points:
@@ -492,7 +467,7 @@ def fit_ground_plane(points: np.ndarray, *, band: float = 0.03, max_tilt_deg: fl
     >>> round(plane.height, 3), bool(plane.normal[1] > 0.999)
     (1.6, True)
     """
-    _check("points", points, ("N", 3), "fit_ground_plane")
+    check_array("points", points, ("N", 3), "fit_ground_plane")
     X = points[np.all(np.isfinite(points), axis=1) & (points[:, 1] > 0)].astype(np.float64)
     if len(X) > max_points:  # evenly over the list: a few thousand points decide a plane
         X = X[np.linspace(0, len(X) - 1, max_points).astype(np.int64)]
@@ -520,7 +495,7 @@ def fit_ground_plane(points: np.ndarray, *, band: float = 0.03, max_tilt_deg: fl
 def ground_depth(plane: GroundPlane, K: np.ndarray, hw: tuple[int, int], *, max_depth: float | None = None) -> np.ndarray:
     """(H, W) float32 depth of the plane along each pixel's ray (NaN at and above its horizon,
     and beyond ``max_depth``)."""
-    K = _check_K(K, "ground_depth")
+    K = check_pinhole_K(K, "ground_depth")
     h, w = int(hw[0]), int(hw[1])
     u, v = _grid(h, w)
     Ki = np.linalg.inv(K)
@@ -592,9 +567,9 @@ def fuse_depth(learned: np.ndarray, depth: np.ndarray, sigma: np.ndarray, settin
         A :class:`FusedDepth` at (H, W).
     """
     st = settings or FusionSettings()
-    dims = _check("learned", learned, ("H", "W"), "fuse_depth")
-    _check("depth", depth, ("H", "W"), "fuse_depth", dims)
-    _check("sigma", sigma, ("H", "W"), "fuse_depth", dims)
+    dims = check_array("learned", learned, ("H", "W"), "fuse_depth")
+    check_array("depth", depth, ("H", "W"), "fuse_depth", dims)
+    check_array("sigma", sigma, ("H", "W"), "fuse_depth", dims)
     with np.errstate(invalid="ignore"):
         good = np.isfinite(learned) & (learned > 0)
     if not good.any():
@@ -652,10 +627,10 @@ def fuse_frame(
     import cv2
 
     st = settings or FusionSettings()
-    dims = _check("flow_cur_prev", flow_cur_prev, ("H", "W", 2), "fuse_frame")
-    _check("flow_prev_cur", flow_prev_cur, ("H", "W", 2), "fuse_frame", dims)
-    _check("learned", learned, ("h", "w"), "fuse_frame")
-    K = _check_K(K, "fuse_frame")
+    dims = check_array("flow_cur_prev", flow_cur_prev, ("H", "W", 2), "fuse_frame")
+    check_array("flow_prev_cur", flow_prev_cur, ("H", "W", 2), "fuse_frame", dims)
+    check_array("learned", learned, ("h", "w"), "fuse_frame")
+    K = check_pinhole_K(K, "fuse_frame")
     h, w = max(8, round(dims["H"] * st.work_scale)), max(8, round(dims["W"] * st.work_scale))
     if (h, w) != (dims["H"], dims["W"]):
         f = w / dims["W"]
@@ -686,7 +661,7 @@ def fuse_frame(
         X = np.stack([(u[sel] - K[0, 2]) / K[0, 0] * rays_z, (v[sel] - K[1, 2]) / K[1, 1] * rays_z, rays_z], axis=1)
         plane = fit_ground_plane(X)
     if previous is not None and T_prev_cur is not None:
-        _check("previous.measured", previous.measured, ("H", "W"), "fuse_frame", dims)
+        check_array("previous.measured", previous.measured, ("H", "W"), "fuse_frame", dims)
         dq, sq = propagate_depth(previous.measured, previous.measured_sigma, flow_cur_prev, K, np.linalg.inv(T),
                                  process_sigma=st.process_sigma)
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -66,6 +66,7 @@ from savo.data.flow import to_grey
 from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
 from savo.geometry.depth_fusion import FusionSettings, resize_depth
+from savo.geometry.lens import check_distortion, undistort_image, undistortion_maps
 from savo.infer.engine.depth_stage import TRUSTED_STEPS, DepthFrame, DepthStage
 from savo.infer.engine.frame import STAGES, FrameResult, to_uint8_rgb
 from savo.infer.engine.geometric_pose import POSE_MODES, GeometricPose, GeometricPoseSettings, TwoViewObservation
@@ -75,6 +76,7 @@ from savo.infer.engine.precision import PRECISIONS, Precision, choose_precision
 from savo.infer.engine.road_scale import RoadTrack
 from savo.infer.engine.self_calibration import Calibration, SelfCalibrationStage, WarmUp
 from savo.infer.engine.threads import Worker, give_geometry_a_core
+from savo.io.camera_file import DISTORTION_COUNTS
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +94,8 @@ class Odometry:
         device: torch device; None: the model's.
         K: (3, 3) intrinsics of the input frames at their native size, or None.
         K_image_hw: (h0, w0) size K belongs to; None: the size of the first frame.
+        distortion: the lens's OpenCV distortion coefficients (with ``K``): every frame is
+            undistorted first (:meth:`set_intrinsics`).
         depth_scale: multiplies the depth and the translations (monocular scale).
         lstm_window: None (default): the CodeLSTM state is carried over the whole stream.
             N: the LSTM state is reset to zeros every N frames (the flow and the pose chain
@@ -132,6 +136,7 @@ class Odometry:
         device: str | torch.device | None = None,
         K: np.ndarray | None = None,
         K_image_hw: tuple[int, int] | None = None,
+        distortion=None,
         depth_scale: float = 1.0,
         lstm_window: int | None = None,
         checkpoint: str | Path | None = None,
@@ -177,12 +182,14 @@ class Odometry:
         self._K_native: np.ndarray | None = None
         self._K_hw: tuple[int, int] | None = None
         self._K_net: np.ndarray | None = None
+        self.distortion: np.ndarray | None = None  # OpenCV coefficients of the lens (set_intrinsics)
+        self._undistortion = None
         self.self_calibrate = bool(self_calibrate)
         self.warm_up = warm_up or WarmUp()
         self._calibrating: SelfCalibrationStage | None = None
         self.calibration: Calibration | None = None  # the self-calibration's answer, once adopted
         if K is not None:
-            self.set_intrinsics(K, K_image_hw)
+            self.set_intrinsics(K, K_image_hw, distortion)
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -199,11 +206,24 @@ class Odometry:
         model, cfg = load_model(path, device)
         return cls(model, cfg, device=device, checkpoint=path, fold_batchnorm=fold_batchnorm, **options)
 
-    def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None) -> None:
-        """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's)."""
+    def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None, distortion=None) -> None:
+        """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's).
+
+        ``distortion``: the lens's OpenCV distortion coefficients (:mod:`savo.geometry.lens`;
+        None or all zero: a pinhole camera). With them every frame is undistorted first, with
+        the same K, and every output (depth, pose, :attr:`FrameResult.image`) is the pinhole
+        camera's."""
         K = np.asarray(K, dtype=np.float64)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise ArgumentError(f"intrinsics must be a finite 3x3 matrix with fx, fy > 0, got {K.tolist()}")
+        d = None if distortion is None else np.asarray(distortion, dtype=np.float64).reshape(-1)
+        if d is not None and not d.any():
+            d = None
+        if d is not None and (d.size not in DISTORTION_COUNTS or not np.isfinite(d).all()):
+            raise ArgumentError(f"distortion must be {', '.join(map(str, DISTORTION_COUNTS))} finite OpenCV coefficients, "
+                                f"got {d.tolist()}")
+        self.distortion = d
+        self._undistortion = None  # (native hw, cv2 maps), built at the first frame
         self._K_native = K
         self._K_hw = None if image_hw is None else (int(image_hw[0]), int(image_hw[1]))
         self._K_net = None
@@ -380,6 +400,8 @@ class Odometry:
         t0 = time.perf_counter()
         rgb = to_uint8_rgb(image)
         native_hw = self._check_stream(rgb)
+        if self.distortion is not None:
+            rgb = self._undistort(rgb, native_hw)
         self._self_calibration_step(rgb, native_hw)
         geometry = self._geometric_stage(native_hw)
         grey = None if geometry is None else to_grey(rgb)
@@ -454,6 +476,17 @@ class Odometry:
                      cal.frames, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
         else:
             log.warning("%s after %d frames: the prior fx = %.1f (0.7 x width) from here on", est.reason, cal.frames, cal.K[0, 0])
+
+    def _undistort(self, rgb: np.ndarray, native_hw: tuple[int, int]) -> np.ndarray:
+        """The frame through the pinhole camera (the maps are built once for the stream's size)."""
+        if self._undistortion is None or self._undistortion[0] != native_hw:
+            K = self.native_intrinsics
+            try:
+                check_distortion(K, self.distortion, native_hw)
+            except ValueError as e:
+                raise ArgumentError(f"lens distortion {self.distortion.tolist()}: {e}") from None
+            self._undistortion = native_hw, undistortion_maps(K, self.distortion, native_hw)
+        return undistort_image(rgb, self._undistortion[1])
 
     @property
     def intrinsics_source(self) -> str | None:

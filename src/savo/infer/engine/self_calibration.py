@@ -28,6 +28,7 @@ from typing import Iterable
 import numpy as np
 
 from savo.geometry import resize_intrinsics
+from savo.geometry.lens import edge_displacement_px
 from savo.geometry.self_calibration import (
     IntrinsicsEstimate,
     SelfCalibrationSettings,
@@ -195,13 +196,23 @@ def calibrate_frames(
     return stage.estimate()
 
 
-def intrinsics_record(K: np.ndarray, source: str, calibration: Calibration | None = None) -> dict:
+def intrinsics_record(
+    K: np.ndarray, source: str, calibration: Calibration | None = None, *, distortion=None, image_hw=None
+) -> dict:
     """summary.json's ``intrinsics``: ``{fx, fy, cx, cy, source, ...}`` at the native size;
     ``source``: ``given``, ``estimated`` or ``prior``; with a calibration, how many frames it
     read and how many its observing windows span, its confidence, standard deviation of log
-    f, principal point, lens distortion and, for the prior, the reason."""
+    f, principal point, lens distortion and, for the prior, the reason. With the given lens
+    ``distortion`` coefficients (frames of ``image_hw`` undistorted): them, and how far the
+    lens moves the image's edges (px)."""
     K = np.asarray(K, dtype=np.float64)
     rec = {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]), "source": source}
+    if distortion is not None:
+        rec.update(
+            distortion_coefficients=[float(v) for v in np.asarray(distortion).reshape(-1)],
+            distortion_edge_px=round(edge_displacement_px(K, distortion, image_hw), 2),
+            undistorted=True,
+        )
     if calibration is not None:
         est = calibration.estimate
         rec.update(

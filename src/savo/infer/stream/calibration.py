@@ -22,15 +22,19 @@ DISAGREEMENT = 1.10
 
 
 def calibrate_input(
-    spec: str | Path, *, max_frames: int = 300, fps: float | None = None, read_timeout: float = 10.0, **kwargs
+    spec: str | Path, *, max_frames: int = 300, fps: float | None = None, read_timeout: float = 10.0,
+    lens: tuple[np.ndarray, np.ndarray] | None = None, **kwargs
 ) -> Calibration:
     """The intrinsics of an input from its first ``max_frames`` frames (fewer where the
     estimate is settled sooner: :func:`savo.infer.engine.self_calibration.calibrate_frames`,
-    whose keyword arguments ``kwargs`` go to)."""
+    whose keyword arguments ``kwargs`` go to). ``lens``: (K, distortion coefficients) of
+    the frames' native size: the frames are undistorted first (:mod:`savo.geometry.lens`)."""
     from savo.data.flow import to_grey
+    from savo.geometry.lens import undistort_image, undistortion_maps
     from savo.infer.stream.sources import Frame, open_source
 
     source = open_source(spec, max_frames=max_frames, fps=fps, read_timeout=read_timeout)
+    maps = None
 
     def greys():
         """The frames up to the first the stream rejects (another size, grey among colour):
@@ -42,7 +46,12 @@ def calibrate_input(
             except (StopIteration, DataError):
                 return
             if isinstance(frame, Frame):  # an unreadable file is skipped here as in the run
-                yield to_grey(frame.image)
+                grey = to_grey(frame.image)
+                if lens is not None:
+                    nonlocal maps
+                    maps = undistortion_maps(lens[0], lens[1], grey.shape) if maps is None else maps
+                    grey = undistort_image(grey, maps)
+                yield grey
 
     try:
         return calibrate_frames(greys(), max_frames=max_frames, **kwargs)

@@ -11,7 +11,7 @@ import numpy as np
 
 from savo.errors import DataError, SavoError
 
-__all__ = ["resolve_intrinsics", "calib_image_size", "fit_intrinsics"]
+__all__ = ["resolve_intrinsics", "resolve_camera", "fit_intrinsics"]
 
 log = logging.getLogger(__name__)
 
@@ -25,24 +25,50 @@ def resolve_intrinsics(
     image_hw: tuple[int, int],
     check: bool = True,
 ) -> np.ndarray | None:
-    """K (3, 3) of the input frames (native size ``image_hw``) from a calib file or fx/fy/cx/cy.
+    """K (3, 3) of the input frames: :func:`resolve_camera`'s K."""
+    return resolve_camera(calib, fx, fy, cx, cy, image_hw, check)[0]
 
-    ``calib``: a KITTI calib file (P2 / P_rect_02, else P0 / P_rect_00) or 9 / 12 numbers
-    (:func:`savo.data.folder.read_intrinsics_file`). ``fy`` defaults to ``fx``, ``cx`` / ``cy``
-    to the image centre ``(w-1)/2``, ``(h-1)/2``. Neither: None (inference runs without K).
-    With ``check``, K must fit frames of ``image_hw`` (:func:`fit_intrinsics`: a calib file
-    that states another image size of the same shape is rescaled with a warning).
+
+def resolve_camera(
+    calib: str | Path | None,
+    fx: float | None,
+    fy: float | None,
+    cx: float | None,
+    cy: float | None,
+    image_hw: tuple[int, int],
+    check: bool = True,
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(K (3, 3), lens distortion coefficients or None) of the input frames (native size
+    ``image_hw``) from a calib file or fx/fy/cx/cy.
+
+    ``calib``: a KITTI calib file (P2 / P_rect_02, else P0 / P_rect_00, or K; an optional ``D``
+    line), an OpenCV / ROS YAML file or 9 / 12 numbers (:mod:`savo.io.camera_file`). ``fy``
+    defaults to ``fx``, ``cx`` / ``cy`` to the image centre ``(w-1)/2``, ``(h-1)/2``. Neither:
+    (None, None) (inference runs without K). With ``check``, K must fit frames of ``image_hw``
+    (:func:`fit_intrinsics`: a calib file that states another image size of the same shape is
+    rescaled with a warning) and the distortion must not fold the frames over
+    (:func:`savo.geometry.lens.check_distortion`).
     """
     manual = [v is not None for v in (fx, fy, cx, cy)]
     if calib is not None and any(manual):
         raise SavoError("give either --calib FILE or --fx/--fy/--cx/--cy, not both")
     if calib is not None:
-        from savo.data.folder import read_intrinsics_file
+        from savo.data.folder import read_camera
 
-        K = read_intrinsics_file(calib)
-        return fit_intrinsics(K, image_hw, calib, calib_image_size(calib)) if check else K
+        camera = read_camera(calib)
+        if not check:
+            return camera.K, camera.distortion
+        K = fit_intrinsics(camera.K, image_hw, calib, camera.image_wh)
+        if camera.distortion is not None:
+            from savo.geometry.lens import check_distortion  # lazy: the lens module loads OpenCV when used
+
+            try:
+                check_distortion(K, camera.distortion, image_hw)
+            except ValueError as e:
+                raise DataError(calib, str(e)) from None
+        return K, camera.distortion
     if not any(manual):
-        return None
+        return None, None
     if fx is None:
         raise SavoError("--fy/--cx/--cy need --fx too")
     h, w = image_hw
@@ -53,22 +79,7 @@ def resolve_intrinsics(
     if not all(math.isfinite(v) for v in values) or fx <= 0 or fy <= 0:
         raise SavoError(f"intrinsics must be finite with fx, fy > 0, got fx={fx} fy={fy} cx={cx} cy={cy}")
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-    return fit_intrinsics(K, image_hw, "--fx/--fy/--cx/--cy") if check else K
-
-
-def calib_image_size(path: str | Path) -> tuple[int, int] | None:
-    """(width, height) a KITTI raw calib file states for its rectified images (``S_rect_02``,
-    else ``S_rect_00``), None when it states none (odometry calib files, plain K files)."""
-    from savo.io.kitti import read_calib_file
-
-    try:
-        calib = read_calib_file(path)
-    except DataError:
-        return None  # a plain file of 9 / 12 numbers
-    for key in ("S_rect_02", "S_rect_00"):
-        if key in calib and calib[key].size == 2:
-            return int(round(calib[key][0])), int(round(calib[key][1]))
-    return None
+    return (fit_intrinsics(K, image_hw, "--fx/--fy/--cx/--cy") if check else K), None
 
 
 def fit_intrinsics(K: np.ndarray, image_hw: tuple[int, int], where, stated_wh: tuple[int, int] | None = None) -> np.ndarray:

@@ -23,7 +23,7 @@ from savo.infer.progress import progress_bar
 from savo.infer.stream import writers
 from savo.infer.stream.frame_screen import FrameScreen
 from savo.infer.stream.ground_scale import DepthSpill, GroundScale
-from savo.infer.stream.intrinsics import resolve_intrinsics
+from savo.infer.stream.intrinsics import resolve_camera, resolve_intrinsics
 from savo.infer.stream.options import InferOptions, check_infer_arguments
 from savo.infer.stream.records import frame_record, iter_records, skip_record
 from savo.infer.stream.run_files import (
@@ -142,13 +142,16 @@ class _Loop:
         from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
 
         native_hw = first.image.shape[:2]
-        K = resolve_intrinsics(self.opts.calib, self.opts.fx, self.opts.fy, self.opts.cx, self.opts.cy, native_hw)
+        K, distortion = resolve_camera(self.opts.calib, self.opts.fx, self.opts.fy, self.opts.cx, self.opts.cy, native_hw)
         if K is not None:
-            self.state.intrinsics = intrinsics_record(K, "given")
+            self.state.intrinsics = intrinsics_record(K, "given", distortion=distortion, image_hw=native_hw)
         elif self.opts.pose == "geometric" and not self.source.live:
             K = self._self_calibrate(native_hw)
         if K is not None:
-            self.engine.set_intrinsics(K, native_hw)
+            self.engine.set_intrinsics(K, native_hw, distortion)
+            if distortion is not None:
+                log.info("%s: lens distortion %s (up to %.1f px at the edges): every frame is undistorted first",
+                         self.opts.calib, " ".join(f"{v:g}" for v in distortion), self.state.intrinsics["distortion_edge_px"])
         if self.resume is not None and tuple(self.resume.native_hw) != tuple(native_hw):
             raise ArgumentError(
                 f"--resume: the input's frames are {native_hw[1]}x{native_hw[0]}, the run in {self.out} had "

@@ -86,10 +86,12 @@ PATHS = {
     "default": {},
     "metric": None,  # --camera-height, filled in from the arguments
     "no fusion": {"fuse_depth": False},
+    "no check": {"check_intrinsics": False},
     "pose network": {"pose": "network"},
 }
 LABELS = {"default": "savo infer (default)", "metric": "savo infer --camera-height",
-          "no fusion": "default without depth fusion", "pose network": "savo infer --pose network"}
+          "no fusion": "default without depth fusion", "no check": "default without the calib check",
+          "pose network": "savo infer --pose network"}
 
 
 def _round(frames: list[np.ndarray], K: np.ndarray, paths: dict, warmup: int) -> dict:

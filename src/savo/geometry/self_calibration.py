@@ -64,6 +64,8 @@ __all__ = [
     "window_tracks",
     "estimate_intrinsics",
     "estimate_from_windows",
+    "observing_windows",
+    "focal_change",
 ]
 
 log = logging.getLogger(__name__)
@@ -929,3 +931,47 @@ def estimate_from_windows(
                     "the pinhole intrinsics are approximate", k1, sd,
                 )
     return est
+
+
+def observing_windows(windows: list[WindowCalibration], settings: SelfCalibrationSettings | None = None) -> list[WindowCalibration]:
+    """The windows that observe the focal length: they turn by ``min_rotation_deg`` or more,
+    their formal deviation of log f is at most ``max_sd_log_f`` and their fit's RMS at most
+    ``max_rms_px``."""
+    return _observing(windows, settings or SelfCalibrationSettings())
+
+
+def focal_change(
+    windows: list[WindowCalibration],
+    f_reference: float,
+    *,
+    last: int = 3,
+    max_spread: float = 0.15,
+    min_ratio: float = 1.10,
+) -> float | None:
+    """The focal length the last ``last`` observing windows (in order) agree on, where it
+    differs from ``f_reference`` by more than the factor ``min_ratio``; None otherwise.
+
+    "Agree": all of them lie on the same side of ``f_reference`` by more than half the margin
+    and their largest and smallest log f within ``2 * max_spread`` of each other (one window,
+    or windows that scatter about the reference, are not a change: on real video one
+    window's focal length scatters by about 6 %; a narrow camera's windows after a zoom by
+    up to 15 %); the change is their median.
+
+    >>> w = [WindowCalibration(4 * i, f, 0.0, 0.0, 0.01, 5.0, 0.3, 200) for i, f in enumerate([300, 302, 298, 301])]
+    >>> round(focal_change(w, 250.0), 1), focal_change(w, 290.0)
+    (301.0, None)
+    """
+    if f_reference <= 0 or not math.isfinite(f_reference):
+        raise ValueError(f"f_reference must be a positive focal length, got {f_reference}")
+    if len(windows) < last:
+        return None
+    lf = np.log([c.fx for c in windows[-last:]])
+    if lf.max() - lf.min() > 2.0 * max_spread:
+        return None
+    d = lf - math.log(f_reference)
+    half = 0.5 * math.log(min_ratio)
+    if not (np.all(d > half) or np.all(d < -half)):
+        return None
+    f = float(np.exp(np.median(lf)))
+    ratio = f / f_reference
+    return f if max(ratio, 1.0 / ratio) > min_ratio else None

@@ -156,6 +156,7 @@ class TwoViewObservation:
     rotation_only: np.ndarray | None = None  # T_prev_new of a pure rotation (no parallax left without it)
     inliers_3d: Triangulation | None = None  # the pose's inliers triangulated with its unit step
     flows: tuple[np.ndarray, np.ndarray] | None = None  # (F(prev, new), F(new, prev)), (H, W, 2) DIS: the depth stage's
+    gradient_prev: np.ndarray | None = None  # (H, W) texture gradient of the previous frame: the calibration check's
 
 
 @dataclass
@@ -278,7 +279,8 @@ class GeometricPose:
                 relative = self._relative_length(p_prev[pose.inliers], tri)
         self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
         ms = 1000.0 * (time.perf_counter() - t0)
-        return TwoViewObservation(p_prev, p_new, median, pose, ms, relative, rotation, tri, (forward, backward))
+        return TwoViewObservation(p_prev, p_new, median, pose, ms, relative, rotation, tri, (forward, backward),
+                                  prev_gradient)
 
     def track_road(self, grey_native: np.ndarray) -> RoadTrack | None:
         """The road's flow from the previous frame to this (h0, w0) uint8 grey frame (None for

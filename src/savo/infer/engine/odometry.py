@@ -67,6 +67,7 @@ from savo.errors import ArgumentError, DataError
 from savo.geometry import resize_intrinsics
 from savo.geometry.depth_fusion import FusionSettings, resize_depth
 from savo.geometry.lens import check_distortion, undistort_image, undistortion_maps
+from savo.infer.engine.calibration_check import CalibrationCheck
 from savo.infer.engine.depth_stage import TRUSTED_STEPS, DepthFrame, DepthStage
 from savo.infer.engine.frame import STAGES, FrameResult, to_uint8_rgb
 from savo.infer.engine.geometric_pose import POSE_MODES, GeometricPose, GeometricPoseSettings, TwoViewObservation
@@ -115,6 +116,9 @@ class Odometry:
             :attr:`frames` and the source counts still count them all.
         fuse_depth: with the geometric stage, fuse each frame's depth with the geometry (step
             6 of the module docstring; False: the learned depth, resized).
+        check_intrinsics: with the geometric pose, the focal length the motion shows is
+            compared with the one in use (:mod:`savo.infer.engine.calibration_check`): given
+            intrinsics that disagree, or a zoom, are logged and in :attr:`calibration_check`.
         self_calibrate: with the geometric pose and no ``K``, the stream calibrates itself
             (:mod:`savo.infer.engine.self_calibration`): its first frames (the
             :class:`WarmUp` rule: up to 300, an estimate every 48 from the 48th) take the
@@ -151,6 +155,7 @@ class Odometry:
         fusion: FusionSettings | None = None,
         self_calibrate: bool = True,
         warm_up: WarmUp | None = None,
+        check_intrinsics: bool = True,
     ):
         if history is not None and history < 2:
             raise ArgumentError(f"history must be at least 2 frames (or None), got {history}")
@@ -180,6 +185,7 @@ class Odometry:
         self._seed_scale: float | None = None
         self._warned_no_K = False
         self._K_native: np.ndarray | None = None
+        self._K_source = "given"
         self._K_hw: tuple[int, int] | None = None
         self._K_net: np.ndarray | None = None
         self.distortion: np.ndarray | None = None  # OpenCV coefficients of the lens (set_intrinsics)
@@ -188,6 +194,8 @@ class Odometry:
         self.warm_up = warm_up or WarmUp()
         self._calibrating: SelfCalibrationStage | None = None
         self.calibration: Calibration | None = None  # the self-calibration's answer, once adopted
+        self.check_intrinsics = bool(check_intrinsics)
+        self.calibration_check: CalibrationCheck | None = None  # the stream's, with the geometric stage
         if K is not None:
             self.set_intrinsics(K, K_image_hw, distortion)
         self.reset()
@@ -206,8 +214,11 @@ class Odometry:
         model, cfg = load_model(path, device)
         return cls(model, cfg, device=device, checkpoint=path, fold_batchnorm=fold_batchnorm, **options)
 
-    def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None, distortion=None) -> None:
-        """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's).
+    def set_intrinsics(self, K: np.ndarray, image_hw: tuple[int, int] | None = None, distortion=None,
+                       source: str = "given") -> None:
+        """Intrinsics of the input frames (native size ``image_hw``; None: the first frame's);
+        ``source``: ``given``, or ``estimated`` / ``prior`` where a self-calibration before the
+        stream gave them (:attr:`intrinsics_source`).
 
         ``distortion``: the lens's OpenCV distortion coefficients (:mod:`savo.geometry.lens`;
         None or all zero: a pinhole camera). With them every frame is undistorted first, with
@@ -224,11 +235,13 @@ class Odometry:
                                 f"got {d.tolist()}")
         self.distortion = d
         self._undistortion = None  # (native hw, cv2 maps), built at the first frame
+        self._K_source = source
         self._K_native = K
         self._K_hw = None if image_hw is None else (int(image_hw[0]), int(image_hw[1]))
         self._K_net = None
         self._geometry = None
         self._depth_stage = None
+        self._close_check()
         if self._K_hw is not None:
             self._update_net_K(self._K_hw)
 
@@ -244,6 +257,7 @@ class Odometry:
         self.last: FrameResult | None = None
         self._native_hw: tuple[int, int] | None = None
         self._calibrating = None  # a warm-up in progress starts again with the new stream
+        self._close_check()
         if self._geometry is not None:
             self._geometry.reset()
         if self._depth_stage is not None:
@@ -254,6 +268,12 @@ class Odometry:
         and stop the worker thread."""
         self.networks.close()
         self._worker.close()
+        self._close_check()
+
+    def _close_check(self) -> None:
+        if getattr(self, "calibration_check", None) is not None:
+            self.calibration_check.close()
+        self.calibration_check = None
 
     # The networks' settings, read where the engine is used (savo infer, evaluation, export).
     model = property(lambda self: self.networks.model)
@@ -353,6 +373,10 @@ class Odometry:
             if self._K_hw is not None and self._K_hw != native_hw:
                 K = np.asarray(resize_intrinsics(K, self._K_hw, native_hw), dtype=np.float64)
             self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height)
+        if self.check_intrinsics and self.calibration_check is None:
+            g = self._geometry
+            self.calibration_check = CalibrationCheck(g.K, g.geometry_hw, native_hw[1] / g.geometry_hw[1],
+                                                      self.intrinsics_source or "given")
         if self.fuse_depth and self._depth_stage is None:
             self._depth_stage = DepthStage(self._geometry.K, native_hw, self.fusion_settings)
             self._depth_stage.seed_scale(self._seed_scale)
@@ -413,6 +437,8 @@ class Odometry:
         # the worker, taken back here if the networks finish before the worker has begun it.
         road = None if tracking is None else geometry.track_road(grey) if tracking.cancel() else tracking.result()
         observation = None if observing is None else observing.result()
+        if observation is not None and self.calibration_check is not None:
+            self.calibration_check.add(self.frames, observation.flows, observation.gradient_prev)
         t_pose = time.perf_counter()
         relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation, road)
         t_fusion = time.perf_counter()
@@ -469,7 +495,7 @@ class Odometry:
         if cal is None:
             return
         self._calibrating, self.calibration = None, cal
-        self.set_intrinsics(cal.K, native_hw)
+        self.set_intrinsics(cal.K, native_hw, source=cal.estimate.source)
         est = cal.estimate
         if est.observed:
             log.info("intrinsics estimated from the first %d frames: fx = fy = %.1f, cx = %.1f, cy = %.1f (+-%.1f %%)",
@@ -493,7 +519,7 @@ class Odometry:
         """``given``, ``estimated`` or ``prior`` (the self-calibration's), None: none yet."""
         if self._K_native is None:
             return None
-        return "given" if self.calibration is None else self.calibration.estimate.source
+        return self._K_source
 
     def _depth_step(self, net: NetworkFrame, observation: TwoViewObservation | None, relative: np.ndarray | None,
                     source: str, native_hw: tuple[int, int]) -> DepthFrame:

@@ -11,6 +11,7 @@ import numpy as np
 
 from savo.errors import DataError
 from savo.infer.engine.self_calibration import Calibration, calibrate_frames
+from savo.infer.engine.threads import one_blas_thread
 
 __all__ = ["calibrate_input", "check_given_intrinsics", "DISAGREEMENT"]
 
@@ -54,7 +55,8 @@ def calibrate_input(
                 yield grey
 
     try:
-        return calibrate_frames(greys(), max_frames=max_frames, **kwargs)
+        with one_blas_thread():
+            return calibrate_frames(greys(), max_frames=max_frames, **kwargs)
     except ValueError as e:
         raise DataError(spec, f"cannot calibrate: {e}") from None
 

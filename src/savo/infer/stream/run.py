@@ -148,7 +148,7 @@ class _Loop:
         elif self.opts.pose == "geometric" and not self.source.live:
             K = self._self_calibrate(native_hw)
         if K is not None:
-            self.engine.set_intrinsics(K, native_hw, distortion)
+            self.engine.set_intrinsics(K, native_hw, distortion, source=self.state.intrinsics["source"])
             if distortion is not None:
                 log.info("%s: lens distortion %s (up to %.1f px at the edges): every frame is undistorted first",
                          self.opts.calib, " ".join(f"{v:g}" for v in distortion), self.state.intrinsics["distortion_edge_px"])

@@ -215,6 +215,14 @@ def _stream_summary(source, stream: StreamState, records: RecordDigest) -> dict[
     return out
 
 
+def _with_check(record: dict[str, Any] | None, engine, frames: int) -> dict[str, Any] | None:
+    """The intrinsics' record with the calibration check's (``check``: what the video's motion
+    shows against them, :mod:`savo.infer.engine.calibration_check`) where it ran."""
+    if record is None or engine.calibration_check is None:
+        return record
+    return {**record, "check": engine.calibration_check.record(frames)}
+
+
 def _engine_intrinsics(engine) -> dict[str, Any] | None:
     """The record of intrinsics the engine found itself (a live source's warm-up), or None."""
     cal, K = engine.calibration, engine.native_intrinsics
@@ -257,7 +265,7 @@ def run_summary(
         "pose": _pose_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
-        "intrinsics": stream.intrinsics or _engine_intrinsics(engine),
+        "intrinsics": _with_check(stream.intrinsics or _engine_intrinsics(engine), engine, stream.new_frames),
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
         "intrinsics_native": None if engine.native_intrinsics is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),

@@ -1,0 +1,209 @@
+"""The calibration check: while a stream runs with known intrinsics (given, estimated by the
+warm-up, or the prior), the focal length its motion shows is compared with the one in use.
+
+The geometric stage's own flows (:attr:`TwoViewObservation.flows`, the geometry resolution)
+are chained into a window of tracks every ``stride`` frames
+(:func:`savo.geometry.self_calibration.chain_tracks`); a window that turns is fitted with the
+focal length free and the principal point held at the one in use
+(:func:`savo.geometry.self_calibration.calibrate_window`), on a thread of its own (the tracks
+are chained on the stream's thread, a few ms a window, so that no flow is kept; a window
+that finds :attr:`CalibrationCheck.MAX_PENDING` windows waiting is skipped and counted). Where the last observing windows agree on a focal length more
+than 10 % from the reference (:func:`savo.geometry.self_calibration.focal_change`), that is
+an event, logged as a warning and kept in :attr:`CalibrationCheck.events`:
+
+- ``disagrees``: the first event of given intrinsics: the calibration is not this video's
+  (another camera, another image size, a crop);
+- ``changed``: a later event, or any event of an estimate or a prior: the focal length of
+  the video changed (a zoom), or a prior met its first turns. The reference becomes the new
+  focal length (a zoom back is another event).
+
+The intrinsics in use are not changed: the trajectory keeps one camera (what a changed
+calibration did to it is for the user to judge from the events' frames), and no estimate is
+averaged over a zoom.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from savo.geometry.self_calibration import (
+    SelfCalibrationSettings,
+    WindowCalibration,
+    calibrate_window,
+    chain_tracks,
+    focal_change,
+    observing_windows,
+)
+from savo.geometry.two_view import rotation_angle_deg, rotation_between_rays
+
+__all__ = ["CalibrationCheck", "FocalEvent"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FocalEvent:
+    """A focal length of the video that differs from the reference (native pixels).
+
+    Attributes:
+        kind: ``disagrees`` (given intrinsics) or ``changed`` (a zoom, or a prior's first turns).
+        frame: the first frame of the first window that showed it.
+        fx_reference: the focal length it differs from (the one in use, or the last event's).
+        fx_video: the focal length the windows show.
+        windows: observing windows it rests on.
+    """
+
+    kind: str
+    frame: int
+    fx_reference: float
+    fx_video: float
+    windows: int
+
+
+class CalibrationCheck:
+    """Compares the focal length a stream shows with the one in use.
+
+    Args:
+        K: (3, 3) intrinsics in use at the geometry resolution (the geometric stage's).
+        hw: (h, w) of the geometry resolution.
+        native_scale: native pixels per geometry pixel (for the reports).
+        source: ``given``, ``estimated`` or ``prior``: the kind of the first event.
+        settings: the windows' settings (:class:`SelfCalibrationSettings`); ``stride`` is
+            :attr:`STRIDE` unless given: the check does not need every window.
+    """
+
+    #: A window starts every this many frames (non-overlapping 12-frame windows).
+    STRIDE = 12
+    #: Observing windows that must agree on a change.
+    AGREE = 3
+    #: Windows waiting for their fit at most (more: the window is skipped and counted).
+    MAX_PENDING = 8
+
+    def __init__(self, K: np.ndarray, hw: tuple[int, int], native_scale: float = 1.0, source: str = "given",
+                 settings: SelfCalibrationSettings | None = None):
+        self.K = np.asarray(K, dtype=np.float64).copy()
+        self.hw = (int(hw[0]), int(hw[1]))
+        self.native_scale = float(native_scale)
+        self.source = source
+        self.settings = settings or SelfCalibrationSettings(stride=self.STRIDE, max_tracks=150)
+        span = self.settings.window - 1
+        self._flows: deque = deque(maxlen=span)
+        self._gradients: deque = deque(maxlen=span)  # of each pair's first frame
+        self._first: int | None = None  # frame index of the oldest pair's first frame
+        self._reference = float(self.K[0, 0])
+        self._since = 0  # windows before this index are before the last event
+        self.fits: list[WindowCalibration] = []
+        self.events: list[FocalEvent] = []
+        self.windows_tried = self.windows_skipped = 0
+        self.seconds = 0.0
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending: list[Future] = []
+
+    def add(self, frame: int, flows: tuple[np.ndarray, np.ndarray] | None, gradient_prev: np.ndarray | None) -> None:
+        """The pair (``frame - 1``, ``frame``)'s flows and its first frame's gradient (None:
+        the pair has none, and the tracks start again after it)."""
+        if flows is None or gradient_prev is None:
+            self._flows.clear()
+            self._gradients.clear()
+            return
+        if not self._flows:
+            self._first = frame - 1
+        elif self._first is not None and len(self._flows) == self._flows.maxlen:
+            self._first += 1
+        self._flows.append(flows)
+        self._gradients.append(gradient_prev)
+        if len(self._flows) < self._flows.maxlen or self._first % self.settings.stride:
+            return
+        t0 = time.thread_time()
+        tracks = self._tracks()
+        self.seconds += time.thread_time() - t0
+        if tracks is None:
+            return
+        self._pending = [f for f in self._pending if not f.done()]
+        if len(self._pending) >= self.MAX_PENDING:
+            self.windows_skipped += 1
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-calib-check")
+        self.windows_tried += 1
+        self._pending.append(self._pool.submit(self._fit, self._first, tracks))
+
+    def _tracks(self) -> np.ndarray | None:
+        """The window's tracks (here: a few ms, and the flows need not be kept), None where
+        it cannot observe the focal length (too few tracks, no motion, hardly a turn)."""
+        st = self.settings
+        flows = list(self._flows)
+        tracks = chain_tracks([f for f, _ in flows], [b for _, b in flows], self._gradients[0], step=st.track_step,
+                              max_fb_error=st.max_fb_error_px, min_gradient=st.min_gradient,
+                              min_tracks=st.min_tracks, min_share=st.min_track_share)
+        if tracks.shape[1] < 3 or len(tracks) < st.min_tracks:
+            return None
+        if np.median(np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)) < st.min_motion_px:
+            return None
+        # A window that hardly turns does not observe f: its fit would cost for nothing.
+        if rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], self.K)) < 0.5 * st.min_rotation_deg:
+            return None
+        return tracks
+
+    def _fit(self, first: int, tracks: np.ndarray) -> None:
+        t0 = time.thread_time()  # CPU time: the thread shares the cores (and the GIL) with the stream
+        try:
+            st = self.settings
+            fit = calibrate_window(tracks, self.hw, self.K, estimate_principal_point=False, huber_px=st.huber_px,
+                                   iterations=st.iterations, max_tracks=st.max_tracks, first_frame=first)
+            if fit is not None and observing_windows([fit], st):
+                self.fits.append(fit)
+                self._decide()
+        finally:
+            self.seconds += time.thread_time() - t0
+
+    def _decide(self) -> None:
+        recent = self.fits[self._since:]
+        f = focal_change(recent, self._reference, last=self.AGREE)
+        if f is None:
+            return
+        # Given intrinsics that no earlier window confirmed are not this video's; where earlier
+        # windows agreed with them (or they were an estimate or the prior) the video changed.
+        confirmed = any(abs(math.log(c.fx / self._reference)) < 0.05 for c in recent[: -self.AGREE])
+        kind = "disagrees" if self.source == "given" and not self.events and not confirmed else "changed"
+        s = self.native_scale
+        event = FocalEvent(kind, recent[-self.AGREE].first_frame, s * self._reference, s * f, self.AGREE)
+        self.events.append(event)
+        self._reference, self._since = f, len(self.fits) - self.AGREE  # the event's windows count for the new focal length
+        if kind == "disagrees":
+            log.warning("the given focal length %.1f px differs from the one the video shows, %.1f px (%d windows from "
+                        "frame %d on): check the calibration (another camera, another image size, a crop or a zoom?)",
+                        event.fx_reference, event.fx_video, event.windows, event.frame)
+        else:
+            log.warning("the focal length the video shows changed at about frame %d: %.1f -> %.1f px (%d windows; a "
+                        "zoom?): the %s intrinsics in use no longer hold from there", event.frame, event.fx_reference,
+                        event.fx_video, event.windows, self.source)
+
+    def close(self) -> None:
+        """Wait for the window being fitted and stop the thread."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def record(self, frames: int) -> dict:
+        """summary.json's ``intrinsics.check``: windows fitted and observing, the focal length
+        the observing windows since the last event show (their median, native px; None: none
+        observed), the events, and the cost (CPU ms a frame of the ``frames`` run)."""
+        self.close()
+        recent = self.fits[self._since:]
+        fx = None if not recent else round(self.native_scale * float(np.exp(np.median(np.log([c.fx for c in recent])))), 2)
+        return {
+            "windows_tried": self.windows_tried,
+            "windows_skipped": self.windows_skipped,
+            "windows_observing": len(self.fits),
+            "fx_video": fx,
+            "events": [{k: (round(v, 2) if isinstance(v, float) else v) for k, v in asdict(e).items()} for e in self.events],
+            "cpu_ms_per_frame": round(1000.0 * self.seconds / max(1, frames), 2),
+        }

@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import tempfile
 import time
@@ -47,6 +46,7 @@ import numpy as np
 from savo.geometry import resize_intrinsics
 from savo.geometry.self_calibration import SelfCalibrationSettings, estimate_intrinsics
 from savo.infer.engine.geometric_pose import GeometricPose, texture_gradient
+from savo.infer.engine.threads import one_blas_thread
 from savo.io.kitti import intrinsics_from_calib
 from savo.io.poses import read_trajectory
 
@@ -102,7 +102,8 @@ def estimate(frames: list[np.ndarray], settings: SelfCalibrationSettings):
     forward = [fw_dis.calc(a, b, None) for a, b in zip(small[:-1], small[1:])]
     backward = [bw_dis.calc(b, a, None) for a, b in zip(small[:-1], small[1:])]
     t1 = time.perf_counter()
-    est = estimate_intrinsics(forward, backward, gradients, settings)
+    with one_blas_thread():  # as savo infer's warm-up and savo calibrate run it
+        est = estimate_intrinsics(forward, backward, gradients, settings)
     t2 = time.perf_counter()
     K_native = np.asarray(resize_intrinsics(est.K, gp.geometry_hw, native_hw))
     n = len(frames)
@@ -141,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     settings = SelfCalibrationSettings(window=args.window)
     print(f"self-calibration, window {settings.window} frames every {settings.stride}; {cpu_name()}; "
-          f"{os.environ.get('OMP_NUM_THREADS', 'default')} BLAS threads")
+          "one BLAS thread (savo.infer.engine.threads.one_blas_thread)")
     head = (f"{'case':<22} {'size':>9} {'fx true':>8} {'fx est':>8} {'err %':>7} {'cx t/e':>13} {'cy t/e':>13} "
             f"{'source':>9} {'sd':>6} {'win':>6} {'frames':>6} {'k1':>7} {'flow ms':>7} {'est ms':>7}")
     if args.e2e:

@@ -43,7 +43,7 @@ from savo import weights
 from savo.config import apply_overrides, save_config
 from savo.errors import ArgumentError, DataError, SavoError
 from savo.infer.stream import writers
-from savo.infer.stream.intrinsics import resolve_intrinsics
+from savo.infer.stream.intrinsics import resolve_camera
 from savo.infer.stream.options import InferOptions, check_camera_height, check_device
 from savo.infer.stream.run import infer_to_folder
 
@@ -207,7 +207,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     out = Path(opts.out)
     source = open_source(opts.input, fps=opts.fps)  # a missing or empty input fails first
     if opts.calib is not None:
-        resolve_intrinsics(opts.calib, None, None, None, None, (1, 1), check=False)  # a bad calib file fails before any work
+        resolve_camera(opts.calib, None, None, None, None, (1, 1), check=False)  # a bad calib file fails before any work
     if out.exists() and not out.is_dir():
         raise DataError(out, "output path exists and is not a folder")
     if ckpt_io.CheckpointDir(out / "checkpoints").has_any():

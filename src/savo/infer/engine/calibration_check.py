@@ -79,7 +79,8 @@ class CalibrationCheck:
             :attr:`STRIDE` unless given: the check does not need every window.
     """
 
-    #: A window starts every this many frames (non-overlapping 12-frame windows).
+    #: A window spans and starts every this many frames (non-overlapping windows: the check
+    #: needs a few windows soon after a change, not the warm-up's longest ones).
     STRIDE = 12
     #: Observing windows that must agree on a change.
     AGREE = 3
@@ -92,7 +93,7 @@ class CalibrationCheck:
         self.hw = (int(hw[0]), int(hw[1]))
         self.native_scale = float(native_scale)
         self.source = source
-        self.settings = settings or SelfCalibrationSettings(stride=self.STRIDE, max_tracks=150)
+        self.settings = settings or SelfCalibrationSettings(window=self.STRIDE, stride=self.STRIDE, max_tracks=150)
         span = self.settings.window - 1
         self._flows: deque = deque(maxlen=span)
         self._gradients: deque = deque(maxlen=span)  # of each pair's first frame

@@ -11,22 +11,9 @@ import numpy as np
 
 from savo.errors import DataError, SavoError
 
-__all__ = ["resolve_intrinsics", "resolve_camera", "fit_intrinsics"]
+__all__ = ["resolve_camera", "fit_intrinsics"]
 
 log = logging.getLogger(__name__)
-
-
-def resolve_intrinsics(
-    calib: str | Path | None,
-    fx: float | None,
-    fy: float | None,
-    cx: float | None,
-    cy: float | None,
-    image_hw: tuple[int, int],
-    check: bool = True,
-) -> np.ndarray | None:
-    """K (3, 3) of the input frames: :func:`resolve_camera`'s K."""
-    return resolve_camera(calib, fx, fy, cx, cy, image_hw, check)[0]
 
 
 def resolve_camera(

@@ -23,7 +23,7 @@ from savo.infer.progress import progress_bar
 from savo.infer.stream import writers
 from savo.infer.stream.frame_screen import FrameScreen
 from savo.infer.stream.ground_scale import DepthSpill, GroundScale
-from savo.infer.stream.intrinsics import resolve_camera, resolve_intrinsics
+from savo.infer.stream.intrinsics import resolve_camera
 from savo.infer.stream.options import InferOptions, check_infer_arguments
 from savo.infer.stream.records import frame_record, iter_records, skip_record
 from savo.infer.stream.run_files import (
@@ -96,7 +96,7 @@ def _open_input(opts: InferOptions, out: Path):
     if out.exists() and not out.is_dir():
         raise DataError(out, "output path exists and is not a folder")
     if opts.calib is not None:  # a bad calib file fails before the model loads
-        resolve_intrinsics(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, (1, 1), check=False)
+        resolve_camera(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, (1, 1), check=False)
     return source
 
 

@@ -139,6 +139,10 @@ def test_resume_with_other_settings_or_nothing_to_resume(tiny_ckpt, long_folder,
     assert _infer(capsys, tiny_ckpt, long_folder, out, "--max-frames", "3")[0] == 0
     rc, err = _infer(capsys, tiny_ckpt, long_folder, out, "--resume", "--scale", "2")
     assert rc == 2 and "holds a run with other settings (depth_scale 1.0 -> 2.0" in user_error(err, "--resume")
+    rc, err = _infer(capsys, tiny_ckpt, long_folder, out, "--resume", "--pose", "network")
+    assert rc == 2 and "pose 'geometric' -> 'network'" in user_error(err, "--resume")
+    rc, err = _infer(capsys, tiny_ckpt, long_folder, out, "--resume", "--no-depth-fusion")
+    assert rc == 2 and "fuse_depth True -> False" in user_error(err, "--resume")
     fresh = tmp_path / "fresh"
     rc, err = _infer(capsys, tiny_ckpt, long_folder, fresh, "--resume", "--max-frames", "2")
     assert rc == 0 and "holds no frame done; starting from the first frame" in caplog.text

@@ -44,7 +44,8 @@ TUM = "trajectory_tum.txt"
 #: Model-unit depth maps waiting for the ``--camera-height`` scale (kept for ``--resume``).
 SPILL = "depth_spill.f32"
 #: The settings a resumed run must share with the run it continues.
-RESUME_KEYS = ("input", "checkpoint", "fps", "depth_scale", "camera_height", "calib", "fx", "fy", "cx", "cy")
+RESUME_KEYS = ("input", "checkpoint", "fps", "depth_scale", "camera_height", "calib", "fx", "fy", "cx", "cy", "pose",
+               "fuse_depth")
 
 
 class StopSignals:
@@ -89,7 +90,8 @@ class ResumePoint:
 
 def _check_settings(out: Path, info: dict[str, Any], saved: dict[str, Any]) -> None:
     """ArgumentError naming each setting that differs from the run being resumed."""
-    diffs = [f"{k} {saved.get(k)!r} -> {info.get(k)!r}" for k in RESUME_KEYS if saved.get(k) != info.get(k)]
+    # A key the stopped run's stream.json lacks (written before it was recorded) is not checked.
+    diffs = [f"{k} {saved.get(k)!r} -> {info.get(k)!r}" for k in RESUME_KEYS if k in saved and saved[k] != info.get(k)]
     if diffs:
         raise ArgumentError(
             f"--resume: {out} holds a run with other settings ({'; '.join(diffs)}); "
@@ -190,6 +192,8 @@ class StreamFiles:
             "calib": None if opts.calib is None else str(opts.calib),
             "fx": opts.fx, "fy": opts.fy, "cx": opts.cx, "cy": opts.cy,
             "native_size": None if native_hw is None else list(native_hw),
+            "pose": opts.pose,
+            "fuse_depth": opts.fuse_depth,
         }
 
     def write_info(self, info: dict[str, Any]) -> None:

@@ -61,6 +61,10 @@ class FrameResult:
         depth_coverage: share of the native map that is at least half geometry.
         depth_factor: the factor from the network's depth to ``depth_native``'s units.
         depth_scale_source: ``frame`` | ``last`` | ``none`` (:class:`~savo.infer.engine.depth_stage.DepthFrame`).
+        refined: ``(frame, T_{frame-1}_frame)`` of earlier frames (and this one's, at the
+            stream's first frame: the identity) whose keyframe stretch closed now: the
+            refined trajectory's steps in frame order (:mod:`savo.infer.engine.refinement`;
+            the online steps where the refinement is off or kept them).
     """
 
     index: int
@@ -80,6 +84,7 @@ class FrameResult:
     depth_coverage: float = 0.0
     depth_factor: float = 1.0
     depth_scale_source: str = "none"
+    refined: tuple = ()
 
 
 def to_uint8_rgb(image: Any) -> np.ndarray:

@@ -70,10 +70,17 @@ from savo.geometry.lens import check_distortion, undistort_image, undistortion_m
 from savo.infer.engine.calibration_check import CalibrationCheck
 from savo.infer.engine.depth_stage import TRUSTED_STEPS, DepthFrame, DepthStage
 from savo.infer.engine.frame import STAGES, FrameResult, to_uint8_rgb
-from savo.infer.engine.geometric_pose import POSE_MODES, GeometricPose, GeometricPoseSettings, TwoViewObservation
+from savo.infer.engine.geometric_pose import (
+    POSE_MODES,
+    GeometricPose,
+    GeometricPoseSettings,
+    TwoViewObservation,
+    texture_gradient,
+)
 from savo.infer.engine.history import StreamHistory
 from savo.infer.engine.networks import NetworkFrame, NetworkStage
 from savo.infer.engine.precision import PRECISIONS, Precision, choose_precision
+from savo.infer.engine.refinement import KeyframeRefinement, RefinementSettings
 from savo.infer.engine.road_scale import RoadTrack
 from savo.infer.engine.self_calibration import Calibration, SelfCalibrationStage, WarmUp
 from savo.infer.engine.threads import Worker, give_geometry_a_core
@@ -156,6 +163,8 @@ class Odometry:
         self_calibrate: bool = True,
         warm_up: WarmUp | None = None,
         check_intrinsics: bool = True,
+        refine: bool = True,
+        refinement: RefinementSettings | None = None,
     ):
         if history is not None and history < 2:
             raise ArgumentError(f"history must be at least 2 frames (or None), got {history}")
@@ -179,6 +188,10 @@ class Odometry:
         self.checkpoint = None if checkpoint is None else str(checkpoint)
         self._worker = Worker()
         self._geometry: GeometricPose | None = None
+        self.refine = bool(refine)
+        self.refinement_settings = refinement or RefinementSettings()
+        self._refiner: KeyframeRefinement | None = None
+        self.refine_counts: dict[str, int] = {}  # outcomes of the keyframe stretches (REFINE_OUTCOMES)
         self.fuse_depth = bool(fuse_depth)
         self.fusion_settings = fusion or FusionSettings()
         self._depth_stage: DepthStage | None = None
@@ -242,6 +255,8 @@ class Odometry:
         self._geometry = None
         self._depth_stage = None
         self._close_check()
+        self._end_stretch()  # the refinement starts again with the new intrinsics
+        self._refiner = None
         if self._K_hw is not None:
             self._update_net_K(self._K_hw)
 
@@ -262,6 +277,12 @@ class Odometry:
             self._geometry.reset()
         if self._depth_stage is not None:
             self._depth_stage.reset()
+        self._refining = None  # (future, steps) of the keyframe stretch being measured
+        self._stretch: list[tuple[int, np.ndarray]] = []  # (frame, online step) since the last keyframe
+        self._closed: list[tuple[int, np.ndarray]] = []  # refined steps not handed out yet
+        self._refined_poses: list[np.ndarray] = []
+        if self._refiner is not None:
+            self._refiner.reset()
 
     def close(self) -> None:
         """Remove the timing hooks from the model (only needed when the model is reused)
@@ -373,6 +394,8 @@ class Odometry:
             if self._K_hw is not None and self._K_hw != native_hw:
                 K = np.asarray(resize_intrinsics(K, self._K_hw, native_hw), dtype=np.float64)
             self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height)
+            if self.refine:
+                self._refiner = KeyframeRefinement(self._geometry.K, self.refinement_settings)
         if self.check_intrinsics and self.calibration_check is None:
             g = self._geometry
             self.calibration_check = CalibrationCheck(g.K, g.geometry_hw, native_hw[1] / g.geometry_hw[1],
@@ -429,8 +452,11 @@ class Odometry:
         self._self_calibration_step(rgb, native_hw)
         geometry = self._geometric_stage(native_hw)
         grey = None if geometry is None else to_grey(rgb)
+        self._collect_refinement()
         observing = None if geometry is None else self._worker.submit(geometry.observe, grey)
         tracking = None if geometry is None or geometry.road is None else self._worker.submit(geometry.track_road, grey)
+        keyframe = self._refiner is not None and geometry is not None and self._refiner.tick()
+        refining = self._worker.submit(self._observe_keyframe, geometry, self._refiner, grey) if keyframe else None
         t_net = time.perf_counter()
         net = self.networks.run(rgb, self.frames, worker=self._worker if observing is None else None)
         # The road's flow runs on whichever thread is free first: queued behind the pose flow on
@@ -461,8 +487,10 @@ class Odometry:
             "scale": 1000.0 * (t_fusion - t_pose),
             "fusion": ms_fusion,
         }
+        self._stretch_step(relative, refining)
         ms["total"] = 1000.0 * (time.perf_counter() - t0)
         history.add(pose, network_pose, relative, source, length_source, ms)
+        refined, self._closed = tuple(self._closed), []
         self.last = FrameResult(
             index=history.frames - 1,
             image=net.small,
@@ -481,8 +509,77 @@ class Odometry:
             depth_coverage=depth.coverage,
             depth_factor=depth.scale,
             depth_scale_source=depth.scale_source,
+            refined=refined,
         )
         return self.last
+
+    # ------------------------------------------------------------------ keyframe refinement
+    @staticmethod
+    def _observe_keyframe(geometry: GeometricPose, refiner: KeyframeRefinement, grey: np.ndarray):
+        small = geometry.shrink(grey)
+        return refiner.observe(small, texture_gradient(small))
+
+    def _stretch_step(self, relative: np.ndarray | None, refining) -> None:
+        """Add this frame's online step to the stretch since the last keyframe; at a keyframe
+        the stretch goes with the pair's measurement (collected at the next frame, so that
+        the keyframe flow overlaps the rest of this one)."""
+        index = self._history.frames
+        if relative is None:  # the stream's first frame
+            self._end_stretch()
+            self._closed.append((index, np.eye(4)))
+            self._refined_poses.append(np.eye(4))
+        elif self._refiner is None:  # no refinement (yet): the online step
+            self._end_stretch()
+            self._hand_out([index], relative[None])
+        else:
+            self._stretch.append((index, relative.copy()))
+        if refining is not None:
+            if relative is None:  # the first keyframe: nothing to measure
+                refining.result()
+            else:
+                self._refining, self._stretch = (refining, self._stretch), []
+
+    def _collect_refinement(self) -> None:
+        """The stretch in flight, refined (or kept), onto the steps handed out next."""
+        if self._refining is None:
+            return
+        (future, stretch), self._refining = self._refining, None
+        pair = future.result()
+        steps = np.stack([T for _, T in stretch])
+        if pair is not None and self._refiner is not None:
+            steps, _ = self._refiner.close(steps, pair)
+            self.refine_counts = dict(self._refiner.counts)
+        self._hand_out([i for i, _ in stretch], steps)
+
+    def _end_stretch(self) -> None:
+        """Hand out what is pending (in flight: refined; the open stretch: as it is)."""
+        if getattr(self, "_history", None) is None:
+            return
+        self._collect_refinement()
+        if self._stretch:
+            self._hand_out([i for i, _ in self._stretch], np.stack([T for _, T in self._stretch]))
+            self._stretch = []
+
+    def _hand_out(self, indices: list[int], steps: np.ndarray) -> None:
+        for i, T in zip(indices, steps):
+            self._closed.append((i, T))
+            self._refined_poses.append(self._refined_poses[-1] @ T)
+        if self.history is not None and len(self._refined_poses) > self.history:
+            del self._refined_poses[: len(self._refined_poses) - self.history]
+
+    def flush_refinement(self) -> tuple[tuple[int, np.ndarray], ...]:
+        """The end of a stream: the refined steps not handed out yet (the last keyframe's
+        stretch refined, the frames after it unrefined), as ``FrameResult.refined``."""
+        self._end_stretch()
+        out, self._closed = tuple(self._closed), []
+        return out
+
+    @property
+    def refined_trajectory(self) -> np.ndarray:
+        """(M, 4, 4) the refined camera-to-world poses of the frames handed out so far
+        (:attr:`FrameResult.refined`); M trails :attr:`frames` by the open stretch until
+        :meth:`flush_refinement`. Equal to :attr:`trajectory` without the refinement."""
+        return np.stack(self._refined_poses) if self._refined_poses else np.zeros((0, 4, 4))
 
     def _self_calibration_step(self, rgb: np.ndarray, native_hw: tuple[int, int]) -> None:
         """The warm-up of a stream without intrinsics: the frame's flows collected; once the

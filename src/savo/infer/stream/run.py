@@ -28,11 +28,13 @@ from savo.infer.stream.options import InferOptions, check_infer_arguments
 from savo.infer.stream.records import frame_record, iter_records, skip_record
 from savo.infer.stream.run_files import (
     RECORDS,
+    REFINED,
     SPILL,
     StopSignals,
     StreamFiles,
     StreamState,
     resume_point,
+    scale_kitti_file,
     write_trajectories,
 )
 from savo.infer.stream.summary import read_records, road_scale_summary, run_summary, write_outputs
@@ -126,6 +128,7 @@ class _Loop:
         self.direct = False  # the engine fuses: its native-size maps are written as they come
         self.pending: list[tuple[int, np.ndarray]] = []  # (index, network-size learned depth) written before any scale
         self.pose: np.ndarray | None = None  # model-unit pose of the last frame done
+        self.refined_pose: np.ndarray | None = None  # the refined trajectory's last line
         self.offset = 0  # added to a live source's positions on resume (the timestamps go on)
         self.resume = None
         self.t_start = time.perf_counter()
@@ -215,7 +218,7 @@ class _Loop:
         self.engine.seed_depth_scale(r.depth_scale)  # the maps' scale goes on where the run stopped
         self.state.frames = self.state.resumed_from = r.frames
         self.state.skipped.update(r.skipped)
-        self.pose = r.last_pose
+        self.pose = self.refined_pose = r.last_pose
         self.offset = r.source_index if self.source.live else 0
 
     # ------------------------------------------------------------------ per frame
@@ -269,10 +272,17 @@ class _Loop:
             rec = frame_record(index, src, frame.name, result, pose, src / self.source.fps, {**ms, "write": write_ms})
             rec["wall_s"] = round(time.perf_counter() - self.t_start, 4)
             self.files.frame(pose, rec)
+            self._refined(result.refined)
 
         self._in_flight = (self._writer.submit(write), record)
         self.state.frames += 1
         self.state.new_frames += 1
+
+    def _refined(self, steps) -> None:
+        """Append the refined trajectory's lines of the steps the engine handed out."""
+        for _, T in steps:
+            self.refined_pose = T.copy() if self.refined_pose is None else self.refined_pose @ T
+            self.files.refined_pose(self.refined_pose)
 
     def commit(self) -> None:
         """Wait for the frame in flight's maps and append its trajectory lines and record (a
@@ -370,6 +380,8 @@ class _Loop:
         if state.stopped is None and self.source.end == "max_frames":
             state.stopped = "max_frames"
         if self.files is not None:
+            if state.error is None:
+                self._refined(self.engine.flush_refinement())
             self.files.close()
         if self.pending:
             log.info("%d depth maps written before any frame gave a scale stay in the model's units x depth_scale",
@@ -417,3 +429,4 @@ def _apply_ground_scale(opts: InferOptions, out: Path, spill, metric: float, tra
                                   colormap=opts.colormap)
     if trajectory_scale != 1.0:
         write_trajectories(out, iter_records(out / RECORDS), scale=trajectory_scale)
+        scale_kitti_file(out / REFINED, trajectory_scale)

@@ -5,8 +5,13 @@ files, and where ``--resume`` picks up.
   stream loop ends after the frame in hand, and the outputs and the summary are written.
   A second signal interrupts at once (KeyboardInterrupt).
 - :class:`StreamFiles`: ``frames.jsonl``, ``trajectory_kitti.txt``, ``trajectory_tum.txt``
-  appended frame by frame (:mod:`savo.infer.stream.records`), and ``stream.json``, the
-  settings of the run that ``--resume`` checks.
+  appended frame by frame (:mod:`savo.infer.stream.records`), ``trajectory_refined_kitti.txt``
+  (the keyframe-refined trajectory, :mod:`savo.infer.engine.refinement`) appended as each
+  keyframe stretch closes (a frame or two behind; whole lines, so a kill keeps what was
+  written), and ``stream.json``, the settings of the run that ``--resume`` checks. A
+  resumed run keeps the refined file's lines up to the frames done and fills the ones it
+  lacks (the open stretch of the stopped run) with the online poses: the refined
+  trajectory goes on from the online pose there.
 - :func:`resume_point`: what a stopped run left (frames done, the last pose, the source
   position to start from, skips so far), after cutting its files back to whole records.
 
@@ -33,7 +38,8 @@ from savo.errors import ArgumentError, DataError, SavoError
 from savo.infer.stream.records import TUM_HEADER, AppendLog, dumps, iter_records, kitti_line, tum_line
 from savo.utils.atomic import atomic_open, atomic_write_json
 
-__all__ = ["StopSignals", "StreamFiles", "StreamState", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL"]
+__all__ = ["StopSignals", "StreamFiles", "StreamState", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL",
+           "REFINED", "scale_kitti_file"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +47,7 @@ RECORDS = "frames.jsonl"
 RUN_INFO = "stream.json"
 KITTI = "trajectory_kitti.txt"
 TUM = "trajectory_tum.txt"
+REFINED = "trajectory_refined_kitti.txt"
 #: Model-unit depth maps waiting for the ``--camera-height`` scale (kept for ``--resume``).
 SPILL = "depth_spill.f32"
 #: The settings a resumed run must share with the run it continues.
@@ -161,6 +168,35 @@ def write_trajectories(out: Path, records: Iterable[dict[str, Any]], scale: floa
             tum.write(tum_line(rec["t"], pose) + "\n")
 
 
+def _complete_lines(path: Path) -> int:
+    """Complete (newline-ended) lines at the start of ``path`` (0 where it does not exist)."""
+    if not path.is_file():
+        return 0
+    n = 0
+    with open(path, "rb") as f:
+        for raw in f:
+            if not raw.endswith(b"\n"):
+                break
+            n += 1
+    return n
+
+
+def scale_kitti_file(path: Path, scale: float) -> None:
+    """A KITTI trajectory file rewritten atomically with its translations times ``scale``."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines()
+    with atomic_open(path) as f:
+        for line in lines:
+            v = np.array([float(x) for x in line.split()])
+            if len(v) != 12:
+                continue
+            v[[3, 7, 11]] *= scale
+            pose = np.eye(4)
+            pose[:3, :] = v.reshape(3, 4)
+            f.write(kitti_line(pose) + "\n")
+
+
 class StreamFiles:
     """The per-frame files of a run in ``out``, appended as frames finish.
 
@@ -178,6 +214,12 @@ class StreamFiles:
         n = None if resume is None else resume.frames
         self.kitti = AppendLog(out / KITTI, keep_lines=n, fsync_every=fsync_every)
         self.tum = AppendLog(out / TUM, keep_lines=n, header=TUM_HEADER, fsync_every=fsync_every)
+        m = 0 if n is None else min(_complete_lines(out / REFINED), n)
+        self.refined = AppendLog(out / REFINED, keep_lines=m or None, fsync_every=fsync_every)
+        if n is not None and m < n:  # the stopped run's open stretch: its online poses
+            done = (rec for rec in iter_records(out / RECORDS) if "frame" in rec)
+            for rec in itertools.islice(done, m, n):
+                self.refined.write(kitti_line(pose_of(rec)))
 
     @staticmethod
     def run_info(opts, source, native_hw, checkpoint) -> dict[str, Any]:
@@ -208,8 +250,12 @@ class StreamFiles:
     def skip(self, record: dict[str, Any]) -> None:
         self.records.write(dumps(record))
 
+    def refined_pose(self, pose: np.ndarray) -> None:
+        """Append the refined trajectory's next line."""
+        self.refined.write(kitti_line(pose))
+
     def close(self) -> None:
-        for f in (self.kitti, self.tum, self.records):
+        for f in (self.kitti, self.tum, self.refined, self.records):
             f.close()
 
 

@@ -14,7 +14,8 @@ import numpy as np
 
 from savo.infer.stream import writers
 from savo.infer.stream.records import iter_records
-from savo.infer.stream.run_files import RECORDS, SPILL, StreamState
+from savo.infer.stream.run_files import RECORDS, REFINED, SPILL, StreamState
+from savo.io.poses import read_trajectory
 
 if TYPE_CHECKING:  # annotations only
     from savo.infer.stream.options import InferOptions
@@ -156,7 +157,7 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
     """calib.txt and the top-view plot (the trajectories are written already); the names
     of the outputs in OUT by kind."""
     outputs = {"depth": "depth/", "trajectory_kitti": "trajectory_kitti.txt", "trajectory_tum": "trajectory_tum.txt",
-               "records": RECORDS}
+               "trajectory_refined": REFINED, "records": RECORDS}
     if opts.save_npy:
         outputs["depth_npy"] = "depth_npy/"
     if opts.colormap:
@@ -168,7 +169,8 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
     if opts.plot and records.frames:
         title = f"{Path(str(opts.input)).name}: {records.frames} frames"
         units = trajectory_units(stream.metric, engine.depth_scale)
-        writers.plot_top_view(out / "trajectory_top.png", records.poses, title=title, units=units)
+        refined = read_trajectory(out / REFINED).poses if engine.refine and (out / REFINED).stat().st_size else None
+        writers.plot_top_view(out / "trajectory_top.png", records.poses, title=title, units=units, refined=refined)
         outputs["trajectory_plot"] = "trajectory_top.png"
     if stream.stopped is not None and opts.camera_height is not None:
         outputs["depth_spill"] = SPILL
@@ -182,6 +184,8 @@ def _pose_summary(engine) -> dict[str, Any]:
         "geometric": engine.uses_geometry,
         "sources": dict(engine.source_counts),
         "step_lengths": dict(engine.length_counts),
+        "refinement": {"keyframe_gap": engine.refinement_settings.gap, "stretches": dict(engine.refine_counts)}
+        if engine.refine else None,
     }
 
 

@@ -116,12 +116,16 @@ def path_length(poses: np.ndarray) -> float:
     return float(trajectory_distances(poses)[-1]) if len(poses) else 0.0
 
 
-def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None, units: str = "model units"):
+def plot_top_view(path: str | Path, poses: np.ndarray, title: str | None = None, units: str = "model units",
+                  refined: np.ndarray | None = None):
     """Top view (x right, z forward) of a trajectory without ground truth, atomically; its
-    axes in ``units`` (:func:`savo.infer.stream.summary.trajectory_units`). Returns the
-    figure."""
+    axes in ``units`` (:func:`savo.infer.stream.summary.trajectory_units`); ``refined``
+    (M, 4, 4): the refined trajectory drawn beside it. Returns the figure."""
     xyz = np.asarray(poses, dtype=np.float64)[:, :3, 3]
-    return plot_trajectory(None, xyz, path, labels=("Prediction",), title=title, units=units)
+    if refined is None or len(refined) == 0:
+        return plot_trajectory(None, xyz, path, labels=("Prediction",), title=title, units=units)
+    ref = np.asarray(refined, dtype=np.float64)[:, :3, 3]
+    return plot_trajectory(None, [xyz, ref], path, labels=("Online", "Refined"), title=title, units=units)
 
 
 def write_summary(path: str | Path, summary: dict[str, Any]) -> None:

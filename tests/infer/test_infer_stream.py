@@ -54,6 +54,9 @@ def _assert_whole_files(out: Path) -> int:
         assert (out / name).read_bytes().endswith(b"\n"), name  # SIGKILL between lines: no torn one
     assert len(read_kitti_poses(out / "trajectory_kitti.txt")) in (done, done + 1)
     assert len(read_tum(out / "trajectory_tum.txt").poses) in (done, done + 1)
+    refined = out / "trajectory_refined_kitti.txt"  # written as keyframe stretches close: at most the frames done
+    assert refined.read_bytes() in (b"",) or refined.read_bytes().endswith(b"\n")
+    assert len(refined.read_bytes().splitlines()) <= done + 1
     assert all((out / "depth" / f"{i:06d}.png").is_file() for i in range(done))
     return done
 
@@ -94,6 +97,7 @@ def test_ctrl_c_and_sigterm_end_cleanly_with_the_summary(sig, code, baseline_ckp
     done = _assert_whole_files(out)
     assert 3 <= done < 60 and summary["frames"] == done
     assert len(read_kitti_poses(out / "trajectory_kitti.txt")) == done  # a clean stop: every line has its record
+    assert len(read_kitti_poses(out / "trajectory_refined_kitti.txt")) == done  # and the refined file is closed
 
 
 def test_sigkill_leaves_whole_files_and_resume_joins_without_a_jump(baseline_ckpt, long_folder, tmp_path, capsys):
@@ -114,6 +118,7 @@ def test_sigkill_leaves_whole_files_and_resume_joins_without_a_jump(baseline_ckp
     assert _summary(out)["resumed_from_frame"] == done and _summary(out)["frames"] == 60
     np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt"), read_kitti_poses(whole / "trajectory_kitti.txt"), atol=1e-7)
     assert [r["frame"] for r in _frames(out)] == list(range(60))
+    assert len(read_kitti_poses(out / "trajectory_refined_kitti.txt")) == 60  # the refined file joined too
 
 
 def test_resume_after_max_frames_continues_the_lstm_model(tiny_ckpt, long_folder, tmp_path, capsys):

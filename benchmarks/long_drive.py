@@ -8,7 +8,10 @@ is written as MJPEG at full size (what a dashcam hands over), decoded by ``savo 
 
 Rows:
 
-- **savo** ``savo infer --calib calib.txt --camera-height 1.65`` over the video (metres);
+- **savo** ``savo infer --calib calib.txt --camera-height 1.65`` over the video (metres):
+  the online trajectory (``trajectory_kitti.txt``) and the keyframe-refined one written
+  beside it (``trajectory_refined_kitti.txt``, :mod:`savo.infer.engine.refinement`), from
+  the same run;
 - **classical (ORB + 5-point), true step lengths**: ``benchmarks/real_kitti_vo.py``'s
   pipeline on the same frames (the PNGs in the same order), each step scaled to the ground
   truth's length (a monocular pipeline has no scale: this gives it the best one).
@@ -132,7 +135,11 @@ def main(argv: list[str] | None = None) -> int:
         video = root / "forth_and_back.avi"
         write_video(images, order, video)
         traj, summary = run_savo(video, calib, root / "savo", camera_height=args.camera_height)
-        results["savo --camera-height"] = {**drift_metrics(gt, traj, pass_len), "ms": summary["ms_per_frame"]["total"]}
+        ms = summary["ms_per_frame"]["total"]
+        results["savo --camera-height"] = {**drift_metrics(gt, traj, pass_len), "ms": ms}
+        refined = read_trajectory(root / "savo" / "trajectory_refined_kitti.txt").poses
+        results["savo --camera-height, refined"] = {**drift_metrics(gt, refined, pass_len), "ms": ms}
+        print(f"keyframe stretches: {(summary['pose'].get('refinement') or {}).get('stretches')}")
         if not args.no_classical:
             K = np.asarray(intrinsics_from_calib(calib, "image_0"), dtype=np.float64)
             classical, ms = classical_vo([images[int(i)] for i in order], K)

@@ -221,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
                     "ms": summary["ms_per_frame"]["total"],
                     "pose_sources": summary["pose"]["sources"],
                 }
+                refined = out_root / f"{seq}_{tag}" / "trajectory_refined_kitti.txt"
+                if options.get("pose") != "network" and refined.is_file():  # the keyframe-refined file of the run
+                    rows[f"{name}, refined"] = evaluate(gt, read_trajectory(refined).poses, "camera_height" in options)
             for name, path in preds.get(seq, []):
                 rows[f"{name} (--pred)"] = evaluate(gt, read_trajectory(path).poses[: len(images)], False)
             results[seq] = {"frames": len(images), "rows": rows}

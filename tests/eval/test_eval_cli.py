@@ -162,3 +162,36 @@ def test_export_gt_depth_command(kitti_data, tmp_path, capsys):
     assert main(["export-gt-depth", "--kitti-raw", str(raw), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "missing" in err and "2011_09_26_drive_0002_sync/velodyne_points/data/0000000042.bin" in err
+
+
+def test_eval_pose_draws_and_scores_savo_infers_refined_trajectory_beside_the_online_one(tmp_path, capsys):
+    """A --pred named trajectory_kitti.txt with savo infer's trajectory_refined_kitti.txt
+    beside it: the refined one is scored too (here it is the ground truth itself: r_err 0)
+    and drawn in the same top view; without the file nothing more is printed."""
+    from savo.geometry.keyframes import so3_exp
+
+    step = np.eye(4)
+    step[:3, :3] = so3_exp([0.0, np.radians(0.2), 0.0])
+    step[2, 3] = 1.0
+    gt_poses = [np.eye(4)]
+    for _ in range(299):
+        gt_poses.append(gt_poses[-1] @ step)
+    gt_poses = np.stack(gt_poses)
+    drift = step.copy()
+    drift[:3, :3] = drift[:3, :3] @ so3_exp([np.radians(0.01), 0.0, 0.0])
+    pred_poses = [np.eye(4)]
+    for _ in range(299):
+        pred_poses.append(pred_poses[-1] @ drift)
+    gt, run = tmp_path / "gt.txt", tmp_path / "run"
+    run.mkdir()
+    write_kitti_poses(gt, gt_poses)
+    write_kitti_poses(run / "trajectory_kitti.txt", np.stack(pred_poses))
+    plots = tmp_path / "plots"
+    assert main(["eval-pose", "--gt", str(gt), "--pred", str(run / "trajectory_kitti.txt"), "--align", "none"]) == 0
+    assert "refined" not in capsys.readouterr().out
+    write_kitti_poses(run / "trajectory_refined_kitti.txt", gt_poses)
+    assert main(["eval-pose", "--gt", str(gt), "--pred", str(run / "trajectory_kitti.txt"), "--align", "none",
+                 "--plot", str(plots)]) == 0
+    out = capsys.readouterr().out
+    assert "trajectory_refined_kitti.txt: t_err 0.000 %, r_err 0.000 deg/100m" in out, out
+    assert (plots / "trajectory.png").is_file()

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from two_view_scenes import K, pose, render
 
 from savo.geometry.keyframes import chain, so3_exp
 from savo.geometry.two_view import rotation_angle_deg
 from savo.infer.engine.geometric_pose import texture_gradient
 from savo.infer.engine.refinement import KeyframePair, KeyframeRefinement, RefinementSettings
+from two_view_scenes import K, pose, render
 
 
 def _grey(cam_to_world: np.ndarray) -> np.ndarray:

@@ -31,6 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--snippet-length", type=int, default=5, metavar="L", help="frames per snippet (default 5)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the metrics as JSON")
     parser.add_argument("--plot", type=Path, metavar="DIR", help="write figures (trajectory, errors) into DIR")
+    parser.add_argument("--refined", type=Path, metavar="FILE",
+                        help="a refined trajectory drawn beside --pred in the --plot top view, its t_err / r_err "
+                             "printed (default: savo infer's trajectory_refined_kitti.txt beside a --pred "
+                             "trajectory_kitti.txt, where it exists)")
 
 
 def _fmt(v, digits: int = 4) -> str:
@@ -81,9 +85,30 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_json(args.json, result)
         print(f"wrote {args.json}")
+    refined = _refined(args, gt)
     if args.plot:
-        _plots(args, gt, pred, details)
+        _plots(args, gt, pred, details, refined)
     return 0
+
+
+def _refined(args: argparse.Namespace, gt) -> dict | None:
+    """The refined trajectory's devkit errors and positions (aligned as --pred's top view:
+    the kitti protocol's alignment), printed; None without one."""
+    from savo.eval.kitti_odometry_metrics import kitti_odometry_errors
+    from savo.io.poses import read_trajectory
+
+    path = args.refined
+    if path is None and args.pred.name == "trajectory_kitti.txt":
+        sibling = args.pred.with_name("trajectory_refined_kitti.txt")
+        path = sibling if sibling.is_file() and sibling.stat().st_size else None
+    if path is None:
+        return None
+    ref = read_trajectory(path)
+    align = "scale" if args.protocol == "snippet" or args.align is None else args.align
+    out = kitti_odometry_errors(gt.poses, gt.indices, ref.poses, ref.indices, align=align, details=True)
+    print(f"refined {path}: t_err {_fmt(out['t_err'], 3)} %, r_err {_fmt(out['r_err'], 3)} deg/100m "
+          f"(alignment: {align})")
+    return {"name": path.stem, "positions": out["details"]["pred_positions"]}
 
 
 def _motion(gt, pred, pred_name: str) -> dict:
@@ -95,7 +120,7 @@ def _motion(gt, pred, pred_name: str) -> dict:
     return motion_diagnostics(matched.gt, matched.pred)
 
 
-def _plots(args: argparse.Namespace, gt, pred, details: dict) -> None:
+def _plots(args: argparse.Namespace, gt, pred, details: dict, refined: dict | None = None) -> None:
     from savo.eval import plots
 
     out: Path = args.plot
@@ -109,6 +134,10 @@ def _plots(args: argparse.Namespace, gt, pred, details: dict) -> None:
     else:
         if len(details["segments"]):
             plots.plot_errors_vs_length(details["segments"], out / "t_err_vs_length.png", out / "r_err_vs_length.png")
-    plots.plot_trajectory(details["gt_positions"], details["pred_positions"], out / "trajectory.png",
-                          labels=[args.pred.stem], title=f"{args.pred.name} against {args.gt.name}")
+    preds, labels = [details["pred_positions"]], [args.pred.stem]
+    if refined is not None:
+        preds.append(refined["positions"])
+        labels.append(refined["name"])
+    plots.plot_trajectory(details["gt_positions"], preds, out / "trajectory.png",
+                          labels=labels, title=f"{args.pred.name} against {args.gt.name}")
     print(f"wrote figures to {out}")

@@ -6,7 +6,9 @@ geometric pose (:mod:`savo.infer.engine.geometric_pose`: DIS flow at 0.4 of the 
 and the essential matrix on a second thread beside the networks), the precision ``savo
 infer`` picks on this machine, BatchNorm folded, the depth stage
 (:mod:`savo.infer.engine.depth_stage`: the fused native-size depth, ``fusion``; a path
-without it gives its cost in the same run). The metric path adds the road's flow
+without it gives its cost in the same run), the keyframe refinement
+(:mod:`savo.infer.engine.refinement`: its flow every second frame on the geometry thread,
+waited for at the next frame; a path without it gives its cost). The metric path adds the road's flow
 (:mod:`savo.infer.engine.road_scale`, on whichever of the two threads is free first) and
 its plane. ``--pose network`` is the paper's PoseMaskNet pose. Frames: the real KITTI odometry images
 of ``../shared/data`` (seq 07, 1226x370 grey as RGB), decoded before the clock starts (a
@@ -87,11 +89,12 @@ PATHS = {
     "metric": None,  # --camera-height, filled in from the arguments
     "no fusion": {"fuse_depth": False},
     "no check": {"check_intrinsics": False},
+    "no refinement": {"refine": False},
     "pose network": {"pose": "network"},
 }
 LABELS = {"default": "savo infer (default)", "metric": "savo infer --camera-height",
           "no fusion": "default without depth fusion", "no check": "default without the calib check",
-          "pose network": "savo infer --pose network"}
+          "no refinement": "default without refinement", "pose network": "savo infer --pose network"}
 
 
 def _round(frames: list[np.ndarray], K: np.ndarray, paths: dict, warmup: int) -> dict:

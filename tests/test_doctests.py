@@ -26,6 +26,7 @@ MODULES = [
     "savo.geometry.flow",
     "savo.geometry.lens",
     "savo.geometry.ground_plane",
+    "savo.geometry.keyframes",
     "savo.geometry.precision",
     "savo.geometry.self_calibration",
     "savo.geometry.transforms",

@@ -132,12 +132,14 @@ def _run(args) -> int:
     h, w = frames[0].shape[:2]
     print(f"KITTI {args.sequence}, {w}x{h}, {args.frames} frames after {args.warmup}, {args.rounds} rounds; {cpu_name()}; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads; load average {_load()}")
-    print(f"{'path (stage medians, ms)':<28} " + " ".join(f"{c:>10}" for c in STAGES) + f" {'fps':>6}")
+    print(f"{'path (stage medians, ms)':<28} " + " ".join(f"{c:>10}" for c in STAGES) + f" {'fps':>6} {'CPU ms':>7}")
     medians = {}
     for name in paths:
         ms = {c: float(np.median([t for r in rounds for t in r[name]["timings"][c]])) for c in STAGES}
         medians[name] = ms
-        print(f"{LABELS[name]:<28} " + " ".join(f"{ms[c]:>10.2f}" for c in STAGES) + f" {1000.0 / ms['total']:>6.1f}")
+        cpu_ms = float(np.median([r[name]["cpu_ms"] for r in rounds]))
+        print(f"{LABELS[name]:<28} " + " ".join(f"{ms[c]:>10.2f}" for c in STAGES) + f" {1000.0 / ms['total']:>6.1f}"
+              f" {cpu_ms:>7.1f}")
     classical = [r["classical_ms"] for r in rounds]
     print(f"{'classical (ORB + 5-point)':<28} {'':>10} " + f"{float(np.median(classical)):>10.2f} (median ms a frame, detection to pose)")
     print("(medians over frames: the stages need not add up to the total's median; geometry runs beside the networks)")

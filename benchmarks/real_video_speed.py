@@ -7,8 +7,8 @@ and the essential matrix on a second thread beside the networks), the precision 
 infer`` picks on this machine, BatchNorm folded, the depth stage
 (:mod:`savo.infer.engine.depth_stage`: the fused native-size depth, ``fusion``; a path
 without it gives its cost in the same run), the keyframe refinement
-(:mod:`savo.infer.engine.refinement`: its flow every second frame on the geometry thread,
-waited for at the next frame; a path without it gives its cost). The metric path adds the road's flow
+(:mod:`savo.infer.engine.refinement`: its flow every second frame on the geometry thread
+beside the depth stage, waited for at the end of the frame; a path without it gives its cost). The metric path adds the road's flow
 (:mod:`savo.infer.engine.road_scale`, on whichever of the two threads is free first) and
 its plane. ``--pose network`` is the paper's PoseMaskNet pose. Frames: the real KITTI odometry images
 of ``../shared/data`` (seq 07, 1226x370 grey as RGB), decoded before the clock starts (a

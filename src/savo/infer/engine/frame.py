@@ -61,8 +61,9 @@ class FrameResult:
         depth_coverage: share of the native map that is at least half geometry.
         depth_factor: the factor from the network's depth to ``depth_native``'s units.
         depth_scale_source: ``frame`` | ``last`` | ``none`` (:class:`~savo.infer.engine.depth_stage.DepthFrame`).
-        refined: ``(frame, T_{frame-1}_frame)`` of earlier frames (and this one's, at the
-            stream's first frame: the identity) whose keyframe stretch closed now: the
+        refined: ``(frame, T_{frame-1}_frame)`` of the frames whose keyframe stretch closed
+            at this frame (this one and the one or two before it; the stream's first frame:
+            the identity): the
             refined trajectory's steps in frame order (:mod:`savo.infer.engine.refinement`;
             the online steps where the refinement is off or kept them).
     """

@@ -452,7 +452,6 @@ class Odometry:
         self._self_calibration_step(rgb, native_hw)
         geometry = self._geometric_stage(native_hw)
         grey = None if geometry is None else to_grey(rgb)
-        self._collect_refinement()
         observing = None if geometry is None else self._worker.submit(geometry.observe, grey)
         tracking = None if geometry is None or geometry.road is None else self._worker.submit(geometry.track_road, grey)
         keyframe = self._refiner is not None and geometry is not None and self._refiner.tick()
@@ -488,6 +487,7 @@ class Odometry:
             "fusion": ms_fusion,
         }
         self._stretch_step(relative, refining)
+        self._collect_refinement()  # its flow ran on the worker beside the depth stage
         ms["total"] = 1000.0 * (time.perf_counter() - t0)
         history.add(pose, network_pose, relative, source, length_source, ms)
         refined, self._closed = tuple(self._closed), []
@@ -521,8 +521,8 @@ class Odometry:
 
     def _stretch_step(self, relative: np.ndarray | None, refining) -> None:
         """Add this frame's online step to the stretch since the last keyframe; at a keyframe
-        the stretch goes with the pair's measurement (collected at the next frame, so that
-        the keyframe flow overlaps the rest of this one)."""
+        the stretch goes with the pair's measurement (collected at the end of the frame: the
+        keyframe flow runs on the worker while this thread runs the depth stage)."""
         index = self._history.frames
         if relative is None:  # the stream's first frame
             self._end_stretch()

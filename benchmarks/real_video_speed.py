@@ -7,7 +7,7 @@ and the essential matrix on a second thread beside the networks), the precision 
 infer`` picks on this machine, BatchNorm folded, the depth stage
 (:mod:`savo.infer.engine.depth_stage`: the fused native-size depth, ``fusion``; a path
 without it gives its cost in the same run), the keyframe refinement
-(:mod:`savo.infer.engine.refinement`: its flow every second frame on the geometry thread
+(:mod:`savo.infer.engine.refinement`: its flow every third frame on the geometry thread
 beside the depth stage, waited for at the end of the frame; a path without it gives its cost). The metric path adds the road's flow
 (:mod:`savo.infer.engine.road_scale`, on whichever of the two threads is free first) and
 its plane. ``--pose network`` is the paper's PoseMaskNet pose. Frames: the real KITTI odometry images
@@ -132,17 +132,20 @@ def _run(args) -> int:
     h, w = frames[0].shape[:2]
     print(f"KITTI {args.sequence}, {w}x{h}, {args.frames} frames after {args.warmup}, {args.rounds} rounds; {cpu_name()}; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads; load average {_load()}")
-    print(f"{'path (stage medians, ms)':<28} " + " ".join(f"{c:>10}" for c in STAGES) + f" {'fps':>6} {'CPU ms':>7}")
+    print(f"{'path (stage medians, ms)':<28} " + " ".join(f"{c:>10}" for c in STAGES) + f" {'fps':>6} {'CPU ms':>7}"
+          f" {'mean total':>10}")
     medians = {}
     for name in paths:
         ms = {c: float(np.median([t for r in rounds for t in r[name]["timings"][c]])) for c in STAGES}
         medians[name] = ms
         cpu_ms = float(np.median([r[name]["cpu_ms"] for r in rounds]))
+        mean = float(np.mean([t for r in rounds for t in r[name]["timings"]["total"]]))
         print(f"{LABELS[name]:<28} " + " ".join(f"{ms[c]:>10.2f}" for c in STAGES) + f" {1000.0 / ms['total']:>6.1f}"
-              f" {cpu_ms:>7.1f}")
+              f" {cpu_ms:>7.1f} {mean:>10.2f}")
     classical = [r["classical_ms"] for r in rounds]
     print(f"{'classical (ORB + 5-point)':<28} {'':>10} " + f"{float(np.median(classical)):>10.2f} (median ms a frame, detection to pose)")
-    print("(medians over frames: the stages need not add up to the total's median; geometry runs beside the networks)")
+    print("(medians over frames: the stages need not add up to the total's median; geometry runs beside the networks;\n"
+          " CPU ms: median; mean total: the mean over frames, which counts the refinement's keyframes, every third frame)")
     print(f"\n{'round':<6} {'default':>8} {'metric':>8} {'network':>8} {'classical':>10} {'metric/default':>15} "
           f"{'default/classical':>18}   {'CPU ms: default':>15} {'metric':>7} {'ratio':>6}")
     ratios = []

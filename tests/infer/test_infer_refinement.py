@@ -14,6 +14,8 @@ from savo.infer.engine.geometric_pose import texture_gradient
 from savo.infer.engine.refinement import KeyframePair, KeyframeRefinement, RefinementSettings
 from two_view_scenes import K, pose, render
 
+GAP = RefinementSettings().gap  # frames from one keyframe to the next
+
 
 def _grey(cam_to_world: np.ndarray) -> np.ndarray:
     return render(cam_to_world)[..., 0].copy()
@@ -49,10 +51,11 @@ def _drift_deg(truth: np.ndarray, steps: np.ndarray) -> float:
 
 def test_injected_rotation_errors_come_out_with_less_drift():
     """A drive that turns 0.4 deg a frame, 0.4 m a frame, with 0.06 deg of pitch bias and 0.03
-    deg of noise put into each online step: 8 steps drift about 0.5 deg. Each keyframe pair
-    of the world is measured within a few hundredths of a degree, so the refined chain must
-    end at most a third as far off (the margin covers the renders' own measurement error)."""
-    truth = np.stack([pose(yaw_deg=0.4 * i, z=0.4 * i) for i in range(9)])
+    deg of noise put into each online step: three keyframe stretches (9 steps at a gap of
+    3) drift about 0.6 deg. Each keyframe pair of the world is measured within a few
+    hundredths of a degree, so the refined chain must end at most a third as far off (the
+    margin covers the renders' own measurement error)."""
+    truth = np.stack([pose(yaw_deg=0.4 * i, z=0.4 * i) for i in range(3 * GAP + 1)])
     rng = np.random.default_rng(3)
     steps = _exact_steps(truth)
     for T in steps:
@@ -61,7 +64,7 @@ def test_injected_rotation_errors_come_out_with_less_drift():
     before, after = _drift_deg(truth, steps), _drift_deg(truth, refined)
     assert before > 0.4
     assert after < before / 3, (before, after)
-    assert ref.counts["refined"] == 4
+    assert ref.counts["refined"] == 3
     # the lengths are the online ones: the refinement never touches the scale
     np.testing.assert_allclose(np.linalg.norm(refined[:, :3, 3], axis=1), np.linalg.norm(steps[:, :3, 3], axis=1), rtol=1e-12)
 
@@ -69,7 +72,7 @@ def test_injected_rotation_errors_come_out_with_less_drift():
 def test_a_standstill_stays_put():
     """The same view five times (a car at a red light) with online steps that are exact
     identities: every stretch is ``stationary`` and the chain does not move or turn."""
-    truth = np.stack([pose(z=2.0)] * 5)
+    truth = np.stack([pose(z=2.0)] * (2 * GAP + 1))
     steps = _exact_steps(truth)
     refined, ref = _run(truth, steps)
     assert ref.counts == {"stationary": 2}
@@ -77,19 +80,19 @@ def test_a_standstill_stays_put():
 
 
 def test_a_pure_rotation_keeps_its_zero_translation():
-    """Yawing on the spot 0.5 deg a frame, online steps with 0.1 deg too much yaw each and no
+    """Yawing on the spot 0.4 deg a frame, online steps with 0.1 deg too much yaw each and no
     translation: the refined steps turn by the true amount (DIS measures this world's pure
-    rotations within 5 %: 0.05 deg for a keyframe pair's 1 deg, so two stretches end within
-    0.1 deg, against the online 0.4) and still translate by exactly nothing (no scale is
-    made up or lost)."""
-    truth = np.stack([pose(yaw_deg=0.5 * i, z=1.0) for i in range(5)])
+    rotations within 5 %: 0.06 deg for a keyframe pair's 1.2 deg, so two stretches end
+    within 0.12 deg, against the online 0.6) and still translate by exactly nothing (no
+    scale is made up or lost)."""
+    truth = np.stack([pose(yaw_deg=0.4 * i, z=1.0) for i in range(2 * GAP + 1)])
     steps = _exact_steps(truth)
     for T in steps:
         T[:3, :3] = T[:3, :3] @ so3_exp(np.radians([0.0, 0.1, 0.0]))
     refined, ref = _run(truth, steps)
     assert ref.counts["refined"] == 2
     assert np.all(refined[:, :3, 3] == 0.0)
-    assert _drift_deg(truth, steps) > 0.35 and _drift_deg(truth, refined) < 0.1
+    assert _drift_deg(truth, steps) > 0.55 and _drift_deg(truth, refined) < 0.12
 
 
 def test_a_blank_keyframe_keeps_the_online_steps():
@@ -98,9 +101,9 @@ def test_a_blank_keyframe_keeps_the_online_steps():
     g = _grey(pose())
     assert ref.tick() and ref.observe(g, texture_gradient(g)) is None
     blank = np.full_like(g, 128)
-    assert not ref.tick() and ref.tick()
+    assert not any(ref.tick() for _ in range(GAP - 1)) and ref.tick()
     pair = ref.observe(blank, texture_gradient(blank))
-    steps = np.stack([pose(z=0.8), pose(z=0.8)])
+    steps = np.stack([pose(z=0.4)] * GAP)
     refined, outcome = ref.close(steps, pair)
     assert outcome == "no_pose" and np.array_equal(refined, steps) and ref.counts == {"no_pose": 1}
 
@@ -110,15 +113,14 @@ def test_a_wrong_measurement_keeps_the_online_steps(off_deg, expected):
     """A keyframe pair whose measured rotation is off (0.3 deg: below the correction bound,
     but it explains the pair's points worse than the exact online steps; 2 deg: above the
     bound) keeps the online steps, and the outcome is counted."""
-    truth = np.stack([pose(z=0.0), pose(yaw_deg=0.4, z=0.4), pose(yaw_deg=0.8, z=0.8)])
+    truth = np.stack([pose(yaw_deg=0.4 * i, z=0.4 * i) for i in range(GAP + 1)])
     steps = _exact_steps(truth)
     ref = KeyframeRefinement(K)
-    g0, g2 = _grey(truth[0]), _grey(truth[2])
-    ref.tick()
+    g0, g1 = _grey(truth[0]), _grey(truth[-1])
+    assert ref.tick()
     ref.observe(g0, texture_gradient(g0))
-    ref.tick()
-    ref.tick()
-    pair = ref.observe(g2, texture_gradient(g2))
+    assert [ref.tick() for _ in range(GAP)][-1]
+    pair = ref.observe(g1, texture_gradient(g1))
     assert pair.T_prev_new is not None
     wrong = pair.T_prev_new.copy()
     wrong[:3, :3] = wrong[:3, :3] @ so3_exp(np.radians([off_deg, 0.0, 0.0]))
@@ -138,10 +140,11 @@ def test_the_engine_hands_out_every_frame_once_in_order(tiny_ckpt):
     stretch late, every frame exactly once and in order (the first frame's identity
     first), and after :meth:`flush_refinement` the refined trajectory has one pose a frame;
     its rotations drift no more than the online ones (here the online ones are already
-    good: the margin is 0.05 deg, the world's measurement error over four stretches)."""
+    good: the margin is 0.05 deg, the world's measurement error over two stretches)."""
     import savo
 
-    truth = [pose(yaw_deg=0.4 * i, z=0.4 * i) for i in range(9)]
+    n = 2 * GAP + 3  # two stretches and two frames after the last keyframe
+    truth = [pose(yaw_deg=0.4 * i, z=0.4 * i) for i in range(n)]
     vo = savo.Odometry.from_checkpoint(tiny_ckpt, K=K)
     seen = []
     for T in truth:
@@ -150,9 +153,9 @@ def test_the_engine_hands_out_every_frame_once_in_order(tiny_ckpt):
         seen.extend(r.refined)
     seen.extend(vo.flush_refinement())
     vo.close()
-    assert [i for i, _ in seen] == list(range(9))
+    assert [i for i, _ in seen] == list(range(n))
     refined = vo.refined_trajectory
-    assert refined.shape == (9, 4, 4) and sum(vo.refine_counts.values()) == 4
+    assert refined.shape == (n, 4, 4) and sum(vo.refine_counts.values()) == 2
     online_err = rotation_angle_deg(vo.trajectory[-1][:3, :3].T @ truth[-1][:3, :3])
     refined_err = rotation_angle_deg(refined[-1][:3, :3].T @ truth[-1][:3, :3])
     assert refined_err <= online_err + 0.05, (online_err, refined_err)

@@ -10,9 +10,9 @@ at the geometry resolution (0.4 of the native size) the pose flow is a 0.2-scale
 bundle adjustment over tracks of that flow (windows of 3-5 frames, Huber, the inverse
 depths eliminated) kept the bias (r_err 0.50-0.64 deg/100 m against the online 0.59); the
 same DIS down to the geometry image's own pixels (``finest_scale`` 0) removed most of it
-(two-view r_err 0.29), and measured between keyframes two frames apart, 0.22 (07) and 0.23
-(06). That flow costs about three times the pose flow, so it runs on keyframes only, on
-the geometry thread after the pose flow.
+(two-view r_err 0.29), and measured between keyframes three frames apart, 0.25 (07) and
+0.19 (06). That flow costs about three times the pose flow (four times the pixels), so it
+runs on keyframes only (every third frame), on the geometry thread after the pose flow.
 
 Per keyframe (:meth:`KeyframeRefinement.observe`, on the worker thread): DIS forward and
 backward between the last keyframe and this frame at the geometry resolution, the
@@ -64,16 +64,18 @@ class RefinementSettings:
     """Settings of the keyframe refinement (pixels at the geometry resolution).
 
     Attributes:
-        gap: frames from one keyframe to the next (2: measured against 3, 4 and every
-            frame, docs/experiments/real_video.md).
+        gap: frames from one keyframe to the next (3: measured against 2 and 4,
+            docs/experiments/real_video.md, "Drift on long drives").
         flow_preset: DIS preset of the keyframe flows.
         finest_scale: DIS's finest pyramid level (0: the geometry image's own pixels).
+        refinement_iterations: DIS's variational refinement iterations (the preset's 5
+            cost a third of the flow and gave no better rotations on 06 / 07).
         grid_step, max_fb_error_px, min_gradient, threshold_px, min_points, stationary_px,
             rotation_only_px: as :class:`~savo.infer.engine.geometric_pose.GeometricPoseSettings`.
         max_correction_deg: a larger correction of a stretch's rotation is a failed pair.
     """
 
-    gap: int = 2
+    gap: int = 3
     flow_preset: str = "medium"
     finest_scale: int = 0
     grid_step: int = 4
@@ -84,6 +86,7 @@ class RefinementSettings:
     stationary_px: float = 0.5
     rotation_only_px: float = 0.3
     max_correction_deg: float = 0.5
+    refinement_iterations: int = 0
 
     def __post_init__(self):
         if self.gap < 1:
@@ -116,6 +119,8 @@ class KeyframeRefinement:
         self.K = np.asarray(K, dtype=np.float64)
         self._forward = dis_flow(st.flow_preset, finest_scale=st.finest_scale)
         self._backward = dis_flow(st.flow_preset, finest_scale=st.finest_scale)
+        for d in (self._forward, self._backward):
+            d.setVariationalRefinementIterations(st.refinement_iterations)
         self.counts: Counter = Counter()
         self.reset()
 

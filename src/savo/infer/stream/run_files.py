@@ -7,7 +7,7 @@ files, and where ``--resume`` picks up.
 - :class:`StreamFiles`: ``frames.jsonl``, ``trajectory_kitti.txt``, ``trajectory_tum.txt``
   appended frame by frame (:mod:`savo.infer.stream.records`), ``trajectory_refined_kitti.txt``
   (the keyframe-refined trajectory, :mod:`savo.infer.engine.refinement`) appended as each
-  keyframe stretch closes (at most a frame behind; whole lines, so a kill keeps what was
+  keyframe stretch closes (at most two frames behind; whole lines, so a kill keeps what was
   written), and ``stream.json``, the settings of the run that ``--resume`` checks. A
   resumed run keeps the refined file's lines up to the frames done and fills the ones it
   lacks (the open stretch of the stopped run) with the online poses: the refined

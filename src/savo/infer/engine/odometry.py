@@ -137,6 +137,12 @@ class Odometry:
             answer; :meth:`reset` keeps the intrinsics found (the same camera).
         warm_up: the warm-up's rule (None: :class:`WarmUp`'s defaults).
         fusion: settings of the fusion (None: its defaults).
+        refine: with the geometric stage, the keyframe refinement
+            (:mod:`savo.infer.engine.refinement`): every third frame the rotation since the
+            last keyframe measured again with a finer flow on the worker thread; the refined
+            steps come out in :attr:`FrameResult.refined` (:attr:`refined_trajectory`,
+            :meth:`flush_refinement` at the end of a stream); :attr:`trajectory` stays online.
+        refinement: its settings (None: :class:`RefinementSettings`' defaults).
     """
 
     def __init__(

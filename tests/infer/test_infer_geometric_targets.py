@@ -19,6 +19,7 @@ from savo.data.targets import GeometricTargets, depth_weight, save_targets
 
 N_FRAMES = 20  # the last 6 (one clip of 5 and its predecessor) are held out, 9 clips train
 STEPS = 40
+FACTOR = 100.0  # the targets file's metres per model unit
 
 
 def _poses(n: int = N_FRAMES) -> np.ndarray:
@@ -40,8 +41,10 @@ def scene(tmp_path_factory) -> dict:
     weights = np.ones(N_FRAMES, np.float32)
     weights[0] = 0.0  # no step into the first frame
     path = root / "targets.npz"
+    # In the network's units (as savo adapt gives them, data.geometry_targets_units=model): a fresh
+    # CPU-preset network starts at depth 0.2 (model.depth_init), the world is 5-40 m.
     save_targets(path, poses, weights, np.log(depth), np.full(depth.shape, 0.05, np.float32), world.HW,
-                 {"record": {"metres_per_model_unit": None}})
+                 {"record": {"metres_per_model_unit": FACTOR}})
     return {"root": root, "frames": frames, "targets": path, "poses": poses}
 
 
@@ -112,9 +115,10 @@ def test_units_model_divides_depth_and_translation_by_the_files_factor(scene, tm
 def test_targets_of_the_renderers_truth_pull_the_network_towards_them(scene, tmp_path):
     """A/B at equal steps, same seed, same clips: with the targets (all three weights 1) the
     network's held-out depth and steps come closer to the truth than with the paper's losses
-    alone. Measured (2-core EPYC, 40 steps): depth |log| about 0.29 against 1.9, rotation
-    0.41 against 0.55 deg, translation 0.27 against 0.99 (relative); the bounds keep margins of
-    2x on the depth and translation, where the A arm cannot reach them by chance."""
+    alone. Measured (2-core EPYC, 40 steps, deterministic): depth |log| 0.21 against 0.63,
+    rotation 0.081 against 0.39 deg, relative translation 0.11 against 0.41; the bound (half the
+    A arm's on each) leaves the B arm a margin of 1.4x to 2.5x, and fails if a term's pull is lost
+    (the relative translation clamped at 1, which left it untaught, gave 0.58 against 0.41)."""
     from savo.checkpoint_io import load_model
     from savo.data.factory import build_dataset
     from savo.infer.adapt import geometry_agreement
@@ -133,7 +137,7 @@ def test_targets_of_the_renderers_truth_pull_the_network_towards_them(scene, tmp
     on, off = found["on"], found["off"]
     assert on["depth_log_l1"] < 0.5 * off["depth_log_l1"], found
     assert on["trans"] < 0.5 * off["trans"], found
-    assert on["rot_deg"] < off["rot_deg"], found
+    assert on["rot_deg"] < 0.5 * off["rot_deg"], found
 
 
 def test_resume_keeps_the_targets_and_their_weights(scene, tmp_path):

@@ -10,8 +10,8 @@ confident steps' relative poses, in the trajectory's units (metres with ``--came
 - :func:`pose_target_errors`: for each consecutive pair (i, i+1) the network's ``T_i_{i+1}``
   against the target's ``inv(P_i) P_{i+1}``, weighted by the target step's confidence
   (``pose_weight[:, i+1]``): the rotation angle of ``R^T R*`` in **degrees** and the
-  relative translation difference ``min(1, ||t - t*|| / ||t*||)`` (free of the units; a
-  step of no length, whose relative error is undefined, is left out).
+  relative translation difference ``e = ||t - t*|| / ||t*||`` (free of the units; ``1 + log e``
+  beyond 1; a step of no length, whose relative error is undefined, is left out).
 
 Each returns the weighted mean and the weight it was taken over; with no weight (no target
 in the batch, a texture-less video) the mean is an exact zero with no gradient, never NaN.
@@ -100,7 +100,10 @@ def pose_target_errors(
     R_err = Tn[..., :3, :3].transpose(-1, -2) @ target[..., :3, :3]
     rot = rotation_angle(R_err, eps) * (180.0 / math.pi)
     dt = Tn[..., :3, 3] - target[..., :3, 3]
-    trans = (torch.sqrt((dt * dt).sum(-1) + eps) / length.clamp(min=MIN_STEP)).clamp(max=1.0)
+    rel = torch.sqrt((dt * dt).sum(-1) + eps) / length.clamp(min=MIN_STEP)
+    # Beyond 1 (a step off by its own length) the error grows as 1 + log: bounded against an
+    # outlier, with a gradient still (a clamp would leave a far-off translation untaught).
+    trans = torch.where(rel < 1.0, rel, 1.0 + torch.log(rel.clamp(min=1.0)))
     r, total = _weighted_mean(rot, w)
     t, _ = _weighted_mean(trans, w)
     return r, t, total

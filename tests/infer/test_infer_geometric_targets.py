@@ -87,12 +87,12 @@ def test_clips_carry_the_targets_through_the_augmentation(scene):
     assert has.float().mean() > 0.8  # the world is measured everywhere; the rotation leaves empty corners
     assert torch.all(item["depth_weight"][has] == 1.0) and torch.all(item["depth_weight"][~has] == 0.0)
     # The augmentation's camera rotation turns the relative steps as it turns the camera: a step's
-    # rotation angle and length stay those of the world, whatever the in-plane rotation.
+    # rotation angle and length stay those of the world (in model units), whatever the in-plane rotation.
     P = item["pose_target"].double()
     rel = torch.linalg.inv(P[:-1]) @ P[1:]
     angle = torch.rad2deg(torch.arccos(((rel[:, 0, 0] + rel[:, 1, 1] + rel[:, 2, 2] - 1) / 2).clamp(-1, 1)))
     assert torch.allclose(angle, torch.full_like(angle, 0.6), atol=1e-3)
-    assert torch.allclose(rel[:, :3, 3].norm(dim=-1), torch.full((L - 1,), 0.8, dtype=torch.float64), atol=1e-5)
+    assert torch.allclose(rel[:, :3, 3].norm(dim=-1), torch.full((L - 1,), 0.8 / FACTOR, dtype=torch.float64), atol=1e-7)
 
 
 def test_units_model_divides_depth_and_translation_by_the_files_factor(scene, tmp_path):
@@ -155,18 +155,20 @@ def test_resume_keeps_the_targets_and_their_weights(scene, tmp_path):
 
 
 def test_a_video_without_geometry_adapts_with_the_papers_losses_and_says_so(tiny_ckpt, tmp_path, capsys):
-    """No texture: the geometric stage declines every step; the adaptation runs with the paper's
+    """No texture and no motion (a still grey ramp): the geometric stage takes no step itself; the adaptation runs with the paper's
     losses alone, with finite losses, and the summary and the output say why."""
     from savo.cli.main import main
+    from savo.infer.geometric_targets import MIN_CONFIDENT_STEPS
 
-    blank = write_folder(tmp_path / "blank", [np.full((90, 150, 3), 128, np.uint8) for _ in range(12)])
+    ramp = np.repeat(np.linspace(60, 200, 90, dtype=np.float32)[:, None, None], 150, 1).repeat(3, 2).astype(np.uint8)
+    blank = write_folder(tmp_path / "blank", [ramp.copy() for _ in range(20)])  # no texture, no motion
     out = tmp_path / "out"
     rc = main(["adapt", "--quiet", "--input", str(blank), "--out", str(out), "--fx", "100", "--checkpoint", str(tiny_ckpt),
                "--max-steps", "2", "data.num_workers=0", "train.val_every=0", "--no-colormap", "--no-plot"])
     stdout = capsys.readouterr().out
     assert rc == 0
     geo = json.loads((out / "summary.json").read_text())["adapt"]["geometry_targets"]
-    assert geo["used"] is False and geo["confident_steps"] == 0 and "paper's losses alone" in geo["reason"]
+    assert geo["used"] is False and geo["confident_steps"] < MIN_CONFIDENT_STEPS and "paper's losses alone" in geo["reason"]
     assert geo["agreement"] is None and "geometric targets not used" in stdout
     cfg = (out / "config.yaml").read_text()
     assert "geometry_targets: null" in cfg and "lambda_geo_depth: 0.0" in cfg

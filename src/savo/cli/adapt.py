@@ -105,6 +105,11 @@ def run(args: argparse.Namespace) -> int:
         if ground and ground.get("scale") is not None
         else "(model units)"
     )
+    print(
+        f"adapted {a['steps']} steps in {a['train_seconds']:.0f} s on {a['device']}: photometric error "
+        f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f} on {pho['measured_on']}; "
+        f"{summary['frames']} frames -> {args.out}, path length {summary['path_length']:.2f} {units}"
+    )
     geo = a["geometry_targets"]
     agreement = geo.get("agreement")
     if agreement is not None:
@@ -115,12 +120,7 @@ def run(args: argparse.Namespace) -> int:
 
         print(f"geometric targets ({geo['confident_steps']} confident steps): on {agreement['measured_on']}, the network "
               f"against the geometry: depth |log| {show('depth_log_l1')}, rotation {show('rot_deg')} deg, "
-              f"translation {show('trans')}")
+              f"relative translation {show('trans')}")
     elif geo.get("reason"):
         print(f"geometric targets not used: {geo['reason']}")
-    print(
-        f"adapted {a['steps']} steps in {a['train_seconds']:.0f} s on {a['device']}: photometric error "
-        f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f} on {pho['measured_on']}; "
-        f"{summary['frames']} frames -> {args.out}, path length {summary['path_length']:.2f} {units}"
-    )
     return 0

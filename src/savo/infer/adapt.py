@@ -313,13 +313,15 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
         opts, calibration = _self_calibrated(opts)
     init_path = Path(opts.checkpoint) if opts.checkpoint is not None else weights.default_checkpoint()
     state = ckpt_io.load_checkpoint(init_path)
-    device = resolve_device(adapt_config(state["config"], opts, source.kind, str(init_path)).train.device)
+    plain = adapt_config(state["config"], opts, source.kind, str(init_path))
+    device = resolve_device(plain.train.device)
+    build_dataset(plain, split="train")  # a video too short for one clip fails here, before the geometric pass
     targets_path, targets_record = None, {"used": False, "reason": "--no-geometry-targets"}
     if opts.geometry_targets:
         targets_path, targets_record = _geometry_targets(opts, init_path, source, out, str(device))
     cfg = adapt_config(state["config"], opts, source.kind, str(init_path), targets=targets_path)
 
-    train_set = build_dataset(cfg, split="train")  # a video too short for one clip fails here
+    train_set = build_dataset(cfg, split="train")
     val_set = build_dataset(cfg, split="val", allow_empty=True)
     held_out = bool(getattr(val_set, "held_out", False))
     if len(val_set) == 0:
@@ -401,6 +403,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
         "geometry_targets": targets_record
         | {
             "weights": {k: getattr(cfg.loss, k) for k in GEOMETRY_WEIGHTS},
+            "training_units": cfg.data.geometry_targets_units,
             "agreement": None
             if geo_before is None
             else {

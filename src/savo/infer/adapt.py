@@ -269,12 +269,12 @@ def _geometry_targets(opts: AdaptOptions, init_path: Path, source, out: Path, de
     first = next(iter(source), None)
     if first is None:
         return None, {"used": False, "reason": "the input delivered no frame"}
-    K = resolve_intrinsics(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, first.image.shape[:2])
+    K, distortion = resolve_camera(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, first.image.shape[:2])
     path = out / "geometry_targets.npz"
     out.mkdir(parents=True, exist_ok=True)
     _say(opts, f"[0/4] the geometric stage over {opts.input} for the training targets")
     targets, record = compute_targets(opts.input, path, init_path, K, camera_height=opts.camera_height, fps=opts.fps,
-                                      device=device)
+                                      device=device, distortion=distortion)
     if targets.confident_steps < MIN_CONFIDENT_STEPS:
         reason = (f"only {targets.confident_steps} confident geometric steps (fewer than {MIN_CONFIDENT_STEPS}): "
                   "adapting with the paper's losses alone")

@@ -59,18 +59,22 @@ def compute_targets(
     camera_height: float | None = None,
     fps: float | None = None,
     device: str = "cpu",
+    distortion: np.ndarray | None = None,
 ) -> tuple[GeometricTargets, dict[str, Any]]:
     """(the targets, their record for the summary): computed into ``out_path``, or read from it
     when it holds the targets of the same input, checkpoint, intrinsics and camera height.
 
     ``K``: (3, 3) intrinsics of the frames at their native size (None: the engine's
-    self-calibration, whose warm-up frames have no geometric step).
+    self-calibration, whose warm-up frames have no geometric step); ``distortion``: the lens's
+    OpenCV coefficients (the engine undistorts every frame first).
     """
     from savo.infer.engine.odometry import Odometry
     from savo.infer.stream.sources import open_source
 
     out_path = Path(out_path)
     identity = targets_identity(input_path, checkpoint, K, camera_height, fps)
+    if distortion is not None:
+        identity["distortion"] = np.round(np.asarray(distortion, dtype=np.float64), 8).tolist()
     if out_path.is_file():
         try:
             cached = GeometricTargets(out_path)
@@ -81,7 +85,8 @@ def compute_targets(
             log.warning("geometric targets: %s is not usable (%s); computing them again", out_path, e)
     t0 = time.perf_counter()
     source = open_source(input_path, fps=fps)
-    engine = Odometry.from_checkpoint(checkpoint, device=device, K=K, camera_height=camera_height, pose="geometric")
+    engine = Odometry.from_checkpoint(checkpoint, device=device, K=K, distortion=distortion, camera_height=camera_height,
+                                      pose="geometric")
     poses, weights, logs, sigmas, sources = [], [], [], [], Counter()
     native_hw = None
     try:

@@ -406,3 +406,16 @@ def test_real_kitti_raw_calib_on_odometry_frames_is_rescaled_with_a_warning(tiny
     caplog.clear()
     assert _infer(capsys, tiny_ckpt, folder, tmp_path / "out2", "--calib", seq / "calib.txt")[0] == 0
     assert "the calibration is for" not in caplog.text
+
+
+def test_no_refinement_repeats_the_online_trajectory_and_resume_checks_it(tiny_ckpt, long_folder, tmp_path, capsys):
+    """--no-refinement: trajectory_refined_kitti.txt holds the online poses line for line;
+    a run resumed with the other setting is an error naming it."""
+    out = tmp_path / "plain"
+    rc, err = _infer(capsys, tiny_ckpt, long_folder, out, "--fx", "80", "--max-frames", "12", "--no-refinement")
+    assert rc == 0, err
+    online, refined = read_kitti_poses(out / "trajectory_kitti.txt"), read_kitti_poses(out / "trajectory_refined_kitti.txt")
+    assert len(online) == len(refined) == 12
+    np.testing.assert_allclose(refined, online, atol=1e-9)
+    rc, err = _infer(capsys, tiny_ckpt, long_folder, out, "--fx", "80", "--resume")
+    assert rc == 2 and "refine False -> True" in user_error(err, "--resume")

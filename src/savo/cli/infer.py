@@ -64,6 +64,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "pose's triangulation (the default where the geometric pose runs)",
     )
     parser.add_argument(
+        "--no-refinement", action="store_true",
+        help="no keyframe refinement of the rotations (savo.infer.engine.refinement): trajectory_refined_kitti.txt "
+        "then repeats the online trajectory",
+    )
+    parser.add_argument(
         "--lstm-window", type=int, metavar="N",
         help="reset the CodeLSTM state every N frames (default: carry it over the whole stream)",
     )
@@ -101,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
             precision=args.precision,
             pose=args.pose,
             fuse_depth=not args.no_depth_fusion,
+            refine=not args.no_refinement,
             resume=args.resume,
             max_seconds=args.max_seconds,
             read_timeout=args.read_timeout,

@@ -54,6 +54,7 @@ class InferOptions:
     read_timeout: float = 10.0  # seconds a live source may go without a frame before it counts as stalled
     skip_duplicates: bool = True  # skip blank frames and frames repeating the last one (savo.infer.stream.frame_screen)
     fuse_depth: bool = True  # with the geometric pose: each map fused with the geometry (savo.infer.engine.depth_stage)
+    refine: bool = True  # with the geometric pose: the keyframe refinement (savo.infer.engine.refinement)
 
 
 def check_device(spec: str, flag: str = "--device") -> None:

@@ -110,7 +110,7 @@ def _load_engine(opts: InferOptions):
     engine = load_engine(
         checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision,
         pose=opts.pose, camera_height=opts.camera_height if opts.pose == "geometric" else None, fuse_depth=opts.fuse_depth,
-        history=2,  # every frame goes to disk as it is done: the engine keeps only what the next step needs
+        refine=opts.refine, history=2,  # every frame goes to disk as it is done: the engine keeps only what the next step needs
     )
     return checkpoint, engine
 

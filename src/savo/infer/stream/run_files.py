@@ -52,7 +52,7 @@ REFINED = "trajectory_refined_kitti.txt"
 SPILL = "depth_spill.f32"
 #: The settings a resumed run must share with the run it continues.
 RESUME_KEYS = ("input", "checkpoint", "fps", "depth_scale", "camera_height", "calib", "fx", "fy", "cx", "cy", "pose",
-               "fuse_depth")
+               "fuse_depth", "refine")
 
 
 class StopSignals:
@@ -236,6 +236,7 @@ class StreamFiles:
             "native_size": None if native_hw is None else list(native_hw),
             "pose": opts.pose,
             "fuse_depth": opts.fuse_depth,
+            "refine": opts.refine,
         }
 
     def write_info(self, info: dict[str, Any]) -> None:

@@ -16,11 +16,8 @@ examples:
 
 The architecture, image size, losses and optimiser settings come from the checkpoint's
 config (default: the weights shipped with savo); key=value overrides apply on top (not
-to model.* or the data source). No ground truth is read. Before training the geometric stage runs
-over the video: its confident poses and triangulated depths become extra, confidence-weighted
-loss terms (loss.lambda_geo_depth/rot/trans; --no-geometry-targets: off). The last 10 % of a
-long enough video is held out of training and measures the photometric error and the
-agreement with the geometry before and after.
+to model.* or the data source). No ground truth is read. The last 10 % of a long enough
+video is held out of training and measures the photometric error before and after.
 OUT holds savo infer's outputs, the training run (config.yaml, metrics.jsonl, tb/) and
 the adapted checkpoint checkpoints/last.pt.
 """
@@ -57,11 +54,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, help="frame rate for the TUM timestamps (default: the video's, 10 for folders)")
     parser.add_argument("--lstm-window", type=int, metavar="N", help="inference: reset the CodeLSTM state every N frames")
     parser.add_argument(
-        "--no-geometry-targets", action="store_true",
-        help="train with the paper's losses alone (default: also with the geometric stage's poses and triangulated "
-        "depths of the video as confidence-weighted targets, loss.lambda_geo_*)",
-    )
-    parser.add_argument(
         "--pose", default="geometric", choices=["geometric", "network"],
         help="inference: where each step's pose comes from (see savo infer --help; default geometric)",
     )
@@ -94,7 +86,6 @@ def run(args: argparse.Namespace) -> int:
             lstm_window=args.lstm_window,
             progress=not args.quiet,
             pose=args.pose,
-            geometry_targets=not args.no_geometry_targets,
         )
     )
     a = summary["adapt"]
@@ -110,17 +101,4 @@ def run(args: argparse.Namespace) -> int:
         f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f} on {pho['measured_on']}; "
         f"{summary['frames']} frames -> {args.out}, path length {summary['path_length']:.2f} {units}"
     )
-    geo = a["geometry_targets"]
-    agreement = geo.get("agreement")
-    if agreement is not None:
-        b, f = agreement["before"], agreement["after"]
-
-        def show(key: str) -> str:
-            return "n/a" if b[key] is None or f[key] is None else f"{b[key]:.3g} -> {f[key]:.3g}"
-
-        print(f"geometric targets ({geo['confident_steps']} confident steps): on {agreement['measured_on']}, the network "
-              f"against the geometry: depth |log| {show('depth_log_l1')}, rotation {show('rot_deg')} deg, "
-              f"relative translation {show('trans')}")
-    elif geo.get("reason"):
-        print(f"geometric targets not used: {geo['reason']}")
     return 0

@@ -62,6 +62,8 @@ __all__ = [
     "joint_principal_point",
     "combine_windows",
     "window_tracks",
+    "one_window_tracks",
+    "may_observe_focal",
     "estimate_intrinsics",
     "estimate_from_windows",
     "observing_windows",
@@ -831,14 +833,37 @@ def window_tracks(
     out = []
     span = st.window - 1
     for s in range(0, len(flows_forward) - span + 1, st.stride):
-        tracks = chain_tracks(
-            flows_forward[s : s + span], flows_backward[s : s + span], None if gradients is None else gradients[s],
-            step=st.track_step, max_fb_error=st.max_fb_error_px, min_gradient=st.min_gradient,
-            min_tracks=st.min_tracks, min_share=st.min_track_share,
-        )
-        if tracks.shape[1] >= 3 and len(tracks) >= st.min_tracks and np.median(np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)) >= st.min_motion_px:
+        tracks = one_window_tracks(flows_forward[s : s + span], flows_backward[s : s + span],
+                                   None if gradients is None else gradients[s], st)
+        if tracks is not None:
             out.append((s, tracks))
     return out
+
+
+def one_window_tracks(
+    flows_forward: list[np.ndarray],
+    flows_backward: list[np.ndarray],
+    gradient: np.ndarray | None,
+    settings: SelfCalibrationSettings,
+) -> np.ndarray | None:
+    """One window's (N, n, 2) tracks (:func:`chain_tracks` with the settings' thresholds),
+    None where it has fewer than 3 frames or ``min_tracks`` tracks, or moves less than
+    ``min_motion_px`` (a standstill shows nothing)."""
+    st = settings
+    tracks = chain_tracks(flows_forward, flows_backward, gradient, step=st.track_step, max_fb_error=st.max_fb_error_px,
+                          min_gradient=st.min_gradient, min_tracks=st.min_tracks, min_share=st.min_track_share)
+    if tracks.shape[1] < 3 or len(tracks) < st.min_tracks:
+        return None
+    if np.median(np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)) < st.min_motion_px:
+        return None
+    return tracks
+
+
+def may_observe_focal(tracks: np.ndarray, K: np.ndarray, settings: SelfCalibrationSettings) -> bool:
+    """Whether a window's tracks turn enough (half ``min_rotation_deg``, by the best pure
+    rotation of their rays under ``K``) to be worth a fit: one that hardly turns does not
+    observe f, and its fit would cost for nothing."""
+    return rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], K)) >= 0.5 * settings.min_rotation_deg
 
 
 def estimate_intrinsics(
@@ -882,11 +907,7 @@ def estimate_from_windows(
     st = settings or SelfCalibrationSettings()
     hw = _check_hw(image_hw)
     K0 = prior_intrinsics(hw, st.prior_fx_ratio)
-    # A window that hardly turns does not observe f: its fit would cost for nothing.
-    turning = [
-        (s, tr) for s, tr in windows
-        if rotation_angle_deg(rotation_between_rays(tr[:, 0], tr[:, -1], K0)) >= 0.5 * st.min_rotation_deg
-    ]
+    turning = [(s, tr) for s, tr in windows if may_observe_focal(tr, K0, st)]
 
     def fit_all(K: np.ndarray) -> tuple[list[WindowCalibration], list[_Window]]:
         fits, states = [], []

@@ -37,11 +37,11 @@ from savo.geometry.self_calibration import (
     SelfCalibrationSettings,
     WindowCalibration,
     calibrate_window,
-    chain_tracks,
     focal_change,
+    may_observe_focal,
     observing_windows,
+    one_window_tracks,
 )
-from savo.geometry.two_view import rotation_angle_deg, rotation_between_rays
 
 __all__ = ["CalibrationCheck", "FocalEvent"]
 
@@ -139,19 +139,9 @@ class CalibrationCheck:
     def _tracks(self) -> np.ndarray | None:
         """The window's tracks (here: a few ms, and the flows need not be kept), None where
         it cannot observe the focal length (too few tracks, no motion, hardly a turn)."""
-        st = self.settings
         flows = list(self._flows)
-        tracks = chain_tracks([f for f, _ in flows], [b for _, b in flows], self._gradients[0], step=st.track_step,
-                              max_fb_error=st.max_fb_error_px, min_gradient=st.min_gradient,
-                              min_tracks=st.min_tracks, min_share=st.min_track_share)
-        if tracks.shape[1] < 3 or len(tracks) < st.min_tracks:
-            return None
-        if np.median(np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)) < st.min_motion_px:
-            return None
-        # A window that hardly turns does not observe f: its fit would cost for nothing.
-        if rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], self.K)) < 0.5 * st.min_rotation_deg:
-            return None
-        return tracks
+        tracks = one_window_tracks([f for f, _ in flows], [b for _, b in flows], self._gradients[0], self.settings)
+        return tracks if tracks is not None and may_observe_focal(tracks, self.K, self.settings) else None
 
     def _fit(self, first: int, tracks: np.ndarray) -> None:
         t0 = time.thread_time()  # CPU time: the thread shares the cores (and the GIL) with the stream

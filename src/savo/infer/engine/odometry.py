@@ -298,7 +298,7 @@ class Odometry:
         self._close_check()
 
     def _close_check(self) -> None:
-        if getattr(self, "calibration_check", None) is not None:
+        if self.calibration_check is not None:
             self.calibration_check.close()
         self.calibration_check = None
 

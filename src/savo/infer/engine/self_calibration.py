@@ -32,8 +32,8 @@ from savo.geometry.lens import edge_displacement_px
 from savo.geometry.self_calibration import (
     IntrinsicsEstimate,
     SelfCalibrationSettings,
-    chain_tracks,
     estimate_from_windows,
+    one_window_tracks,
 )
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
 from savo.infer.engine.road_scale import dis_flow
@@ -109,13 +109,8 @@ class SelfCalibrationStage:
         st = self.settings
         first = self.frames - st.window
         if len(self._flows) == st.window - 1 and first % st.stride == 0:
-            tracks = chain_tracks(
-                [f for f, _ in self._flows], [b for _, b in self._flows], self._gradients[0],
-                step=st.track_step, max_fb_error=st.max_fb_error_px, min_gradient=st.min_gradient,
-                min_tracks=st.min_tracks, min_share=st.min_track_share,
-            )
-            moved = len(tracks) and np.median(np.linalg.norm(tracks[:, -1] - tracks[:, 0], axis=1)) >= st.min_motion_px
-            if tracks.shape[1] >= 3 and len(tracks) >= st.min_tracks and moved:
+            tracks = one_window_tracks([f for f, _ in self._flows], [b for _, b in self._flows], self._gradients[0], st)
+            if tracks is not None:
                 self.windows.append((first, tracks))
         self.seconds += time.perf_counter() - t0
 

@@ -8,8 +8,9 @@ from savo.geometry.two_view import (
     derotated_parallax,
     epipolar_distance,
     essential_pose,
-    fit_road_plane,
     flow_correspondences,
+    plane_homography,
+    road_plane,
     rotation_angle_deg,
     triangulate_depth,
 )
@@ -90,17 +91,36 @@ def test_derotated_parallax_is_zero_for_a_pure_rotation_only():
     assert np.median(derotated_parallax(p_prev, p_new, K, moving)) > 1.0
 
 
-def test_fit_road_plane_finds_the_camera_height_among_outliers():
+def test_road_plane_finds_the_camera_height_among_outliers():
     rng = np.random.default_rng(0)
     road = np.stack([rng.uniform(-4, 4, 300), np.full(300, 1.65), rng.uniform(4, 30, 300)], axis=1)
     pitch = np.radians(2.0)  # a camera pitched down 2 degrees: the normal tilts, the height stays
     R = np.array([[1, 0, 0], [0, np.cos(pitch), -np.sin(pitch)], [0, np.sin(pitch), np.cos(pitch)]])
     clutter = np.stack([rng.uniform(-4, 4, 100), rng.uniform(-1, 1.2, 100), rng.uniform(4, 30, 100)], axis=1)
-    height, share = fit_road_plane(np.concatenate([road, clutter]) @ R.T)
-    assert height == pytest.approx(1.65, rel=1e-6) and share == pytest.approx(0.75, abs=0.02)
-    assert fit_road_plane(clutter[:10]) is None  # too few points
+    plane = road_plane(np.concatenate([road, clutter]) @ R.T)
+    assert plane.height == pytest.approx(1.65, rel=1e-6) and plane.inlier_share == pytest.approx(0.75, abs=0.02)
+    np.testing.assert_allclose(plane.normal, R @ [0.0, 1.0, 0.0], atol=1e-9)  # the pitched road's normal
+    assert road_plane(clutter[:10]) is None  # too few points
     wall = np.stack([rng.uniform(-4, 4, 200), rng.uniform(-2, 2, 200), np.full(200, 10.0)], axis=1)
-    assert fit_road_plane(wall) is None  # no plane below the camera within the tilt limit
+    assert road_plane(wall) is None  # no plane below the camera within the tilt limit
+
+
+def test_plane_homography_maps_the_planes_pixels_between_the_views():
+    rng = np.random.default_rng(1)
+    normal = np.array([0.0, np.cos(0.05), np.sin(0.05)])  # a road seen by a camera pitched 3 degrees
+    X_prev = np.stack([rng.uniform(-3, 3, 50), np.zeros(50), rng.uniform(5, 25, 50)], axis=1)
+    X_prev[:, 1] = (1.6 - X_prev[:, 0] * normal[0] - X_prev[:, 2] * normal[2]) / normal[1]  # on normal . X = 1.6
+    T_prev_new = np.eye(4)
+    T_prev_new[:3, :3] = _rot_y(4.0)
+    T_prev_new[:3, 3] = [0.2, -0.05, 0.9]
+    T_new_prev = np.linalg.inv(T_prev_new)
+    X_new = X_prev @ T_new_prev[:3, :3].T + T_new_prev[:3, 3]
+    pixels = lambda X: (X @ K.T)[:, :2] / X[:, 2:]  # noqa: E731
+    H = plane_homography(K, T_prev_new, normal, 1.6)
+    mapped = np.concatenate([pixels(X_prev), np.ones((50, 1))], axis=1) @ H.T
+    np.testing.assert_allclose(mapped[:, :2] / mapped[:, 2:], pixels(X_new), atol=1e-9)
+    with pytest.raises(ValueError, match="height must be positive"):
+        plane_homography(K, T_prev_new, normal, 0.0)
 
 
 def test_flow_correspondences_keep_only_consistent_points():

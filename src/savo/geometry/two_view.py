@@ -25,9 +25,9 @@ points 5 and 10 ahead of the new camera are 6 and 11 ahead of the previous one, 
 ([6.0, 11.0], [5.0, 10.0])
 >>> x, z = np.meshgrid(np.linspace(-3, 3, 8), np.linspace(4, 20, 8))
 >>> road = np.stack([x.ravel(), np.full(64, 1.65), z.ravel()], axis=1)
->>> height, share = fit_road_plane(road)
->>> round(height, 6), share
-(1.65, 1.0)
+>>> plane = road_plane(road)
+>>> round(plane.height, 6), plane.inlier_share, (plane.normal.round(6) + 0.0).tolist()
+(1.65, 1.0, [0.0, 1.0, 0.0])
 """
 
 from __future__ import annotations
@@ -48,7 +48,9 @@ __all__ = [
     "rotation_angle_deg",
     "epipolar_distance",
     "backproject_points",
-    "fit_road_plane",
+    "RoadPlane",
+    "road_plane",
+    "plane_homography",
 ]
 
 
@@ -293,7 +295,15 @@ def backproject_points(p: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.nd
     return rays * (np.asarray(depth, dtype=np.float64) / rays[:, 2])[:, None]
 
 
-def fit_road_plane(
+class RoadPlane(NamedTuple):
+    """A plane ``normal . X = height`` below a camera (:func:`road_plane`)."""
+
+    normal: np.ndarray  # (3,) unit normal in the camera frame, pointing down (+y) to the road
+    height: float  # the camera's distance to the plane, in the points' unit
+    inlier_share: float  # the share of the points that lie on it
+
+
+def road_plane(
     points: np.ndarray,
     *,
     iterations: int = 200,
@@ -301,8 +311,8 @@ def fit_road_plane(
     max_tilt_deg: float = 20.0,
     min_points: int = 30,
     seed: int = 0,
-) -> tuple[float, float] | None:
-    """The camera's height above the dominant near-horizontal plane below it.
+) -> RoadPlane | None:
+    """The dominant near-horizontal plane below the camera.
 
     RANSAC over 3-point planes whose normal lies within ``max_tilt_deg`` of the camera's
     y axis (down), an inlier within ``band`` times the plane's distance from the camera,
@@ -311,8 +321,8 @@ def fit_road_plane(
     Args:
         points: (N, 3) camera points (x right, y down, z forward), any unit.
     Returns:
-        ``(height, inlier_share)``: the camera's distance to the plane in the points' unit and
-        the share of points on it; None where no plane with ``min_points`` inliers was found.
+        the plane (its normal, the camera's distance to it in the points' unit, the share
+        of points on it), or None where no plane with ``min_points`` inliers was found.
     """
     X = np.asarray(points, dtype=np.float64)
     if X.ndim != 2 or X.shape[1] != 3:
@@ -345,4 +355,16 @@ def fit_road_plane(
     height = float(normal @ centre)
     if not (np.isfinite(height) and height > 0):
         return None
-    return height, float(inliers.mean())
+    return RoadPlane(normal, height, float(inliers.mean()))
+
+
+def plane_homography(K: np.ndarray, T_prev_new: np.ndarray, normal: np.ndarray, height: float) -> np.ndarray:
+    """(3, 3) homography taking previous-image pixels of the plane ``normal . X = height``
+    (previous camera's frame, ``T_prev_new``'s unit) to new-image pixels:
+    ``K (R + t normal^T / height) K^-1`` with ``(R, t)`` of ``inv(T_prev_new)``."""
+    K = _check_K(K)
+    T = np.linalg.inv(np.asarray(T_prev_new, dtype=np.float64))
+    n = np.asarray(normal, dtype=np.float64).reshape(3)
+    if not (np.isfinite(height) and height > 0):
+        raise ValueError(f"plane_homography: height must be positive, got {height}")
+    return K @ (T[:3, :3] + np.outer(T[:3, 3], n) / float(height)) @ np.linalg.inv(K)

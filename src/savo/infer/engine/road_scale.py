@@ -4,14 +4,18 @@ With the camera ``camera_height`` H metres above a flat road, the road in front 
 (a crop below the principal point) is tracked by a DIS flow of its own, finer than the pose
 flow's: the crop at ``road_width`` pixels (400, 0.65 of KITTI's 613-pixel native crop)
 down to the flow's finest pyramid level (at the pose flow's 0.4 and its finest level, 0.2 of the native
-size, the road's large near flow is smoothed: the steps come out a quarter too short). The flow is
+size, the road's large near flow is smoothed: the steps come out a quarter too short), guided
+by the last pair's road plane: the previous frame is warped onto the new one by that plane's
+homography under the last pair's motion, so the flow measures only what is left (DIS reads
+a large flow short even at its finest level, and a short road flow is a road too far: the
+steps came out 3 % short). The flow is
 forward only; its grid points are kept where they lie within ``road_epipolar_px`` of their
 epipolar line under the pair's pose (:func:`savo.geometry.two_view.epipolar_distance`: the
 test of a flow error or a moving car that needs no backward flow). :meth:`RoadScale.track`
 runs beside the pose flow, on whichever of the engine's two threads is free first
 (:meth:`savo.infer.engine.odometry.Odometry.process`). The points are triangulated
 with the pair's unit-length pose and the road's plane fitted
-(:func:`savo.geometry.two_view.fit_road_plane`); its height ``h`` in units of the step gives
+(:func:`savo.geometry.two_view.road_plane`); its height ``h`` in units of the step gives
 the step's length in metres, ``H / h``. The ratio of that length to the depth's length is the
 metres per depth unit, :attr:`RoadScale.metric_factor` (the running median over the stream);
 a step whose road fit fails or disagrees with the factor by more than
@@ -30,8 +34,9 @@ import numpy as np
 from savo.geometry.two_view import (
     backproject_points,
     epipolar_distance,
-    fit_road_plane,
     flow_correspondences,
+    plane_homography,
+    road_plane,
     triangulate_depth,
 )
 
@@ -98,7 +103,9 @@ class RoadScale:
         self.reset()
 
     def reset(self) -> None:
+        self._prev_grey: np.ndarray | None = None  # the previous native frame (the guided warp's source)
         self._prev_road: np.ndarray | None = None
+        self._guide: tuple[np.ndarray, np.ndarray, float] | None = None  # (T_prev_new, normal, height) of the last fit
         self._factors: list[float] = []  # kept sorted: the median of an endless stream in O(1)
 
     def _crop(self, grey_native: np.ndarray) -> np.ndarray:
@@ -114,19 +121,48 @@ class RoadScale:
 
     def track(self, grey_native: np.ndarray) -> RoadTrack | None:
         """The road crop's forward flow from the previous frame to this (h0, w0) uint8 grey
-        frame, on a grid of ``road_grid_step`` native pixels; None for the first frame."""
+        frame, on a grid of ``road_grid_step`` native pixels; None for the first frame.
+
+        Guided by the last pair whose road was fitted (:meth:`step_metres`, the pair just
+        before this one): the previous frame is warped onto this one by that road plane's
+        homography under that pair's motion (a constant velocity), and the flow measures
+        only what is left. Why: the road's near flow is large (tens of pixels), and DIS
+        reads large flows short, which puts the road too far and the steps 3 % short on
+        KITTI 06 and 07 (given the true poses); the small residual flow of the warped frame
+        halves that. Without a guide (the first pair, after a pair with no road fit) the
+        flow runs on the frames as they are.
+        """
+        import cv2
+
         t0 = time.perf_counter()
         road = self._crop(grey_native)
         prev, self._prev_road = self._prev_road, road
+        prev_grey, self._prev_grey = self._prev_grey, grey_native
+        guide, self._guide = self._guide, None
         if prev is None:
             return None
+        top, bottom, left, right = self.road_window
+        H = None
+        if guide is not None:
+            H = plane_homography(self.K_native, *guide)
+            # The previous frame resampled at the new crop's native pixels (x + left, y + top).
+            offset = np.array([[1.0, 0.0, left], [0.0, 1.0, top], [0.0, 0.0, 1.0]])
+            warped = cv2.warpPerspective(prev_grey, np.linalg.inv(H) @ offset, (right - left, bottom - top),
+                                         flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+            h, w = self.flow_hw
+            prev = warped if warped.shape == (h, w) else cv2.resize(warped, (w, h), interpolation=cv2.INTER_AREA)
         forward = self._forward.calc(prev, road, None)
         p_prev, p_new = flow_correspondences(forward, None, step=self._grid_step)
-        top, bottom, left, right = self.road_window
         h, w = self.flow_hw
         to_native = np.array([(right - left) / w, (bottom - top) / h])  # pixel centres at integers
         offset = np.array([left, top], dtype=np.float64) + 0.5 * to_native - 0.5
         p_prev, p_new = p_prev * to_native + offset, p_new * to_native + offset
+        if H is not None:  # back to the previous frame's pixels; kept where they lay in its road crop
+            back = np.concatenate([p_prev, np.ones((len(p_prev), 1))], axis=1) @ np.linalg.inv(H).T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p_prev = back[:, :2] / back[:, 2:]
+            inside = (p_prev[:, 0] >= left) & (p_prev[:, 0] <= right - 1) & (p_prev[:, 1] >= top) & (p_prev[:, 1] <= bottom - 4)
+            p_prev, p_new = p_prev[inside], p_new[inside]
         return RoadTrack(p_prev, p_new, 1000.0 * (time.perf_counter() - t0))
 
     def step_metres(self, track: RoadTrack, T_prev_new: np.ndarray) -> float | None:
@@ -138,8 +174,12 @@ class RoadScale:
         tri = triangulate_depth(p_prev, p_new, self.K_native, T_prev_new)
         z = tri.depth_new
         good = np.isfinite(z) & (tri.parallax_deg >= st.min_parallax_deg)
-        fit = fit_road_plane(backproject_points(p_new[good], z[good], self.K_native))
-        return None if fit is None else self.camera_height / fit[0]
+        plane = road_plane(backproject_points(p_new[good], z[good], self.K_native))
+        if plane is None:
+            return None
+        # The next pair's guide: this pair's motion, the road in its new camera.
+        self._guide = (np.asarray(T_prev_new, dtype=np.float64).copy(), plane.normal, plane.height)
+        return self.camera_height / plane.height
 
     @property
     def metric_factor(self) -> float | None:

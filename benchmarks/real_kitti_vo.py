@@ -195,6 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     preds: dict[str, list[tuple[str, Path]]] = {}
     for item in args.pred:
         seq, _, path = item.partition("=")
+        if not path or not Path(path).is_file():
+            print(f"--pred {item}: {'give SEQ=FILE' if not path else 'no such trajectory file'}", file=sys.stderr)
+            return 2
         preds.setdefault(seq, []).append((Path(path).parent.name or "savo", Path(path)))
     savo_rows = {
         "savo, --pose network": dict(pose="network"),

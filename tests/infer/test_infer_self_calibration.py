@@ -166,12 +166,56 @@ def test_odometry_without_intrinsics_calibrates_its_stream(turning, tiny_ckpt):
     assert vo.intrinsics_source == "estimated" and vo.calibration.frames == 20
     assert abs(vo.native_intrinsics[0, 0] / K_TRUE[0, 0] - 1.0) < 0.02
     sources = vo.pose_sources
-    # frames 1-19 are the warm-up (the 20th frame, index 19, settles it and starts the geometric stage)
-    assert sources[1:20] == ["fallback:no_intrinsics"] * 19
-    assert "fallback:no_intrinsics" not in sources[20:] and "geometric" in sources[20:]
+    # frames 1-18 are the warm-up; the 20th frame (index 19) settles it, and the geometric stage,
+    # which has just solved the warm-up's frames again, observes it against frame 18
+    assert sources[1:19] == ["fallback:no_intrinsics"] * 18
+    assert "fallback:no_intrinsics" not in sources[19:] and sources[19] == "geometric"
     traj, rel = vo.trajectory, vo.relative_poses
     np.testing.assert_allclose(traj[1:], traj[:-1] @ rel, atol=1e-9)
     off = Odometry.from_checkpoint(tiny_ckpt, warm_up=rule, self_calibrate=False)
     for f in turning[:22]:
         off.step(np.repeat(f[..., None], 3, axis=2))
     assert off.intrinsics_source is None and set(off.pose_sources[1:]) == {"fallback:no_intrinsics"}
+
+
+def _step_rotation_errors(poses: np.ndarray, truth: list[np.ndarray]) -> np.ndarray:
+    """Degrees between each step's rotation and the truth's."""
+    from savo.geometry.two_view import rotation_angle_deg
+
+    out = []
+    for i in range(1, len(poses)):
+        step = np.linalg.inv(poses[i - 1]) @ poses[i]
+        true = np.linalg.inv(truth[i - 1]) @ truth[i]
+        out.append(rotation_angle_deg(step[:3, :3] @ true[:3, :3].T))
+    return np.array(out)
+
+
+def test_a_live_warm_up_is_solved_again_for_the_refined_trajectory(turning, tiny_ckpt):
+    """A live stream cannot be read twice: its warm-up frames take the network's pose online.
+    When the estimate settles, the kept warm-up frames go through the geometric stage with it,
+    and the refined trajectory has their geometric steps (the online trajectory keeps what it
+    handed out). refine=False leaves the refined trajectory the online one."""
+    from savo.infer.engine.odometry import Odometry
+    from savo.infer.engine.self_calibration import WarmUp
+
+    rule = WarmUp(max_frames=28, min_frames=20, check_every=4, target_sd=0.05)
+    truth = path(len(turning), yaw_deg_per_frame=2.0)
+    vo = Odometry.from_checkpoint(tiny_ckpt, warm_up=rule)
+    handed = []
+    for i, f in enumerate(turning):
+        result = vo.process(np.repeat(f[..., None], 3, axis=2))
+        if i < 19:
+            assert result.refined == () or [k for k, _ in result.refined] == [0]  # held back until it settles
+        handed += [k for k, _ in result.refined]
+    handed += [k for k, _ in vo.flush_refinement()]
+    assert handed == list(range(len(turning)))  # every frame once, in order
+    assert vo.warm_up_resolved["frames"] == 18 and vo.warm_up_resolved["geometric"] >= 16
+    online = _step_rotation_errors(vo.trajectory[:19], truth[:19])
+    refined = _step_rotation_errors(vo.refined_trajectory[:19], truth[:19])
+    assert np.median(refined) < 0.1 and np.median(refined) < 0.2 * np.median(online)
+    off = Odometry.from_checkpoint(tiny_ckpt, warm_up=rule, refine=False)
+    for f in turning[:22]:
+        off.process(np.repeat(f[..., None], 3, axis=2))
+    off.flush_refinement()
+    assert off.warm_up_resolved is None
+    np.testing.assert_allclose(off.refined_trajectory, off.trajectory, atol=1e-12)

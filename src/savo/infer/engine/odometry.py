@@ -84,6 +84,7 @@ from savo.infer.engine.refinement import KeyframeRefinement, RefinementSettings
 from savo.infer.engine.road_scale import RoadTrack
 from savo.infer.engine.self_calibration import Calibration, SelfCalibrationStage, WarmUp
 from savo.infer.engine.threads import Worker, give_geometry_a_core
+from savo.infer.engine.warm_up_frames import WarmUpFrame, WarmUpFrames
 from savo.io.camera_file import DISTORTION_COUNTS
 
 log = logging.getLogger(__name__)
@@ -132,8 +133,11 @@ class Odometry:
             network's pose (``fallback:no_intrinsics``) while their flows are collected; from
             the frame whose estimate settles (or the 300th, with the stated prior where the
             motion never showed the focal length) the intrinsics are fixed and the geometric
-            stage runs. Earlier steps are not re-solved and the trajectory goes on from them:
-            the intrinsics change once, and no pose jumps. :attr:`calibration` holds the
+            stage runs. The online trajectory goes on from the warm-up's steps (the
+            intrinsics change once, and no pose jumps); with ``refine`` the last 96 warm-up
+            frames are solved again by the geometric stage then
+            (:mod:`savo.infer.engine.warm_up_frames`), and the refined trajectory has their
+            geometric steps (:attr:`warm_up_resolved`). :attr:`calibration` holds the
             answer; :meth:`reset` keeps the intrinsics found (the same camera).
         warm_up: the warm-up's rule (None: :class:`WarmUp`'s defaults).
         fusion: settings of the fusion (None: its defaults).
@@ -213,6 +217,8 @@ class Odometry:
         self.warm_up = warm_up or WarmUp()
         self._calibrating: SelfCalibrationStage | None = None
         self.calibration: Calibration | None = None  # the self-calibration's answer, once adopted
+        self._warm_frames: WarmUpFrames | None = None  # a live warm-up's frames, to be solved again
+        self.warm_up_resolved: dict | None = None  # {"frames", "geometric", "seconds"} of that solve
         self.check_intrinsics = bool(check_intrinsics)
         self.calibration_check: CalibrationCheck | None = None  # the stream's, with the geometric stage
         if K is not None:
@@ -261,6 +267,7 @@ class Odometry:
         self._geometry = None
         self._depth_stage = None
         self._close_check()
+        self._release_warm_up()  # intrinsics given during a warm-up: its frames keep their online steps
         self._end_stretch()  # the refinement starts again with the new intrinsics
         self._refiner = None
         if self._K_hw is not None:
@@ -278,6 +285,7 @@ class Odometry:
         self.last: FrameResult | None = None
         self._native_hw: tuple[int, int] | None = None
         self._calibrating = None  # a warm-up in progress starts again with the new stream
+        self._warm_frames = None
         self._close_check()
         if self._geometry is not None:
             self._geometry.reset()
@@ -455,9 +463,9 @@ class Odometry:
         native_hw = self._check_stream(rgb)
         if self.distortion is not None:
             rgb = self._undistort(rgb, native_hw)
-        self._self_calibration_step(rgb, native_hw)
+        grey = self._self_calibration_step(rgb, native_hw)
         geometry = self._geometric_stage(native_hw)
-        grey = None if geometry is None else to_grey(rgb)
+        grey = None if geometry is None and self._warm_frames is None else to_grey(rgb) if grey is None else grey
         observing = None if geometry is None else self._worker.submit(geometry.observe, grey)
         tracking = None if geometry is None or geometry.road is None else self._worker.submit(geometry.track_road, grey)
         keyframe = self._refiner is not None and geometry is not None and self._refiner.tick()
@@ -472,6 +480,11 @@ class Odometry:
             self.calibration_check.add(self.frames, observation.flows, observation.gradient_prev)
         t_pose = time.perf_counter()
         relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation, road)
+        if self._warm_frames is not None:  # held back for the solve when the estimate settles
+            frame = WarmUpFrame(self.frames, grey, net.depth.copy(), None if net.T is None else net.T.copy(),
+                                None if relative is None else relative.copy())
+            for i, T in self._warm_frames.add(frame):
+                self._hand_out([i], T[None])
         t_fusion = time.perf_counter()
         depth = self._depth_step(net, observation, relative, source, native_hw)
         ms_fusion = 1000.0 * (time.perf_counter() - t_fusion)
@@ -536,7 +549,8 @@ class Odometry:
             self._refined_poses.append(np.eye(4))
         elif self._refiner is None:  # no refinement (yet): the online step
             self._end_stretch()
-            self._hand_out([index], relative[None])
+            if self._warm_frames is None:  # else held back (_resolve_warm_up)
+                self._hand_out([index], relative[None])
         else:
             self._stretch.append((index, relative.copy()))
         if refining is not None:
@@ -577,6 +591,7 @@ class Odometry:
         """The end of a stream: the refined steps not handed out yet (the last keyframe's
         stretch refined, the frames after it unrefined), as ``FrameResult.refined``."""
         self._end_stretch()
+        self._release_warm_up()
         out, self._closed = tuple(self._closed), []
         return out
 
@@ -587,17 +602,22 @@ class Odometry:
         :meth:`flush_refinement`. Equal to :attr:`trajectory` without the refinement."""
         return np.stack(self._refined_poses) if self._refined_poses else np.zeros((0, 4, 4))
 
-    def _self_calibration_step(self, rgb: np.ndarray, native_hw: tuple[int, int]) -> None:
+    def _self_calibration_step(self, rgb: np.ndarray, native_hw: tuple[int, int]) -> np.ndarray | None:
         """The warm-up of a stream without intrinsics: the frame's flows collected; once the
-        :class:`WarmUp` rule settles an estimate, it becomes the stream's intrinsics."""
+        :class:`WarmUp` rule settles an estimate, it becomes the stream's intrinsics and the
+        kept warm-up frames are solved again (:meth:`_resolve_warm_up`). Returns the frame's
+        grey image where it made one."""
         if not (self.self_calibrate and self.pose_mode == "geometric" and self._K_native is None):
-            return
+            return None
         if self._calibrating is None:
             self._calibrating = SelfCalibrationStage(native_hw, geometry=self.geometry_settings)
-        cal = self._calibrating.offer(to_grey(rgb), self.warm_up)
+            self._warm_frames = WarmUpFrames() if self.refine else None
+        grey = to_grey(rgb)
+        cal = self._calibrating.offer(grey, self.warm_up)
         if cal is None:
-            return
+            return grey
         self._calibrating, self.calibration = None, cal
+        warm, self._warm_frames = self._warm_frames, None
         self.set_intrinsics(cal.K, native_hw, source=cal.estimate.source)
         est = cal.estimate
         if est.observed:
@@ -605,6 +625,43 @@ class Odometry:
                      cal.frames, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
         else:
             log.warning("%s after %d frames: the prior fx = %.1f (0.7 x width) from here on", est.reason, cal.frames, cal.K[0, 0])
+        if warm is not None:
+            self._resolve_warm_up(warm, native_hw)
+        return grey
+
+    def _resolve_warm_up(self, warm: WarmUpFrames, native_hw: tuple[int, int]) -> None:
+        """The kept warm-up frames through the new geometric stage, in order: their steps go
+        to the refined trajectory, and the stage goes on from the last of them."""
+        geometry = self._geometric_stage(native_hw)
+        t0 = time.perf_counter()
+        sources: list[str] = []
+
+        def solve(f: WarmUpFrame) -> np.ndarray | None:
+            observation = geometry.observe(f.grey)
+            road = geometry.track_road(f.grey)
+            if observation is None or f.T is None:
+                return None
+            step = geometry.decide(observation, f.depth, f.T, road)
+            sources.append(step.source)
+            T = step.T_prev_new.copy()
+            T[:3, 3] *= self.depth_scale
+            return T
+
+        steps, solved = warm.resolve(solve)
+        if steps:
+            self._hand_out([i for i, _ in steps], np.stack([T for _, T in steps]))
+        seconds = time.perf_counter() - t0
+        self.warm_up_resolved = {"frames": solved, "geometric": sources.count("geometric"), "seconds": round(seconds, 3)}
+        log.info("the warm-up's last %d frames solved again with the intrinsics (%d geometric steps, %.1f s): "
+                 "the refined trajectory has them", solved, sources.count("geometric"), seconds)
+
+    def _release_warm_up(self) -> None:
+        """A warm-up that ends without an estimate (the stream ends, or intrinsics are given):
+        its held-back frames are handed out with their online steps."""
+        warm, self._warm_frames = getattr(self, "_warm_frames", None), None
+        if warm is not None and getattr(self, "_history", None) is not None:
+            for i, T in warm.online():
+                self._hand_out([i], T[None])
 
     def _undistort(self, rgb: np.ndarray, native_hw: tuple[int, int]) -> np.ndarray:
         """The frame through the pinhole camera (the maps are built once for the stream's size)."""

@@ -234,7 +234,10 @@ def _engine_intrinsics(engine) -> dict[str, Any] | None:
         return None
     from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
 
-    return intrinsics_record(K, cal.estimate.source, cal)
+    record = intrinsics_record(K, cal.estimate.source, cal)
+    if engine.warm_up_resolved is not None:  # the warm-up frames solved again for the refined trajectory
+        record["warm_up_resolved"] = engine.warm_up_resolved
+    return record
 
 
 def run_summary(

@@ -16,6 +16,13 @@ half widths; KITTI's frames are rectified: it should find none).
 Timing: ms a frame of the estimate alone (the flows are the engine's, computed anyway; their
 ms a frame are printed beside), on the CPU named; other jobs on the machine make them noisy.
 
+With ``--speed``, each case's frames also go through ``savo infer`` with no intrinsics (the
+warm-up reads them first, then the engine runs with the answer) and through the classical
+pipeline of ``benchmarks/real_kitti_vo.py`` with the true K, one after the other: ms a frame
+of the engine (median step), of the warm-up (its time over the run's frames) and of the
+classical pipeline (median), and savo's (engine + warm-up) against the classical one: the
+issue's bound is 0.7.
+
 With ``--e2e``, each case also runs ``savo infer`` (the shipped weights, the default
 geometric pose) twice over its frames (written as PNGs to a temporary folder): with the
 estimated intrinsics (the prior where the estimate is not observed: what the engine would
@@ -27,6 +34,7 @@ Usage::
 
     python benchmarks/self_calibration.py                  # the estimates
     python benchmarks/self_calibration.py --e2e            # and savo infer with them
+    python benchmarks/self_calibration.py --speed --cases 06 07   # the warm-up's cost against the classical pipeline
     python benchmarks/self_calibration.py --cases 07 07-crop70 --json out.json
 """
 
@@ -51,7 +59,7 @@ from savo.io.kitti import intrinsics_from_calib
 from savo.io.poses import read_trajectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from real_kitti_vo import data_root, evaluate  # noqa: E402
+from real_kitti_vo import classical_vo, data_root, evaluate  # noqa: E402
 from real_video_speed import cpu_name  # noqa: E402
 
 #: case name -> (sequence, crop (x0, x1, y0, y1) of the native frame or None, resize factor)
@@ -130,10 +138,30 @@ def snippet_re(frames: list[np.ndarray], K: np.ndarray, seq: str, out: Path) -> 
     return math.degrees(evaluate(gt, traj, False)["snippet"]["re_mean"])
 
 
+def speed(frames: list[np.ndarray], K: np.ndarray, out: Path) -> dict:
+    """ms a frame: savo infer with no intrinsics (engine median step, warm-up over the run's
+    frames) and the classical pipeline with ``K`` (median), on the same PNGs."""
+    from savo.infer.stream.options import InferOptions
+    from savo.infer.stream.run import infer_to_folder
+
+    images = out / "images"
+    images.mkdir(parents=True, exist_ok=True)
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(images / f"{i:06d}.png"), f)
+    summary = infer_to_folder(InferOptions(checkpoint=None, input=images, out=out / "run", colormap=False, plot=False,
+                                           progress=False))
+    rec = summary["intrinsics"]
+    warm = rec["ms_per_frame"] * rec["frames_read"] / summary["frames"]
+    engine = summary["ms_per_frame"]["total"]
+    _, classical = classical_vo(sorted(images.glob("*.png")), K)
+    return {"engine_ms": engine, "warm_up_ms": warm, "classical_ms": classical, "ratio": (engine + warm) / classical}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     p.add_argument("--e2e", action="store_true", help="also run savo infer with the estimate and with the truth")
+    p.add_argument("--speed", action="store_true", help="also time savo infer with no intrinsics against the classical pipeline")
     p.add_argument("--window", type=int, default=SelfCalibrationSettings.window)
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
@@ -147,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{'source':>9} {'sd':>6} {'win':>6} {'frames':>6} {'k1':>7} {'flow ms':>7} {'est ms':>7}")
     if args.e2e:
         head += f" {'RE est°':>8} {'RE true°':>8} {'goal°':>7}"
+    if args.speed:
+        head += f" {'engine':>7} {'warm-up':>7} {'classic':>7} {'ratio':>6}"
     print(head)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -173,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
                 row["re_true_deg"] = snippet_re(frames, K_true, seq, Path(tmp) / f"{name}_true")
                 goal = 1.5 * row["re_true_deg"] + 0.02
                 line += f" {row['re_estimate_deg']:>8.3f} {row['re_true_deg']:>8.3f} {goal:>7.3f}"
+            if args.speed:
+                row["speed"] = sp = speed(frames, K_true, Path(tmp) / f"{name}_speed")
+                line += f" {sp['engine_ms']:>7.1f} {sp['warm_up_ms']:>7.1f} {sp['classical_ms']:>7.1f} {sp['ratio']:>6.2f}"
             print(line + (f"  ({est.reason})" if est.reason else ""), flush=True)
             results[name] = row
     if args.json:

@@ -18,9 +18,11 @@ from savo.geometry.self_calibration import (
     calibrate_window,
     chain_tracks,
     combine_windows,
+    estimate_from_windows,
     estimate_intrinsics,
     joint_principal_point,
     prior_intrinsics,
+    window_tracks,
 )
 
 
@@ -62,6 +64,26 @@ def test_off_centre_principal_point_is_found():
     assert est.observed and est.principal_point == "estimated"
     assert abs(est.K[0, 2] - K[0, 2]) < 2.0 and abs(est.K[1, 2] - K[1, 2]) < 2.0, est.K
     assert abs(est.fx / K[0, 0] - 1.0) < 0.02
+
+
+def test_estimating_again_with_a_cache_gives_the_same_answer():
+    """A stream estimates again as windows come (the warm-up: every 48 frames): with the
+    windows' fits kept in ``cache`` it fits only the new ones, and answers as a fresh
+    estimate does (the off-centre camera: its second pass at the found principal point is
+    cached by K too)."""
+    K, images = _drive(60.0, (128, 320), 2.0, offset=(30.0, -10.0))
+    windows = window_tracks(*flows(images), SelfCalibrationSettings())
+    hw = images[0].shape[:2]
+    cache: dict = {}
+    first = estimate_from_windows(windows[:3], hw, cache=cache)
+    assert first.windows <= 3
+    kept = len(cache)
+    again = estimate_from_windows(windows, hw, cache=cache)
+    fresh = estimate_from_windows(windows, hw)
+    np.testing.assert_allclose(again.K, fresh.K, rtol=1e-12)
+    assert (again.windows, again.sd_log_f, again.principal_point) == (fresh.windows, fresh.sd_log_f, fresh.principal_point)
+    assert len(cache) > kept  # the new windows' fits were added, the first ones reused
+    np.testing.assert_allclose(estimate_from_windows(windows, hw, cache=cache).K, fresh.K, rtol=1e-12)
 
 
 def test_window_fit_is_exact_on_exact_tracks():

@@ -899,26 +899,47 @@ def estimate_intrinsics(
 
 
 def estimate_from_windows(
-    windows: list[tuple[int, np.ndarray]], image_hw: tuple[int, int], settings: SelfCalibrationSettings | None = None
+    windows: list[tuple[int, np.ndarray]], image_hw: tuple[int, int], settings: SelfCalibrationSettings | None = None,
+    *, cache: dict | None = None,
 ) -> IntrinsicsEstimate:
     """:func:`estimate_intrinsics` from the windows' tracks (``(first_frame, (N, n, 2)
     tracks)``, :func:`window_tracks`; a stream collects them as its frames come) of frames of
-    ``image_hw`` (h, w)."""
+    ``image_hw`` (h, w).
+
+    ``cache``: a dict kept by a caller that estimates again as windows come (one per stream,
+    same settings and size): each window's turn test and its fit at a given K are kept there
+    by the window's first frame, so an estimate fits only the windows it has not seen (the
+    answer is the same: a window's fit depends on its tracks and K alone)."""
     st = settings or SelfCalibrationSettings()
     hw = _check_hw(image_hw)
     K0 = prior_intrinsics(hw, st.prior_fx_ratio)
-    turning = [(s, tr) for s, tr in windows if may_observe_focal(tr, K0, st)]
+    cache = {} if cache is None else cache
+
+    def turns(s: int, tr: np.ndarray) -> bool:
+        key = ("turns", s)
+        if key not in cache:
+            cache[key] = may_observe_focal(tr, K0, st)
+        return cache[key]
+
+    turning = [(s, tr) for s, tr in windows if turns(s, tr)]
+
+    def fit_one(s: int, tr: np.ndarray, K: np.ndarray) -> tuple[WindowCalibration, _Window] | None:
+        key = ("fit", s, K.tobytes())
+        if key not in cache:
+            win = _prepare(tr, K, False, st.max_tracks)
+            fit = None
+            if win is not None and _lm([win], st.huber_px, st.iterations, shared=False):
+                fit = _summary(win, st.huber_px, s)
+            cache[key] = None if fit is None else (fit, win)
+        return cache[key]
 
     def fit_all(K: np.ndarray) -> tuple[list[WindowCalibration], list[_Window]]:
         fits, states = [], []
         for s, tr in turning:
-            win = _prepare(tr, K, False, st.max_tracks)
-            if win is None or not _lm([win], st.huber_px, st.iterations, shared=False):
-                continue
-            fit = _summary(win, st.huber_px, s)
-            if fit is not None:
-                fits.append(fit)
-                states.append(win)
+            done = fit_one(s, tr, K)
+            if done is not None:
+                fits.append(done[0])
+                states.append(done[1])
         return fits, states
 
     fits, states = fit_all(K0)

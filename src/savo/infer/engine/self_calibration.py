@@ -87,6 +87,7 @@ class SelfCalibrationStage:
         self._gradients: deque = deque(maxlen=span + 1)  # of the last frames
         self._prev: np.ndarray | None = None
         self.windows: list[tuple[int, np.ndarray]] = []
+        self._fits: dict = {}  # the windows' turn tests and fits, kept between estimates (estimate_from_windows)
         self.last: Calibration | None = None  # the last estimate :meth:`offer` tried
         self.frames = 0
         self.seconds = 0.0
@@ -117,7 +118,7 @@ class SelfCalibrationStage:
     def estimate(self) -> Calibration:
         """The intrinsics from the windows so far, at the native size."""
         t0 = time.perf_counter()
-        est = estimate_from_windows(self.windows, self.hw, self.settings)
+        est = estimate_from_windows(self.windows, self.hw, self.settings, cache=self._fits)
         self.seconds += time.perf_counter() - t0
         K = np.asarray(resize_intrinsics(est.K, self.hw, self.native_hw), dtype=np.float64)
         K[1, 1] = K[0, 0]  # square pixels (the geometry size's rounding differs between the axes)

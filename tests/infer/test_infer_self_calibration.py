@@ -219,3 +219,53 @@ def test_a_live_warm_up_is_solved_again_for_the_refined_trajectory(turning, tiny
     off.flush_refinement()
     assert off.warm_up_resolved is None
     np.testing.assert_allclose(off.refined_trajectory, off.trajectory, atol=1e-12)
+
+
+def _straight_then_turning(n: int, straight: int = 16):
+    truth = path(n, yaw_deg_per_frame=2.0, turn_frames=(straight, n))
+    return truth, [render(T, K_TRUE, HW) for T in truth]
+
+
+def test_the_prior_is_replaced_once_the_video_turns(tiny_ckpt):
+    """A warm-up over a straight start keeps the prior (fx 0.7 w, 19 % short of this camera's);
+    the stream goes on estimating from the geometric stage's own flows, and once the turns
+    settle an estimate it replaces the prior from the next frame: the focal length within 2 %,
+    the steps' rotation after it far closer to the truth than the prior's were in the same
+    turns, the next step geometric (the stage starts again primed with the last frame), and
+    the trajectory continuous."""
+    from savo.infer.engine.odometry import Odometry
+    from savo.infer.engine.self_calibration import WarmUp
+
+    truth, frames = _straight_then_turning(56)
+    vo = Odometry.from_checkpoint(tiny_ckpt, warm_up=WarmUp(max_frames=16, min_frames=16, check_every=4, target_sd=0.05))
+    for f in frames:
+        vo.process(np.repeat(f[..., None], 3, axis=2))
+    k = vo.prior_replaced_at
+    assert k is not None and 20 < k < 56 and vo.intrinsics_source == "estimated"
+    assert abs(vo.native_intrinsics[0, 0] / K_TRUE[0, 0] - 1.0) < 0.02
+    assert vo.pose_sources[k] == "geometric"
+    errors = _step_rotation_errors(vo.trajectory, truth)  # errors[i]: the step into frame i + 1
+    assert np.median(errors[k:]) < 0.1 and np.median(errors[k:]) < 0.3 * np.median(errors[16:k - 1])
+    traj, rel = vo.trajectory, vo.relative_poses
+    np.testing.assert_allclose(traj[1:], traj[:-1] @ rel, atol=1e-9)
+
+
+def test_savo_infer_replaces_a_prior_as_the_turns_come(tiny_ckpt, tmp_path, capsys, monkeypatch):
+    """savo infer whose warm-up (here 16 frames) saw only a straight start: the run starts with
+    the prior and says so, the estimate replaces it during the run (a warning with the frame),
+    and summary.json's intrinsics and calib.txt hold the estimate with the frame it took over."""
+    import savo.infer.stream.run as run
+    from savo.io.kitti import intrinsics_from_calib
+
+    monkeypatch.setattr(run, "SELF_CALIBRATION_FRAMES", 16)
+    _, frames = _straight_then_turning(80)
+    out = tmp_path / "out"
+    rc = main(["infer", "--checkpoint", str(tiny_ckpt), "--input", _folder(tmp_path, frames), "--out", str(out),
+               "--no-colormap", "--no-plot"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "the prior fx" in err and "replaces the prior" in err
+    rec = json.loads((out / "summary.json").read_text())["intrinsics"]
+    assert rec["source"] == "estimated" and 16 < rec["prior_until_frame"] < 80
+    assert abs(rec["fx"] / K_TRUE[0, 0] - 1.0) < 0.02
+    assert intrinsics_from_calib(out / "calib.txt")[0, 0] == pytest.approx(rec["fx"], rel=1e-9)

@@ -172,6 +172,9 @@ class CalibrationCheck:
             log.warning("the given focal length %.1f px differs from the one the video shows, %.1f px (%d windows from "
                         "frame %d on): check the calibration (another camera, another image size, a crop or a zoom?)",
                         event.fx_reference, event.fx_video, event.windows, event.frame)
+        elif self.source == "prior" and len(self.events) == 1:
+            log.info("the video's turns show a focal length of %.1f px against the prior %.1f (%d windows from frame %d "
+                     "on)", event.fx_video, event.fx_reference, event.windows, event.frame)
         else:
             log.warning("the focal length the video shows changed at about frame %d: %.1f -> %.1f px (%d windows; a "
                         "zoom?): the %s intrinsics in use no longer hold from there", event.frame, event.fx_reference,

@@ -82,7 +82,7 @@ from savo.infer.engine.networks import NetworkFrame, NetworkStage
 from savo.infer.engine.precision import PRECISIONS, Precision, choose_precision
 from savo.infer.engine.refinement import KeyframeRefinement, RefinementSettings
 from savo.infer.engine.road_scale import RoadTrack
-from savo.infer.engine.self_calibration import Calibration, SelfCalibrationStage, WarmUp
+from savo.infer.engine.self_calibration import Calibration, SelfCalibrationStage, StreamCalibration, WarmUp
 from savo.infer.engine.threads import Worker, give_geometry_a_core
 from savo.infer.engine.warm_up_frames import WarmUpFrame, WarmUpFrames
 from savo.io.camera_file import DISTORTION_COUNTS
@@ -137,8 +137,13 @@ class Odometry:
             intrinsics change once, and no pose jumps); with ``refine`` the last 96 warm-up
             frames are solved again by the geometric stage then
             (:mod:`savo.infer.engine.warm_up_frames`), and the refined trajectory has their
-            geometric steps (:attr:`warm_up_resolved`). :attr:`calibration` holds the
-            answer; :meth:`reset` keeps the intrinsics found (the same camera).
+            geometric steps (:attr:`warm_up_resolved`). Where the warm-up ended with the
+            prior (a straight start), the stream goes on estimating from the geometric
+            stage's own flows (:class:`StreamCalibration`), and the first estimate that
+            settles replaces the prior from the next frame on (:attr:`prior_replaced_at`;
+            the same holds for ``K`` given with ``set_intrinsics(..., source="prior")``, as
+            ``savo infer`` does after its warm-up). :attr:`calibration` holds the answer;
+            :meth:`reset` keeps the intrinsics found (the same camera).
         warm_up: the warm-up's rule (None: :class:`WarmUp`'s defaults).
         fusion: settings of the fusion (None: its defaults).
         refine: with the geometric stage, the keyframe refinement
@@ -219,6 +224,8 @@ class Odometry:
         self.calibration: Calibration | None = None  # the self-calibration's answer, once adopted
         self._warm_frames: WarmUpFrames | None = None  # a live warm-up's frames, to be solved again
         self.warm_up_resolved: dict | None = None  # {"frames", "geometric", "seconds"} of that solve
+        self._calibrating_on: StreamCalibration | None = None  # the prior's replacement as turns come
+        self.prior_replaced_at: int | None = None  # the first frame with the estimate that replaced the prior
         self.check_intrinsics = bool(check_intrinsics)
         self.calibration_check: CalibrationCheck | None = None  # the stream's, with the geometric stage
         if K is not None:
@@ -286,6 +293,7 @@ class Odometry:
         self._native_hw: tuple[int, int] | None = None
         self._calibrating = None  # a warm-up in progress starts again with the new stream
         self._warm_frames = None
+        self._calibrating_on = None  # made again with the stream's geometric stage
         self._close_check()
         if self._geometry is not None:
             self._geometry.reset()
@@ -410,6 +418,9 @@ class Odometry:
             self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height)
             if self.refine:
                 self._refiner = KeyframeRefinement(self._geometry.K, self.refinement_settings)
+        if self._calibrating_on is None and self._K_source == "prior" and self.self_calibrate \
+                and self.prior_replaced_at is None:
+            self._calibrating_on = StreamCalibration(self._geometry.geometry_hw, native_hw)
         if self.check_intrinsics and self.calibration_check is None:
             g = self._geometry
             self.calibration_check = CalibrationCheck(g.K, g.geometry_hw, native_hw[1] / g.geometry_hw[1],
@@ -478,6 +489,10 @@ class Odometry:
         observation = None if observing is None else observing.result()
         if observation is not None and self.calibration_check is not None:
             self.calibration_check.add(self.frames, observation.flows, observation.gradient_prev)
+        replacing = None
+        if self._calibrating_on is not None and geometry is not None:
+            replacing = self._calibrating_on.add(self.frames, None if observation is None else observation.flows,
+                                                 None if observation is None else observation.gradient_prev)
         t_pose = time.perf_counter()
         relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation, road)
         if self._warm_frames is not None:  # held back for the solve when the estimate settles
@@ -530,6 +545,8 @@ class Odometry:
             depth_scale_source=depth.scale_source,
             refined=refined,
         )
+        if replacing is not None:
+            self._replace_prior(replacing, grey, native_hw)
         return self.last
 
     # ------------------------------------------------------------------ keyframe refinement
@@ -654,6 +671,20 @@ class Odometry:
         self.warm_up_resolved = {"frames": solved, "geometric": sources.count("geometric"), "seconds": round(seconds, 3)}
         log.info("the warm-up's last %d frames solved again with the intrinsics (%d geometric steps, %.1f s): "
                  "the refined trajectory has them", solved, sources.count("geometric"), seconds)
+
+    def _replace_prior(self, cal: Calibration, grey: np.ndarray, native_hw: tuple[int, int]) -> None:
+        """The estimate that settled during the run replaces the prior from the next frame on:
+        the geometric stage starts again with it, primed with this frame, so the next step is
+        geometric too; the trajectory goes on from this frame's pose (nothing jumps)."""
+        self._calibrating_on, self.calibration = None, cal
+        self.prior_replaced_at = self.frames
+        fx_prior = float(self._K_native[0, 0])
+        self.set_intrinsics(cal.K, native_hw, source="estimated")
+        geometry = self._geometric_stage(native_hw)
+        geometry.observe(grey)
+        geometry.track_road(grey)
+        log.warning("the focal length showed itself once the video turned: fx = fy = %.1f (+-%.1f %%) replaces the "
+                    "prior %.1f from frame %d on", cal.K[0, 0], 100 * cal.estimate.sd_log_f, fx_prior, self.frames)
 
     def _release_warm_up(self) -> None:
         """A warm-up that ends without an estimate (the stream ends, or intrinsics are given):

@@ -33,12 +33,14 @@ from savo.geometry.self_calibration import (
     IntrinsicsEstimate,
     SelfCalibrationSettings,
     estimate_from_windows,
+    may_observe_focal,
     one_window_tracks,
+    prior_intrinsics,
 )
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
 from savo.infer.engine.road_scale import dis_flow
 
-__all__ = ["SelfCalibrationStage", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
+__all__ = ["SelfCalibrationStage", "StreamCalibration", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
 
 log = logging.getLogger(__name__)
 
@@ -158,6 +160,83 @@ class WarmUp:
         """The warm-up ends with ``calibration``."""
         est = calibration.estimate
         return calibration.frames >= self.max_frames or (est.observed and est.sd_log_f <= self.target_sd)
+
+
+class StreamCalibration:
+    """The prior's focal length replaced as the turns come: where the warm-up ended with the
+    prior (the motion did not show the focal length), the running stream goes on collecting
+    windows from the geometric stage's own flows (:attr:`TwoViewObservation.flows`, the
+    geometry resolution: no flow of its own) and estimates again with each new window that
+    turns (its fit alone is new: the others' are cached); :meth:`add` returns the
+    calibration once an estimate is observed with a deviation of log f at most ``max_sd``, and the engine takes it from the next frame on
+    (:meth:`savo.infer.engine.odometry.Odometry.process`). Only windows that turn are kept
+    (at most ``max_windows``), so a straight drive of any length costs their chaining alone.
+
+    Args:
+        geometry_hw: (h, w) of the geometry resolution.
+        native_hw: (h, w) of the native frames.
+        settings: the estimate's (:class:`SelfCalibrationSettings`).
+        max_sd: an observed estimate with a deviation of log f at most this replaces the
+            prior (2 %: looser than the warm-up's 1 %, since the prior it replaces may be 20 %
+            off; seq 07's second turn alone gives 1.1 %).
+        max_windows: turning windows kept at most (the oldest go first).
+    """
+
+    def __init__(self, geometry_hw: tuple[int, int], native_hw: tuple[int, int],
+                 settings: SelfCalibrationSettings | None = None, max_sd: float = 0.02, max_windows: int = 100):
+        self.settings = settings or SelfCalibrationSettings()
+        self.max_sd = float(max_sd)
+        self.hw = (int(geometry_hw[0]), int(geometry_hw[1]))
+        self.native_hw = (int(native_hw[0]), int(native_hw[1]))
+        self.max_windows = int(max_windows)
+        span = self.settings.window - 1
+        self._flows: deque = deque(maxlen=span)
+        self._gradients: deque = deque(maxlen=span)  # of each pair's first frame
+        self._first: int | None = None  # frame index of the oldest pair's first frame
+        self._K0 = prior_intrinsics(self.hw, self.settings.prior_fx_ratio)
+        self.windows: list[tuple[int, np.ndarray]] = []
+        self._fits: dict = {}
+        self._new_windows = False
+        self.pairs = 0
+        self.seconds = 0.0
+        self.last: IntrinsicsEstimate | None = None
+
+    def add(self, frame: int, flows: tuple[np.ndarray, np.ndarray] | None, gradient_prev: np.ndarray | None) -> Calibration | None:
+        """The pair (``frame - 1``, ``frame``)'s flows and its first frame's gradient (None:
+        the pair has none, and the tracks start again after it); the calibration where an
+        estimate settles with this pair, else None."""
+        if flows is None or gradient_prev is None:
+            self._flows.clear()
+            self._gradients.clear()
+            return None
+        t0 = time.perf_counter()
+        if not self._flows:
+            self._first = frame - 1
+        elif len(self._flows) == self._flows.maxlen:
+            self._first += 1
+        self._flows.append(flows)
+        self._gradients.append(gradient_prev)
+        self.pairs += 1
+        st = self.settings
+        if len(self._flows) == self._flows.maxlen and self._first % st.stride == 0:
+            pairs = list(self._flows)
+            tracks = one_window_tracks([f for f, _ in pairs], [b for _, b in pairs], self._gradients[0], st)
+            if tracks is not None and may_observe_focal(tracks, self._K0, st):
+                self.windows.append((self._first, tracks))
+                del self.windows[: max(0, len(self.windows) - self.max_windows)]
+                self._new_windows = True
+        found = None
+        if self._new_windows:  # each new turning window (every stride pairs at most; the others' fits are cached)
+            self._new_windows = False
+            est = self.last = estimate_from_windows(self.windows, self.hw, st, cache=self._fits)
+            if est.observed and est.sd_log_f <= self.max_sd:
+                K = np.asarray(resize_intrinsics(est.K, self.hw, self.native_hw), dtype=np.float64)
+                K[1, 1] = K[0, 0]
+                found = (K, est)
+        self.seconds += time.perf_counter() - t0
+        if found is None:
+            return None
+        return Calibration(found[0], found[1], self.pairs, 1000.0 * self.seconds / max(1, self.pairs), self.native_hw)
 
 
 def calibrate_frames(

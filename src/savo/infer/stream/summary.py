@@ -235,6 +235,8 @@ def _engine_intrinsics(engine) -> dict[str, Any] | None:
     from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
 
     record = intrinsics_record(K, cal.estimate.source, cal)
+    if engine.prior_replaced_at is not None:  # the prior until this frame, the estimate from it
+        record["prior_until_frame"] = engine.prior_replaced_at
     if engine.warm_up_resolved is not None:  # the warm-up frames solved again for the refined trajectory
         record["warm_up_resolved"] = engine.warm_up_resolved
     return record
@@ -272,7 +274,8 @@ def run_summary(
         "pose": _pose_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
-        "intrinsics": _with_check(stream.intrinsics or _engine_intrinsics(engine), engine, stream.new_frames),
+        "intrinsics": _with_check(_engine_intrinsics(engine) if engine.prior_replaced_at is not None
+                                  else stream.intrinsics or _engine_intrinsics(engine), engine, stream.new_frames),
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
         "intrinsics_native": None if engine.native_intrinsics is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),

@@ -13,8 +13,10 @@ before its run when no intrinsics are given and the input can be read twice): fr
 added until the estimate is observed with its standard deviation at most
 ``target_sd`` (tried every ``check_every`` frames from ``min_frames`` on) or ``max_frames``
 are read; the run then uses the estimate (or the stated prior, when the motion never showed
-the focal length) for every frame from the first, so the trajectory never changes its
-intrinsics midway (no jump, nothing to re-solve).
+the focal length) for every frame from the first. An estimate never changes midway; a prior
+is replaced once, by the first estimate that the run's own turns settle
+(:class:`StreamCalibration`, from the geometric stage's flows), and the trajectory goes on
+from the frame where it happens (no jump).
 """
 
 from __future__ import annotations

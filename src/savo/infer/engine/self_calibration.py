@@ -35,10 +35,10 @@ from savo.geometry.self_calibration import (
     IntrinsicsEstimate,
     SelfCalibrationSettings,
     estimate_from_windows,
-    may_observe_focal,
     one_window_tracks,
     prior_intrinsics,
 )
+from savo.geometry.two_view import rotation_angle_deg, rotation_between_rays
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
 from savo.infer.engine.road_scale import dis_flow
 
@@ -223,7 +223,11 @@ class StreamCalibration:
         if len(self._flows) == self._flows.maxlen and self._first % st.stride == 0:
             pairs = list(self._flows)
             tracks = one_window_tracks([f for f, _ in pairs], [b for _, b in pairs], self._gradients[0], st)
-            if tracks is not None and may_observe_focal(tracks, self._K0, st):
+            # A window kept turns by min_rotation_deg by the pure rotation of its rays (the
+            # warm-up's test takes half that): the running stream pays for the fits, on its
+            # own thread, so gentle curves that never observe f are not fitted (06: 8 of its 10 windows).
+            if tracks is not None and rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], self._K0)) \
+                    >= st.min_rotation_deg:
                 self.windows.append((self._first, tracks))
                 del self.windows[: max(0, len(self.windows) - self.max_windows)]
                 self._new_windows = True

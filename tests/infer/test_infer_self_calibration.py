@@ -253,7 +253,8 @@ def test_the_prior_is_replaced_once_the_video_turns(tiny_ckpt):
 def test_savo_infer_replaces_a_prior_as_the_turns_come(tiny_ckpt, tmp_path, capsys, monkeypatch):
     """savo infer whose warm-up (here 16 frames) saw only a straight start: the run starts with
     the prior and says so, the estimate replaces it during the run (a warning with the frame),
-    and summary.json's intrinsics and calib.txt hold the estimate with the frame it took over."""
+    and summary.json's intrinsics and calib.txt hold the estimate with the frame it took over;
+    a run stopped after that and resumed goes on with the estimate (stream.json keeps it)."""
     import savo.infer.stream.run as run
     from savo.io.kitti import intrinsics_from_calib
 
@@ -269,3 +270,13 @@ def test_savo_infer_replaces_a_prior_as_the_turns_come(tiny_ckpt, tmp_path, caps
     assert rec["source"] == "estimated" and 16 < rec["prior_until_frame"] < 80
     assert abs(rec["fx"] / K_TRUE[0, 0] - 1.0) < 0.02
     assert intrinsics_from_calib(out / "calib.txt")[0, 0] == pytest.approx(rec["fx"], rel=1e-9)
+    stopped = tmp_path / "stopped"
+    folder = str(tmp_path / "frames")
+    args = ["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(stopped), "--no-colormap",
+            "--no-plot"]
+    assert main(args + ["--max-frames", str(rec["prior_until_frame"] + 5)]) == 0
+    assert main(args + ["--resume"]) == 0
+    resumed = json.loads((stopped / "summary.json").read_text())["intrinsics"]
+    assert resumed["source"] == "estimated" and resumed["prior_until_frame"] == rec["prior_until_frame"]
+    assert resumed["fx"] == pytest.approx(rec["fx"], rel=1e-9)
+    assert intrinsics_from_calib(stopped / "calib.txt")[0, 0] == pytest.approx(rec["fx"], rel=1e-9)

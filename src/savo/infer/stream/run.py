@@ -131,6 +131,7 @@ class _Loop:
         self.refined_pose: np.ndarray | None = None  # the refined trajectory's last line
         self.offset = 0  # added to a live source's positions on resume (the timestamps go on)
         self.resume = None
+        self._found: dict | None = None  # the estimate that replaced the prior during the run (or the resumed run)
         self.t_start = time.perf_counter()
         # The depth maps of a frame are encoded and written on a thread of their own while the
         # engine runs the next frame (native-size PNGs cost tens of ms; the networks' core idles
@@ -146,8 +147,14 @@ class _Loop:
 
         native_hw = first.image.shape[:2]
         K, distortion = resolve_camera(self.opts.calib, self.opts.fx, self.opts.fy, self.opts.cx, self.opts.cy, native_hw)
+        found = None if self.resume is None else self.resume.intrinsics_found
         if K is not None:
             self.state.intrinsics = intrinsics_record(K, "given", distortion=distortion, image_hw=native_hw)
+        elif found is not None and self.opts.pose == "geometric":  # the stopped run's estimate replaced its prior
+            self.state.intrinsics, self._found = dict(found), dict(found)
+            K = np.array([[found["fx"], 0.0, found["cx"]], [0.0, found["fy"], found["cy"]], [0.0, 0.0, 1.0]])
+            log.info("--resume: the intrinsics the stopped run found (fx = %.1f from frame %d) go on",
+                     found["fx"], found["prior_until_frame"])
         elif self.opts.pose == "geometric" and not self.source.live:
             K = self._self_calibrate(native_hw)
         if K is not None:
@@ -163,7 +170,7 @@ class _Loop:
         self.state.native_hw = native_hw
         self.direct = self.state.depth_fused = self.engine.uses_fusion
         self.files = StreamFiles(self.out, self.resume)
-        self.files.write_info(StreamFiles.run_info(self.opts, self.source, native_hw, self.checkpoint))
+        self.files.write_info(self._run_info(native_hw))
         if self.opts.camera_height is not None and not self.direct:
             self._open_ground_scale()
             if self.opts.colormap:
@@ -206,6 +213,25 @@ class _Loop:
         K = self.engine.intrinsics
         for depth in self.spill.frames() if self.ground is not None else ():
             self.ground.add(depth, K)
+
+    def _run_info(self, native_hw) -> dict:
+        """stream.json: the run's settings, and the estimate that replaced the prior once found."""
+        info = StreamFiles.run_info(self.opts, self.source, native_hw, self.checkpoint)
+        if self._found is not None:
+            info["intrinsics_found"] = self._found
+        return info
+
+    def _note_found_intrinsics(self, index: int) -> None:
+        """The engine replaced the prior with its estimate after frame ``index``: summary.json's
+        intrinsics and stream.json say so (a --resume goes on with it)."""
+        from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
+
+        rec = intrinsics_record(self.engine.native_intrinsics, "estimated", self.engine.calibration)
+        rec["prior_until_frame"] = index + 1
+        if self.engine.warm_up_resolved is not None:
+            rec["warm_up_resolved"] = self.engine.warm_up_resolved
+        self.state.intrinsics, self._found = rec, rec
+        self.files.write_info(self._run_info(self.state.native_hw))
 
     def begin_resume(self) -> None:
         """Read the stopped run in OUT: frames done, last pose, skips (None: start afresh)."""
@@ -250,6 +276,8 @@ class _Loop:
         result = self.engine.process(frame.image)
         self.commit()  # the previous frame, whose maps were written while this one ran
         index = self.state.frames
+        if self.engine.prior_replaced_at is not None and self._found is None:
+            self._note_found_intrinsics(index)
         self.pose = np.eye(4) if self.pose is None or result.relative is None else self.pose @ result.relative
         pose = self.pose
         ms = {k: v[-1] for k, v in self.engine.timings.items() if v}

@@ -93,6 +93,7 @@ class ResumePoint:
     skipped: Counter = field(default_factory=Counter)
     records: int = 0  # lines of frames.jsonl kept
     depth_scale: float | None = None  # the depth stage's scale at the last frame done (None: none known)
+    intrinsics_found: dict[str, Any] | None = None  # the estimate that replaced a prior during the run (stream.json)
 
 
 def _check_settings(out: Path, info: dict[str, Any], saved: dict[str, Any]) -> None:
@@ -144,6 +145,7 @@ def resume_point(out: Path, info: dict[str, Any]) -> ResumePoint | None:
         native_hw=tuple(saved["native_size"]),
         skipped=skipped,
         records=kept,
+        intrinsics_found=saved.get("intrinsics_found"),
     )
 
 

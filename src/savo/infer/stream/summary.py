@@ -274,8 +274,7 @@ def run_summary(
         "pose": _pose_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
-        "intrinsics": _with_check(_engine_intrinsics(engine) if engine.prior_replaced_at is not None
-                                  else stream.intrinsics or _engine_intrinsics(engine), engine, stream.new_frames),
+        "intrinsics": _with_check(stream.intrinsics or _engine_intrinsics(engine), engine, stream.new_frames),
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
         "intrinsics_native": None if engine.native_intrinsics is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),

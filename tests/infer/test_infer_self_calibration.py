@@ -280,3 +280,20 @@ def test_savo_infer_replaces_a_prior_as_the_turns_come(tiny_ckpt, tmp_path, caps
     assert resumed["source"] == "estimated" and resumed["prior_until_frame"] == rec["prior_until_frame"]
     assert resumed["fx"] == pytest.approx(rec["fx"], rel=1e-9)
     assert intrinsics_from_calib(stopped / "calib.txt")[0, 0] == pytest.approx(rec["fx"], rel=1e-9)
+
+
+def test_stream_calibration_keeps_its_memory_bounded(turning):
+    """The running estimate keeps only its last ``max_windows`` turning windows and their
+    cached fits (an endless stream that never settles must not grow), and a pair without
+    flows starts the tracks again."""
+    from savo.infer.engine.self_calibration import StreamCalibration
+
+    forward, backward, gradients = flows(turning)
+    stream = StreamCalibration(HW, HW, max_sd=0.0, max_windows=2)  # never settles
+    for i, (fw, bw) in enumerate(zip(forward, backward)):
+        assert stream.add(i + 1, (fw, bw), gradients[i]) is None
+    assert len(stream.windows) == 2 and stream.windows[0][0] < stream.windows[1][0]
+    kept = {first for first, _ in stream.windows}
+    assert stream._fits and all(key[1] in kept for key in stream._fits)
+    stream.add(len(turning), None, None)
+    assert not stream._flows

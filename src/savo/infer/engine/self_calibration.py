@@ -229,7 +229,11 @@ class StreamCalibration:
             if tracks is not None and rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], self._K0)) \
                     >= st.min_rotation_deg:
                 self.windows.append((self._first, tracks))
-                del self.windows[: max(0, len(self.windows) - self.max_windows)]
+                dropped = {first for first, _ in self.windows[: max(0, len(self.windows) - self.max_windows)]}
+                if dropped:  # their cached fits go with them: memory stays bounded over an endless stream
+                    del self.windows[: len(dropped)]
+                    for key in [k for k in self._fits if k[1] in dropped]:
+                        del self._fits[key]
                 self._new_windows = True
         found = None
         if self._new_windows:  # each new turning window (every stride pairs at most; the others' fits are cached)

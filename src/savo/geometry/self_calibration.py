@@ -349,6 +349,18 @@ class _Window:
         self.nc = self.g + 5 + 6 * (obs.shape[1] - 2)
         self.radius_scale = None  # set by the distortion fit: the division model's unit radius (pixels)
 
+    def blocks(self) -> list[np.ndarray]:
+        """Per observed frame k (J's second axis), the columns of J its residuals depend on:
+        the global parameters and camera k's rotation and translation (5 for the first, 6 after)."""
+        if getattr(self, "_blocks", None) is None:
+            out, col = [], self.g
+            for k in range(self.obs.shape[1] - 1):
+                width = 5 if k == 0 else 6
+                out.append(np.concatenate([np.arange(self.g), np.arange(col, col + width)]))
+                col += width
+            self._blocks = out
+        return self._blocks
+
     def state(self):
         return self.f, self.cx, self.cy, self.R, self.t, self.rho, self.k1
 
@@ -441,9 +453,12 @@ class _Window:
         return f, cx, cy, R, t, self.rho + dr, k1
 
 
-def _normal_equations(J: np.ndarray, Jr: np.ndarray, r: np.ndarray, weight: np.ndarray):
+def _normal_equations(J: np.ndarray, Jr: np.ndarray, r: np.ndarray, weight: np.ndarray, blocks=None):
     """Blocks of the weighted normal equations: (C, C) cameras, (N, C) cross terms, (N,)
-    inverse depths, and both gradients."""
+    inverse depths, and both gradients. ``blocks``: per frame k of J, the columns its rows
+    can be non-zero in (the globals and camera k's: :meth:`_Window.blocks`); the camera block
+    is then summed frame by frame over those columns alone (the same matrix, a tenth of the
+    products of the dense ``J^T W J``)."""
     n_pts, C = J.shape[0], J.shape[-1]
     W = np.repeat(weight, 2, axis=1).reshape(n_pts, -1)  # (N, 2K): both coordinates
     Jc = J.reshape(n_pts, -1, C)  # (N, 2K, C)
@@ -451,7 +466,14 @@ def _normal_equations(J: np.ndarray, Jr: np.ndarray, r: np.ndarray, weight: np.n
     rr = r.reshape(n_pts, -1)
     WJc = Jc * W[..., None]
     flat = WJc.reshape(-1, C)
-    Hcc = flat.T @ Jc.reshape(-1, C)
+    if blocks is None:
+        Hcc = flat.T @ Jc.reshape(-1, C)
+    else:
+        Hcc = np.zeros((C, C))
+        for k, cols in enumerate(blocks):
+            Jk = J[:, k][..., cols].reshape(-1, len(cols))  # (2N, c_k)
+            Wk = WJc[:, 2 * k : 2 * k + 2][..., cols].reshape(-1, len(cols))
+            Hcc[np.ix_(cols, cols)] += Wk.T @ Jk
     Hcr = np.einsum("nmc,nm->nc", WJc, jr)
     Hrr = (W * jr * jr).sum(axis=1) + 1e-9
     gc = flat.T @ rr.reshape(-1)
@@ -559,7 +581,7 @@ def _linearise(win: _Window, huber: float):
     r, m, Y = win.residual()
     _, weight = _huber_cost(r, huber)
     J, Jr, B = win.jacobians(m, Y)
-    return (*_normal_equations(J, Jr, r, weight), B)
+    return (*_normal_equations(J, Jr, r, weight, win.blocks()), B)
 
 
 def _eliminate(lin, lam: float):

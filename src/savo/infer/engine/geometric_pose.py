@@ -63,7 +63,7 @@ from savo.geometry.two_view import (
 from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, RoadTrack, dis_flow
 
 __all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "geometry_hw",
-           "texture_gradient"]
+           "texture_gradient", "PairMeasurement", "measure_pair"]
 
 log = logging.getLogger(__name__)
 
@@ -195,6 +195,47 @@ def texture_gradient(image: np.ndarray) -> np.ndarray:
     return cv2.magnitude(gx, gy) / 8.0
 
 
+@dataclass
+class PairMeasurement:
+    """What :func:`measure_pair` found between two frames (pixels at the geometry resolution)."""
+
+    p_prev: np.ndarray  # (N, 2) forward-backward consistent textured grid points of the first frame
+    p_new: np.ndarray  # (N, 2) and where the flow takes them in the second
+    median_flow_px: float
+    rotation: np.ndarray | None  # (4, 4) T_prev_new of a pure rotation (no parallax left without it)
+    pose: TwoViewPose | None  # the essential matrix's pose where there is parallax
+    flows: tuple[np.ndarray, np.ndarray]  # (forward, backward) DIS flows
+
+
+def measure_pair(prev: np.ndarray, grey: np.ndarray, prev_gradient: np.ndarray, gradient: np.ndarray,
+                 forward_dis, backward_dis, K: np.ndarray, settings) -> PairMeasurement:
+    """The two-view measurement of the geometric stage and of the keyframe refinement: DIS
+    forward and backward (``forward_dis`` / ``backward_dis``) of two (H, W) uint8 grey frames,
+    the consistent grid points where both frames have texture (``prev_gradient`` /
+    ``gradient``: :func:`texture_gradient`), and, with ``min_points`` of them moving by
+    ``stationary_px`` (median), a pure rotation where its derotated parallax is below
+    ``rotation_only_px``, else the essential matrix (``threshold_px``). ``settings``: any with
+    those fields and ``grid_step``, ``max_fb_error_px``, ``min_gradient``
+    (:class:`GeometricPoseSettings`, :class:`~savo.infer.engine.refinement.RefinementSettings`)."""
+    st = settings
+    forward = forward_dis.calc(prev, grey, None)
+    backward = backward_dis.calc(grey, prev, None)
+    p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
+    keep = np.ones(len(p_prev), dtype=bool)
+    for g, p in ((prev_gradient, p_prev), (gradient, p_new)):
+        cols, rows = np.rint(p[:, 0]).astype(np.int64), np.rint(p[:, 1]).astype(np.int64)
+        keep &= g[rows, cols] >= st.min_gradient
+    p_prev, p_new = p_prev[keep], p_new[keep]
+    median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0
+    pose = rotation = None
+    if len(p_prev) >= st.min_points and median >= st.stationary_px:
+        rotation = rotation_between_rays(p_prev, p_new, K)
+        if np.median(derotated_parallax(p_prev, p_new, K, rotation)) >= st.rotation_only_px:
+            rotation = None
+            pose = essential_pose(p_prev, p_new, K, threshold_px=st.threshold_px)
+    return PairMeasurement(p_prev, p_new, median, rotation, pose, (forward, backward))
+
+
 class GeometricPose:
     """The stateful geometric stage of one stream (the previous frame, the last accepted step).
 
@@ -260,26 +301,16 @@ class GeometricPose:
         prev_gradient, self._prev_gradient = self._prev_gradient, gradient
         if prev is None:
             return None
-        st = self.settings
-        forward = self._forward.calc(prev, grey, None)
-        backward = self._backward.calc(grey, prev, None)
-        p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
-        p_prev, p_new = self._textured(prev_gradient, gradient, p_prev, p_new)
-        median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0
-        pose = rotation = None
-        if len(p_prev) >= st.min_points and median >= st.stationary_px:
-            rotation = rotation_between_rays(p_prev, p_new, self.K)
-            if np.median(derotated_parallax(p_prev, p_new, self.K, rotation)) >= st.rotation_only_px:
-                rotation = None
-                pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
+        m = measure_pair(prev, grey, prev_gradient, gradient, self._forward, self._backward, self.K, self.settings)
+        p_prev, p_new, pose = m.p_prev, m.p_new, m.pose
         relative = tri = None
         if pose is not None:
             tri = triangulate_depth(p_prev[pose.inliers], p_new[pose.inliers], self.K, pose.T_prev_new)
             if self._prev_pair is not None:
                 relative = self._relative_length(p_prev[pose.inliers], tri)
-        self._prev_backward, self._prev_pair = backward, None if pose is None else pose.T_prev_new
+        self._prev_backward, self._prev_pair = m.flows[1], None if pose is None else pose.T_prev_new
         ms = 1000.0 * (time.perf_counter() - t0)
-        return TwoViewObservation(p_prev, p_new, median, pose, ms, relative, rotation, tri, (forward, backward),
+        return TwoViewObservation(p_prev, p_new, m.median_flow_px, pose, ms, relative, m.rotation, tri, m.flows,
                                   prev_gradient)
 
     def track_road(self, grey_native: np.ndarray) -> RoadTrack | None:
@@ -287,17 +318,6 @@ class GeometricPose:
         the first frame or without ``camera_height``): independent of :meth:`observe`, so it
         runs on another thread beside it; :meth:`decide` takes it."""
         return None if self.road is None else self.road.track(grey_native)
-
-    def _textured(
-        self, prev_gradient: np.ndarray, gradient: np.ndarray, p_prev: np.ndarray, p_new: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The correspondences that lie where both images have texture (gradients of
-        :func:`texture_gradient`; each frame's is computed once and kept for the next pair)."""
-        keep = np.ones(len(p_prev), dtype=bool)
-        for g, p in ((prev_gradient, p_prev), (gradient, p_new)):
-            cols, rows = np.rint(p[:, 0]).astype(np.int64), np.rint(p[:, 1]).astype(np.int64)
-            keep &= g[rows, cols] >= self.settings.min_gradient
-        return p_prev[keep], p_new[keep]
 
     def _relative_length(self, p_prev: np.ndarray, here: Triangulation) -> float | None:
         """This pair's step length over the previous pair's: both triangulate the frame they

@@ -43,14 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from savo.geometry.keyframes import chain, spread_rotation
-from savo.geometry.two_view import (
-    derotated_parallax,
-    epipolar_distance,
-    essential_pose,
-    flow_correspondences,
-    rotation_angle_deg,
-    rotation_between_rays,
-)
+from savo.geometry.two_view import derotated_parallax, epipolar_distance, rotation_angle_deg
+from savo.infer.engine.geometric_pose import measure_pair
 from savo.infer.engine.road_scale import dis_flow
 
 __all__ = ["RefinementSettings", "KeyframeRefinement", "KeyframePair", "REFINE_OUTCOMES"]
@@ -147,24 +141,9 @@ class KeyframeRefinement:
         if key is None:
             return None
         t0 = time.perf_counter()
-        st = self.settings
-        fw = self._forward.calc(key, grey, None)
-        bw = self._backward.calc(grey, key, None)
-        p_prev, p_new = flow_correspondences(fw, bw, step=st.grid_step, max_fb_error=st.max_fb_error_px)
-        keep = np.ones(len(p_prev), dtype=bool)
-        for g, p in ((key_gradient, p_prev), (gradient, p_new)):
-            keep &= g[np.rint(p[:, 1]).astype(np.int64), np.rint(p[:, 0]).astype(np.int64)] >= st.min_gradient
-        p_prev, p_new = p_prev[keep], p_new[keep]
-        median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0
-        T = None
-        if len(p_prev) >= st.min_points and median >= st.stationary_px:
-            T_rot = rotation_between_rays(p_prev, p_new, self.K)
-            if np.median(derotated_parallax(p_prev, p_new, self.K, T_rot)) < st.rotation_only_px:
-                T = T_rot
-            else:
-                pose = essential_pose(p_prev, p_new, self.K, threshold_px=st.threshold_px)
-                T = None if pose is None else pose.T_prev_new
-        return KeyframePair(p_prev, p_new, median, T, 1000.0 * (time.perf_counter() - t0))
+        m = measure_pair(key, grey, key_gradient, gradient, self._forward, self._backward, self.K, self.settings)
+        T = m.rotation if m.rotation is not None else None if m.pose is None else m.pose.T_prev_new
+        return KeyframePair(m.p_prev, m.p_new, m.median_flow_px, T, 1000.0 * (time.perf_counter() - t0))
 
     def close(self, steps: np.ndarray, pair: KeyframePair) -> tuple[np.ndarray, str]:
         """The (k, 4, 4) online steps from the last keyframe to this one, refined by the

@@ -43,7 +43,7 @@ def test_stage_gives_what_the_geometry_gives_on_the_whole_clip(turning):
     stage = SelfCalibrationStage(HW)
     for f in turning:
         stage.add(f)
-        assert len(stage._flows) <= stage.settings.window - 1  # bounded memory
+        assert len(stage._windows) <= stage.settings.window - 1  # bounded memory: the last window's flows
     cal = stage.estimate()
     whole = estimate_intrinsics(*flows(turning))
     np.testing.assert_allclose(cal.K, whole.K, rtol=1e-9)
@@ -296,4 +296,4 @@ def test_stream_calibration_keeps_its_memory_bounded(turning):
     kept = {first for first, _ in stream.windows}
     assert stream._fits and all(key[1] in kept for key in stream._fits)
     stream.add(len(turning), None, None)
-    assert not stream._flows
+    assert not len(stream._windows)

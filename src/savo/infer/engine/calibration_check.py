@@ -3,7 +3,7 @@ warm-up, or the prior), the focal length its motion shows is compared with the o
 
 The geometric stage's own flows (:attr:`TwoViewObservation.flows`, the geometry resolution)
 are chained into a window of tracks every ``stride`` frames
-(:func:`savo.geometry.self_calibration.chain_tracks`); a window that turns is fitted with the
+(:class:`savo.infer.engine.self_calibration.TrackWindows`); a window that turns is fitted with the
 focal length free and the principal point held at the one in use
 (:func:`savo.geometry.self_calibration.calibrate_window`), on a thread of its own (the tracks
 are chained on the stream's thread, a few ms a window, so that no flow is kept; a window
@@ -27,7 +27,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
@@ -40,8 +39,8 @@ from savo.geometry.self_calibration import (
     focal_change,
     may_observe_focal,
     observing_windows,
-    one_window_tracks,
 )
+from savo.infer.engine.self_calibration import TrackWindows
 
 __all__ = ["CalibrationCheck", "FocalEvent"]
 
@@ -94,10 +93,7 @@ class CalibrationCheck:
         self.native_scale = float(native_scale)
         self.source = source
         self.settings = settings or SelfCalibrationSettings(window=self.STRIDE, stride=self.STRIDE, max_tracks=150)
-        span = self.settings.window - 1
-        self._flows: deque = deque(maxlen=span)
-        self._gradients: deque = deque(maxlen=span)  # of each pair's first frame
-        self._first: int | None = None  # frame index of the oldest pair's first frame
+        self._windows = TrackWindows(self.settings)
         self._reference = float(self.K[0, 0])
         self._since = 0  # windows before this index are before the last event
         self.fits: list[WindowCalibration] = []
@@ -110,22 +106,11 @@ class CalibrationCheck:
     def add(self, frame: int, flows: tuple[np.ndarray, np.ndarray] | None, gradient_prev: np.ndarray | None) -> None:
         """The pair (``frame - 1``, ``frame``)'s flows and its first frame's gradient (None:
         the pair has none, and the tracks start again after it)."""
-        if flows is None or gradient_prev is None:
-            self._flows.clear()
-            self._gradients.clear()
-            return
-        if not self._flows:
-            self._first = frame - 1
-        elif self._first is not None and len(self._flows) == self._flows.maxlen:
-            self._first += 1
-        self._flows.append(flows)
-        self._gradients.append(gradient_prev)
-        if len(self._flows) < self._flows.maxlen or self._first % self.settings.stride:
-            return
         t0 = time.thread_time()
-        tracks = self._tracks()
+        window = self._windows.add(frame, flows, gradient_prev)  # chained here: the flows need not be kept
+        observes = window is not None and may_observe_focal(window[1], self.K, self.settings)
         self.seconds += time.thread_time() - t0
-        if tracks is None:
+        if not observes:  # too few tracks, no motion, hardly a turn
             return
         self._pending = [f for f in self._pending if not f.done()]
         if len(self._pending) >= self.MAX_PENDING:
@@ -134,14 +119,7 @@ class CalibrationCheck:
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-calib-check")
         self.windows_tried += 1
-        self._pending.append(self._pool.submit(self._fit, self._first, tracks))
-
-    def _tracks(self) -> np.ndarray | None:
-        """The window's tracks (here: a few ms, and the flows need not be kept), None where
-        it cannot observe the focal length (too few tracks, no motion, hardly a turn)."""
-        flows = list(self._flows)
-        tracks = one_window_tracks([f for f, _ in flows], [b for _, b in flows], self._gradients[0], self.settings)
-        return tracks if tracks is not None and may_observe_focal(tracks, self.K, self.settings) else None
+        self._pending.append(self._pool.submit(self._fit, *window))
 
     def _fit(self, first: int, tracks: np.ndarray) -> None:
         t0 = time.thread_time()  # CPU time: the thread shares the cores (and the GIL) with the stream

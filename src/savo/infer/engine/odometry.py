@@ -476,7 +476,8 @@ class Odometry:
             rgb = self._undistort(rgb, native_hw)
         grey = self._self_calibration_step(rgb, native_hw)
         geometry = self._geometric_stage(native_hw)
-        grey = None if geometry is None and self._warm_frames is None else to_grey(rgb) if grey is None else grey
+        if grey is None and geometry is not None:  # the warm-up made it where one runs
+            grey = to_grey(rgb)
         observing = None if geometry is None else self._worker.submit(geometry.observe, grey)
         tracking = None if geometry is None or geometry.road is None else self._worker.submit(geometry.track_road, grey)
         keyframe = self._refiner is not None and geometry is not None and self._refiner.tick()

@@ -42,7 +42,7 @@ from savo.geometry.two_view import rotation_angle_deg, rotation_between_rays
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
 from savo.infer.engine.road_scale import dis_flow
 
-__all__ = ["SelfCalibrationStage", "StreamCalibration", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
+__all__ = ["TrackWindows", "SelfCalibrationStage", "StreamCalibration", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +66,57 @@ class Calibration:
     native_hw: tuple[int, int] = (0, 0)
 
 
+class TrackWindows:
+    """A stream's windows of tracks from its consecutive pairs' flows: every ``stride`` frames
+    the last ``window`` frames' flows chained (:func:`one_window_tracks`); only that many
+    pairs' flows are kept. Used by the warm-up (:class:`SelfCalibrationStage`), the running
+    estimate (:class:`StreamCalibration`) and the calibration check
+    (:class:`~savo.infer.engine.calibration_check.CalibrationCheck`).
+
+    Args:
+        settings: the windows' (``window``, ``stride`` and the tracks' thresholds).
+    """
+
+    def __init__(self, settings: SelfCalibrationSettings):
+        self.settings = settings
+        span = settings.window - 1
+        self._flows: deque = deque(maxlen=span)  # (forward, backward) of the last pairs
+        self._gradients: deque = deque(maxlen=span)  # of each pair's first frame
+        self._first: int | None = None  # frame index of the oldest pair's first frame
+
+    def __len__(self) -> int:
+        return len(self._flows)
+
+    def add(self, frame: int, flows: tuple[np.ndarray, np.ndarray] | None,
+            gradient_prev: np.ndarray | None) -> tuple[int, np.ndarray] | None:
+        """The pair (``frame - 1``, ``frame``)'s flows and its first frame's gradient (None:
+        the pair has none, and the tracks start again after it); ``(first frame, tracks)`` of
+        the window this pair completes, None where it completes none or its tracks fail."""
+        if flows is None or gradient_prev is None:
+            self._flows.clear()
+            self._gradients.clear()
+            return None
+        if not self._flows:
+            self._first = frame - 1
+        elif len(self._flows) == self._flows.maxlen:
+            self._first += 1
+        self._flows.append(flows)
+        self._gradients.append(gradient_prev)
+        if len(self._flows) < self._flows.maxlen or self._first % self.settings.stride:
+            return None
+        pairs = list(self._flows)
+        tracks = one_window_tracks([f for f, _ in pairs], [b for _, b in pairs], self._gradients[0], self.settings)
+        return None if tracks is None else (self._first, tracks)
+
+
+def _native_square(K: np.ndarray, hw: tuple[int, int], native_hw: tuple[int, int]) -> np.ndarray:
+    """An estimate's K at the native size, square pixels (the geometry size's rounding differs
+    between the axes)."""
+    K = np.asarray(resize_intrinsics(K, hw, native_hw), dtype=np.float64)
+    K[1, 1] = K[0, 0]
+    return K
+
+
 class SelfCalibrationStage:
     """Collects a stream's windows of tracks and estimates its intrinsics.
 
@@ -86,10 +137,9 @@ class SelfCalibrationStage:
         self.native_hw = (int(native_hw[0]), int(native_hw[1]))
         self.hw = geometry_hw(self.native_hw, self.geometry)
         self._forward, self._backward = dis_flow(self.geometry.flow_preset), dis_flow(self.geometry.flow_preset)
-        span = self.settings.window - 1
-        self._flows: deque = deque(maxlen=span)  # (forward, backward) of the last pairs
-        self._gradients: deque = deque(maxlen=span + 1)  # of the last frames
-        self._prev: np.ndarray | None = None
+        self._windows = TrackWindows(self.settings)
+        self._prev: np.ndarray | None = None  # the last frame at the geometry resolution, and its gradient
+        self._prev_gradient: np.ndarray | None = None
         self.windows: list[tuple[int, np.ndarray]] = []
         self._fits: dict = {}  # the windows' turn tests and fits, kept between estimates (estimate_from_windows)
         self.last: Calibration | None = None  # the last estimate :meth:`offer` tried
@@ -106,17 +156,14 @@ class SelfCalibrationStage:
             raise ValueError(f"frame {self.frames} is {grey.shape}, the stream's frames are {self.native_hw}")
         h, w = self.hw
         small = grey if grey.shape == (h, w) else cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA)
-        self._gradients.append(texture_gradient(small))
+        gradient = texture_gradient(small)
         if self._prev is not None:
-            self._flows.append((self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None)))
-        self._prev = small
+            flows = (self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None))
+            window = self._windows.add(self.frames, flows, self._prev_gradient)
+            if window is not None:
+                self.windows.append(window)
+        self._prev, self._prev_gradient = small, gradient
         self.frames += 1
-        st = self.settings
-        first = self.frames - st.window
-        if len(self._flows) == st.window - 1 and first % st.stride == 0:
-            tracks = one_window_tracks([f for f, _ in self._flows], [b for _, b in self._flows], self._gradients[0], st)
-            if tracks is not None:
-                self.windows.append((first, tracks))
         self.seconds += time.perf_counter() - t0
 
     def estimate(self) -> Calibration:
@@ -124,9 +171,7 @@ class SelfCalibrationStage:
         t0 = time.perf_counter()
         est = estimate_from_windows(self.windows, self.hw, self.settings, cache=self._fits)
         self.seconds += time.perf_counter() - t0
-        K = np.asarray(resize_intrinsics(est.K, self.hw, self.native_hw), dtype=np.float64)
-        K[1, 1] = K[0, 0]  # square pixels (the geometry size's rounding differs between the axes)
-        return Calibration(K, est, self.frames, 1000.0 * self.seconds / max(1, self.frames), self.native_hw)
+        return Calibration(_native_square(est.K, self.hw, self.native_hw), est, self.frames, 1000.0 * self.seconds / max(1, self.frames), self.native_hw)
 
     def offer(self, grey_native: np.ndarray, warm_up: "WarmUp") -> Calibration | None:
         """:meth:`add` the next frame; the calibration once ``warm_up`` settles one, else None
@@ -191,14 +236,10 @@ class StreamCalibration:
         self.hw = (int(geometry_hw[0]), int(geometry_hw[1]))
         self.native_hw = (int(native_hw[0]), int(native_hw[1]))
         self.max_windows = int(max_windows)
-        span = self.settings.window - 1
-        self._flows: deque = deque(maxlen=span)
-        self._gradients: deque = deque(maxlen=span)  # of each pair's first frame
-        self._first: int | None = None  # frame index of the oldest pair's first frame
+        self._windows = TrackWindows(self.settings)
         self._K0 = prior_intrinsics(self.hw, self.settings.prior_fx_ratio)
         self.windows: list[tuple[int, np.ndarray]] = []
         self._fits: dict = {}
-        self._new_windows = False
         self.pairs = 0
         self.seconds = 0.0
         self.last: IntrinsicsEstimate | None = None
@@ -208,45 +249,33 @@ class StreamCalibration:
         the pair has none, and the tracks start again after it); the calibration where an
         estimate settles with this pair, else None."""
         if flows is None or gradient_prev is None:
-            self._flows.clear()
-            self._gradients.clear()
+            self._windows.add(frame, None, None)
             return None
         t0 = time.perf_counter()
-        if not self._flows:
-            self._first = frame - 1
-        elif len(self._flows) == self._flows.maxlen:
-            self._first += 1
-        self._flows.append(flows)
-        self._gradients.append(gradient_prev)
         self.pairs += 1
         st = self.settings
-        if len(self._flows) == self._flows.maxlen and self._first % st.stride == 0:
-            pairs = list(self._flows)
-            tracks = one_window_tracks([f for f, _ in pairs], [b for _, b in pairs], self._gradients[0], st)
-            # A window kept turns by min_rotation_deg by the pure rotation of its rays (the
-            # warm-up's test takes half that): the running stream pays for the fits, on its
-            # own thread, so gentle curves that never observe f are not fitted (06: 8 of its 10 windows).
-            if tracks is not None and rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], self._K0)) \
-                    >= st.min_rotation_deg:
-                self.windows.append((self._first, tracks))
-                dropped = {first for first, _ in self.windows[: max(0, len(self.windows) - self.max_windows)]}
-                if dropped:  # their cached fits go with them: memory stays bounded over an endless stream
-                    del self.windows[: len(dropped)]
-                    for key in [k for k in self._fits if k[1] in dropped]:
-                        del self._fits[key]
-                self._new_windows = True
+        window = self._windows.add(frame, flows, gradient_prev)
         found = None
-        if self._new_windows:  # each new turning window (every stride pairs at most; the others' fits are cached)
-            self._new_windows = False
+        # A window kept turns by min_rotation_deg by the pure rotation of its rays (the
+        # warm-up's test takes half that): the running stream pays for the fits, on its
+        # own thread, so gentle curves that never observe f are not fitted (06: 8 of its 10 windows).
+        if window is not None and rotation_angle_deg(rotation_between_rays(window[1][:, 0], window[1][:, -1], self._K0)) \
+                >= st.min_rotation_deg:
+            self.windows.append(window)
+            dropped = {first for first, _ in self.windows[: max(0, len(self.windows) - self.max_windows)]}
+            if dropped:  # their cached fits go with them: memory stays bounded over an endless stream
+                del self.windows[: len(dropped)]
+                for key in [k for k in self._fits if k[1] in dropped]:
+                    del self._fits[key]
+            # Estimated again with each new turning window (the others' fits are cached).
             est = self.last = estimate_from_windows(self.windows, self.hw, st, cache=self._fits)
             if est.observed and est.sd_log_f <= self.max_sd:
-                K = np.asarray(resize_intrinsics(est.K, self.hw, self.native_hw), dtype=np.float64)
-                K[1, 1] = K[0, 0]
-                found = (K, est)
+                found = est
         self.seconds += time.perf_counter() - t0
         if found is None:
             return None
-        return Calibration(found[0], found[1], self.pairs, 1000.0 * self.seconds / max(1, self.pairs), self.native_hw)
+        return Calibration(_native_square(found.K, self.hw, self.native_hw), found, self.pairs,
+                           1000.0 * self.seconds / self.pairs, self.native_hw)
 
 
 def calibrate_frames(

@@ -37,7 +37,7 @@ from savo.infer.stream.run_files import (
     scale_kitti_file,
     write_trajectories,
 )
-from savo.infer.stream.summary import read_records, road_scale_summary, run_summary, write_outputs
+from savo.infer.stream.summary import engine_intrinsics, read_records, road_scale_summary, run_summary, write_outputs
 
 __all__ = ["infer_to_folder", "load_engine", "MAX_PENDING"]
 
@@ -224,12 +224,7 @@ class _Loop:
     def _note_found_intrinsics(self, index: int) -> None:
         """The engine replaced the prior with its estimate after frame ``index``: summary.json's
         intrinsics and stream.json say so (a --resume goes on with it)."""
-        from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
-
-        rec = intrinsics_record(self.engine.native_intrinsics, "estimated", self.engine.calibration)
-        rec["prior_until_frame"] = index + 1
-        if self.engine.warm_up_resolved is not None:
-            rec["warm_up_resolved"] = self.engine.warm_up_resolved
+        rec = {**engine_intrinsics(self.engine), "prior_until_frame": index + 1}  # in the output's frames
         self.state.intrinsics, self._found = rec, rec
         self.files.write_info(self._run_info(self.state.native_hw))
 

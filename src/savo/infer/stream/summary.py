@@ -227,16 +227,15 @@ def _with_check(record: dict[str, Any] | None, engine, frames: int) -> dict[str,
     return {**record, "check": engine.calibration_check.record(frames)}
 
 
-def _engine_intrinsics(engine) -> dict[str, Any] | None:
-    """The record of intrinsics the engine found itself (a live source's warm-up), or None."""
+def engine_intrinsics(engine) -> dict[str, Any] | None:
+    """The record of intrinsics the engine found itself (a live source's warm-up, or the
+    estimate that replaced a prior during the run), or None."""
     cal, K = engine.calibration, engine.native_intrinsics
     if cal is None or K is None:
         return None
     from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
 
     record = intrinsics_record(K, cal.estimate.source, cal)
-    if engine.prior_replaced_at is not None:  # the prior until this frame, the estimate from it
-        record["prior_until_frame"] = engine.prior_replaced_at
     if engine.warm_up_resolved is not None:  # the warm-up frames solved again for the refined trajectory
         record["warm_up_resolved"] = engine.warm_up_resolved
     return record
@@ -274,7 +273,7 @@ def run_summary(
         "pose": _pose_summary(engine),
         "precision": engine.precision,
         "precision_reason": engine.precision_reason,
-        "intrinsics": _with_check(stream.intrinsics or _engine_intrinsics(engine), engine, stream.new_frames),
+        "intrinsics": _with_check(stream.intrinsics or engine_intrinsics(engine), engine, stream.new_frames),
         "intrinsics_network": None if engine.intrinsics is None else engine.intrinsics.tolist(),
         "intrinsics_native": None if engine.native_intrinsics is None else engine.native_intrinsics.tolist(),
         "checkpoint": str(checkpoint),

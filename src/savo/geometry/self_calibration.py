@@ -881,11 +881,11 @@ def one_window_tracks(
     return tracks
 
 
-def may_observe_focal(tracks: np.ndarray, K: np.ndarray, settings: SelfCalibrationSettings) -> bool:
-    """Whether a window's tracks turn enough (half ``min_rotation_deg``, by the best pure
-    rotation of their rays under ``K``) to be worth a fit: one that hardly turns does not
-    observe f, and its fit would cost for nothing."""
-    return rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], K)) >= 0.5 * settings.min_rotation_deg
+def may_observe_focal(tracks: np.ndarray, K: np.ndarray, settings: SelfCalibrationSettings, share: float = 0.5) -> bool:
+    """Whether a window's tracks turn enough (``share`` of ``min_rotation_deg``, by the best
+    pure rotation of their rays under ``K``) to be worth a fit: one that hardly turns does
+    not observe f, and its fit would cost for nothing."""
+    return rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], K)) >= share * settings.min_rotation_deg
 
 
 def estimate_intrinsics(

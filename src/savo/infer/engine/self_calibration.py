@@ -35,10 +35,10 @@ from savo.geometry.self_calibration import (
     IntrinsicsEstimate,
     SelfCalibrationSettings,
     estimate_from_windows,
+    may_observe_focal,
     one_window_tracks,
     prior_intrinsics,
 )
-from savo.geometry.two_view import rotation_angle_deg, rotation_between_rays
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
 from savo.infer.engine.road_scale import dis_flow
 
@@ -259,8 +259,7 @@ class StreamCalibration:
         # A window kept turns by min_rotation_deg by the pure rotation of its rays (the
         # warm-up's test takes half that): the running stream pays for the fits, on its
         # own thread, so gentle curves that never observe f are not fitted (06: 8 of its 10 windows).
-        if window is not None and rotation_angle_deg(rotation_between_rays(window[1][:, 0], window[1][:, -1], self._K0)) \
-                >= st.min_rotation_deg:
+        if window is not None and may_observe_focal(window[1], self._K0, st, share=1.0):
             self.windows.append(window)
             dropped = {first for first, _ in self.windows[: max(0, len(self.windows) - self.max_windows)]}
             if dropped:  # their cached fits go with them: memory stays bounded over an endless stream

@@ -60,6 +60,7 @@ from savo.geometry.two_view import (
     rotation_between_rays,
     triangulate_depth,
 )
+from savo.infer.engine.known_flows import KnownFlows
 from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, RoadTrack, dis_flow
 
 __all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "geometry_hw",
@@ -208,7 +209,8 @@ class PairMeasurement:
 
 
 def measure_pair(prev: np.ndarray, grey: np.ndarray, prev_gradient: np.ndarray, gradient: np.ndarray,
-                 forward_dis, backward_dis, K: np.ndarray, settings) -> PairMeasurement:
+                 forward_dis, backward_dis, K: np.ndarray, settings,
+                 flows: tuple[np.ndarray, np.ndarray] | None = None) -> PairMeasurement:
     """The two-view measurement of the geometric stage and of the keyframe refinement: DIS
     forward and backward (``forward_dis`` / ``backward_dis``) of two (H, W) uint8 grey frames,
     the consistent grid points where both frames have texture (``prev_gradient`` /
@@ -216,10 +218,13 @@ def measure_pair(prev: np.ndarray, grey: np.ndarray, prev_gradient: np.ndarray, 
     ``stationary_px`` (median), a pure rotation where its derotated parallax is below
     ``rotation_only_px``, else the essential matrix (``threshold_px``). ``settings``: any with
     those fields and ``grid_step``, ``max_fb_error_px``, ``min_gradient``
-    (:class:`GeometricPoseSettings`, :class:`~savo.infer.engine.refinement.RefinementSettings`)."""
+    (:class:`GeometricPoseSettings`, :class:`~savo.infer.engine.refinement.RefinementSettings`).
+    ``flows``: the pair's (forward, backward) DIS flows where they are known already
+    (:class:`~savo.infer.engine.known_flows.KnownFlows`): the same arrays, not computed again."""
     st = settings
-    forward = forward_dis.calc(prev, grey, None)
-    backward = backward_dis.calc(grey, prev, None)
+    if flows is None:
+        flows = (forward_dis.calc(prev, grey, None), backward_dis.calc(grey, prev, None))
+    forward, backward = flows
     p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
     keep = np.ones(len(p_prev), dtype=bool)
     for g, p in ((prev_gradient, p_prev), (gradient, p_new)):
@@ -245,6 +250,8 @@ class GeometricPose:
         settings: :class:`GeometricPoseSettings`.
         camera_height: metres above the road: the steps come out in metres (None: in the
             depth's units).
+        known_flows: the flows of pairs computed before (the self-calibration's warm-up over
+            the same frames): :meth:`observe` takes them instead of computing them.
     """
 
     def __init__(
@@ -253,6 +260,7 @@ class GeometricPose:
         native_hw: tuple[int, int],
         settings: GeometricPoseSettings | None = None,
         camera_height: float | None = None,
+        known_flows: KnownFlows | None = None,
     ):
         self.settings = st = settings or GeometricPoseSettings()
         if camera_height is not None and not (np.isfinite(camera_height) and camera_height > 0):
@@ -265,6 +273,7 @@ class GeometricPose:
         self.road = None if camera_height is None else RoadScale(self.K_native, (h0, w0), st, camera_height)
         # One DIS instance per direction: observe() runs on one thread at a time.
         self._forward, self._backward = dis_flow(st.flow_preset), dis_flow(st.flow_preset)
+        self.known_flows = known_flows
         self.reset()
 
     def reset(self) -> None:
@@ -301,7 +310,8 @@ class GeometricPose:
         prev_gradient, self._prev_gradient = self._prev_gradient, gradient
         if prev is None:
             return None
-        m = measure_pair(prev, grey, prev_gradient, gradient, self._forward, self._backward, self.K, self.settings)
+        known = None if self.known_flows is None else self.known_flows.take(prev, grey)
+        m = measure_pair(prev, grey, prev_gradient, gradient, self._forward, self._backward, self.K, self.settings, known)
         p_prev, p_new, pose = m.p_prev, m.p_new, m.pose
         relative = tri = None
         if pose is not None:

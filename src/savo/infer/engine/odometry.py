@@ -78,6 +78,7 @@ from savo.infer.engine.geometric_pose import (
     texture_gradient,
 )
 from savo.infer.engine.history import StreamHistory
+from savo.infer.engine.known_flows import KnownFlows
 from savo.infer.engine.networks import NetworkFrame, NetworkStage
 from savo.infer.engine.precision import PRECISIONS, Precision, choose_precision
 from savo.infer.engine.refinement import KeyframeRefinement, RefinementSettings
@@ -228,6 +229,9 @@ class Odometry:
         self.prior_replaced_at: int | None = None  # the first frame with the estimate that replaced the prior
         self.check_intrinsics = bool(check_intrinsics)
         self.calibration_check: CalibrationCheck | None = None  # the stream's, with the geometric stage
+        # Pair flows computed before the stream over its first frames (savo infer's warm-up):
+        # the geometric stage takes them instead of computing them again.
+        self.known_flows: KnownFlows | None = None
         if K is not None:
             self.set_intrinsics(K, K_image_hw, distortion)
         self.reset()
@@ -415,7 +419,7 @@ class Odometry:
             K = self._K_native
             if self._K_hw is not None and self._K_hw != native_hw:
                 K = np.asarray(resize_intrinsics(K, self._K_hw, native_hw), dtype=np.float64)
-            self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height)
+            self._geometry = GeometricPose(K, native_hw, self.geometry_settings, self.camera_height, self.known_flows)
             if self.refine:
                 self._refiner = KeyframeRefinement(self._geometry.K, self.refinement_settings)
         if self._calibrating_on is None and self._K_source == "prior" and self.self_calibrate \

@@ -40,6 +40,7 @@ from savo.geometry.self_calibration import (
     prior_intrinsics,
 )
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
+from savo.infer.engine.known_flows import KnownFlows
 from savo.infer.engine.road_scale import dis_flow
 
 __all__ = ["TrackWindows", "SelfCalibrationStage", "StreamCalibration", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
@@ -124,6 +125,8 @@ class SelfCalibrationStage:
         native_hw: (h, w) of the native frames.
         settings: the estimate's (:class:`SelfCalibrationSettings`).
         geometry: the geometric stage's settings (its resolution and DIS preset).
+        known_flows: where the pairs' flows are kept for the run that follows over the same
+            frames (its geometric stage's, the same arrays).
     """
 
     def __init__(
@@ -131,6 +134,7 @@ class SelfCalibrationStage:
         native_hw: tuple[int, int],
         settings: SelfCalibrationSettings | None = None,
         geometry: GeometricPoseSettings | None = None,
+        known_flows: KnownFlows | None = None,
     ):
         self.settings = settings or SelfCalibrationSettings()
         self.geometry = geometry or GeometricPoseSettings()
@@ -138,6 +142,7 @@ class SelfCalibrationStage:
         self.hw = geometry_hw(self.native_hw, self.geometry)
         self._forward, self._backward = dis_flow(self.geometry.flow_preset), dis_flow(self.geometry.flow_preset)
         self._windows = TrackWindows(self.settings)
+        self.known_flows = known_flows
         self._prev: np.ndarray | None = None  # the last frame at the geometry resolution, and its gradient
         self._prev_gradient: np.ndarray | None = None
         self.windows: list[tuple[int, np.ndarray]] = []
@@ -159,6 +164,8 @@ class SelfCalibrationStage:
         gradient = texture_gradient(small)
         if self._prev is not None:
             flows = (self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None))
+            if self.known_flows is not None:
+                self.known_flows.put(self._prev, small, flows)
             window = self._windows.add(self.frames, flows, self._prev_gradient)
             if window is not None:
                 self.windows.append(window)
@@ -286,10 +293,12 @@ def calibrate_frames(
     min_frames: int = 48,
     check_every: int = 48,
     target_sd: float = 0.01,
+    known_flows: KnownFlows | None = None,
 ) -> Calibration:
     """The warm-up: grey native frames added until the estimate is observed with a standard
     deviation of log f at most ``target_sd`` (tried every ``check_every`` frames from
-    ``min_frames`` on) or ``max_frames`` are read (or the frames end).
+    ``min_frames`` on) or ``max_frames`` are read (or the frames end). ``known_flows``: the
+    pairs' flows are kept there for the run that follows (:mod:`savo.infer.engine.known_flows`).
 
     Raises:
         ValueError: no frame at all.
@@ -298,7 +307,7 @@ def calibrate_frames(
     stage: SelfCalibrationStage | None = None
     for grey in greys:
         if stage is None:
-            stage = SelfCalibrationStage(np.shape(grey)[:2], settings, geometry)
+            stage = SelfCalibrationStage(np.shape(grey)[:2], settings, geometry, known_flows)
         settled = stage.offer(grey, rule)
         if settled is not None:
             return settled

@@ -179,12 +179,18 @@ class _Loop:
     def _self_calibrate(self, native_hw: tuple[int, int]) -> np.ndarray:
         """No intrinsics given: the warm-up over the input's first frames (read once more: a
         file or folder can be) estimates them, or keeps the stated prior where the motion
-        does not show the focal length; every frame of the run then uses the answer."""
-        from savo.infer.engine.self_calibration import intrinsics_record  # lazy: it loads OpenCV and torch
+        does not show the focal length; every frame of the run then uses the answer. The
+        warm-up's pair flows are the geometric stage's for the same frames: kept for it
+        (:mod:`savo.infer.engine.known_flows`), they are not computed twice."""
+        from savo.infer.engine.known_flows import KnownFlows  # lazy: the engine loads OpenCV and torch
+        from savo.infer.engine.self_calibration import intrinsics_record
         from savo.infer.stream.calibration import calibrate_input
 
         limit = SELF_CALIBRATION_FRAMES if self.opts.max_frames is None else min(self.opts.max_frames, SELF_CALIBRATION_FRAMES)
-        cal = calibrate_input(self.opts.input, max_frames=limit, fps=self.opts.fps, read_timeout=self.opts.read_timeout)
+        flows = KnownFlows() if self.resume is None else None  # a resumed run starts past the warm-up's frames
+        cal = calibrate_input(self.opts.input, max_frames=limit, fps=self.opts.fps, read_timeout=self.opts.read_timeout,
+                              geometry=self.engine.geometry_settings, known_flows=flows)
+        self.engine.known_flows = flows
         est = cal.estimate
         if tuple(cal.native_hw) != tuple(native_hw):
             raise DataError(self.opts.input, f"the self-calibration read {cal.native_hw[1]}x{cal.native_hw[0]} frames, "

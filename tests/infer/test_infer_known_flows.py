@@ -1,0 +1,90 @@
+"""Pair flows computed once and used twice (savo.infer.engine.known_flows): savo infer's
+warm-up hands its flows to the geometric stage, which then does not compute them again."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration_world import intrinsics, path, render
+from savo.cli.main import main
+from savo.infer.engine.known_flows import KnownFlows
+
+HW = (128, 320)
+K_TRUE = intrinsics(60.0, HW)
+
+
+def _pair(seed: int):
+    rng = np.random.default_rng(seed)
+    a, b = (rng.integers(0, 255, HW, dtype=np.uint8) for _ in range(2))
+    flows = (rng.normal(size=HW + (2,)).astype(np.float32), rng.normal(size=HW + (2,)).astype(np.float32))
+    return a, b, flows
+
+
+def test_a_pair_is_found_by_its_pixels_once_and_a_miss_empties_the_store():
+    """take() gives the flows put for the same two frames (equal pixels, other arrays), once;
+    the reversed pair is another pair; the first miss drops everything and nothing is kept after."""
+    store = KnownFlows()
+    (a, b, f_ab), (c, d, f_cd) = _pair(0), _pair(1)
+    assert store.put(a, b, f_ab) and store.put(c, d, f_cd) and len(store) == 2
+    got = store.take(a.copy(), b.copy())
+    assert got is f_ab and store.taken == 1 and store.take(a, b) is None  # taken once: the miss closes it
+    assert len(store) == 0 and store.nbytes == 0 and store.closed
+    assert not store.put(c, d, f_cd) and store.take(c, d) is None
+    fresh = KnownFlows()
+    fresh.put(a, b, f_ab)
+    assert fresh.take(b, a) is None and len(fresh) == 0
+
+
+def test_the_budget_bounds_what_is_kept():
+    a, b, flows = _pair(2)
+    one = sum(f.nbytes for f in flows)
+    store = KnownFlows(max_bytes=one)
+    c, d, more = _pair(3)
+    assert store.put(a, b, flows) and not store.put(c, d, more)
+    assert store.nbytes == one and len(store) == 1
+    with pytest.raises(ValueError, match="max_bytes"):
+        KnownFlows(max_bytes=-1)
+
+
+def _folder(tmp_path, frames) -> str:
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(folder / f"{i:06d}.png"), f)
+    return str(folder)
+
+
+def test_savo_infer_takes_the_warm_ups_flows_and_gives_the_same_trajectory(tiny_ckpt, tmp_path, monkeypatch):
+    """savo infer with no intrinsics on the ray-cast hall: every pair of the warm-up's frames
+    reaches the geometric stage from the warm-up (none is computed twice), and the trajectory
+    is the same, to the byte, as a run that computes them all again."""
+    frames = [render(T, K_TRUE, HW) for T in path(24, yaw_deg_per_frame=2.0)]
+    folder = _folder(tmp_path, frames)
+    taken = []
+    take = KnownFlows.take
+
+    def counting(self, prev, new):
+        got = take(self, prev, new)
+        taken.append(got is not None)
+        return got
+
+    monkeypatch.setattr(KnownFlows, "take", counting)
+
+    def run(name: str) -> tuple[str, dict]:
+        out = tmp_path / name
+        rc = main(["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(out),
+                   "--no-colormap", "--no-plot"])
+        assert rc == 0
+        return (out / "trajectory_kitti.txt").read_text(), json.loads((out / "summary.json").read_text())
+
+    shared, summary = run("shared")
+    read = summary["intrinsics"]["frames_read"]
+    assert summary["intrinsics"]["source"] == "estimated" and taken[: read - 1] == [True] * (read - 1)
+    monkeypatch.setattr(KnownFlows, "put", lambda self, prev, new, flows: False)
+    taken.clear()
+    again, _ = run("again")
+    assert not any(taken) and again == shared

@@ -21,7 +21,8 @@ warm-up reads them first, then the engine runs with the answer) and through the 
 pipeline of ``benchmarks/real_kitti_vo.py`` with the true K, one after the other: ms a frame
 of the engine (median step), of the warm-up (its time over the run's frames) and of the
 classical pipeline (median), and savo's (engine + warm-up) against the classical one: the
-issue's bound is 0.7.
+issue's bound is 0.7. ``--rounds N`` repeats the pair N times and prints the medians (the
+ratio's median over the rounds): this machine's speed drifts between runs.
 
 With ``--e2e``, each case also runs ``savo infer`` (the shipped weights, the default
 geometric pose) twice over its frames (written as PNGs to a temporary folder): with the
@@ -34,7 +35,7 @@ Usage::
 
     python benchmarks/self_calibration.py                  # the estimates
     python benchmarks/self_calibration.py --e2e            # and savo infer with them
-    python benchmarks/self_calibration.py --speed --cases 06 07   # the warm-up's cost against the classical pipeline
+    python benchmarks/self_calibration.py --speed --rounds 3 --cases 06 07   # the warm-up's cost against the classical pipeline
     python benchmarks/self_calibration.py --cases 07 07-crop70 --json out.json
 """
 
@@ -162,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     p.add_argument("--e2e", action="store_true", help="also run savo infer with the estimate and with the truth")
     p.add_argument("--speed", action="store_true", help="also time savo infer with no intrinsics against the classical pipeline")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="--speed: this many rounds of savo and the classical pipeline, one after the other; the medians")
     p.add_argument("--window", type=int, default=SelfCalibrationSettings.window)
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
@@ -204,7 +207,9 @@ def main(argv: list[str] | None = None) -> int:
                 goal = 1.5 * row["re_true_deg"] + 0.02
                 line += f" {row['re_estimate_deg']:>8.3f} {row['re_true_deg']:>8.3f} {goal:>7.3f}"
             if args.speed:
-                row["speed"] = sp = speed(frames, K_true, Path(tmp) / f"{name}_speed")
+                rounds = [speed(frames, K_true, Path(tmp) / f"{name}_speed{i}") for i in range(max(1, args.rounds))]
+                row["speed"] = sp = {k: float(np.median([r[k] for r in rounds])) for k in rounds[0]}
+                row["speed_rounds"] = rounds
                 line += f" {sp['engine_ms']:>7.1f} {sp['warm_up_ms']:>7.1f} {sp['classical_ms']:>7.1f} {sp['ratio']:>6.2f}"
             print(line + (f"  ({est.reason})" if est.reason else ""), flush=True)
             results[name] = row

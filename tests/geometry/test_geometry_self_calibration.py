@@ -23,7 +23,9 @@ from savo.geometry.self_calibration import (
     joint_principal_point,
     prior_intrinsics,
     window_tracks,
+    window_turn_deg,
 )
+from savo.geometry.two_view import rotation_angle_deg, rotation_between_rays
 
 
 def _drive(hfov: float, hw: tuple[int, int], yaw: float, frames: int = 28, offset=(0.0, 0.0)):
@@ -117,6 +119,40 @@ def test_window_fit_is_exact_on_exact_tracks():
     joint = joint_principal_point([tr, tracks_of(-1.0)], hw, prior_intrinsics(hw))
     assert joint is not None
     assert abs(joint[0] / K[0, 0] - 1.0) < 1e-3 and abs(joint[1] - K[0, 2]) < 0.2 and abs(joint[2] - K[1, 2]) < 0.2
+
+
+def _projected_tracks(K: np.ndarray, yaw_deg: float, step: np.ndarray, frames: int = 10, seed: int = 3) -> np.ndarray:
+    """(N, frames, 2) exact tracks of random points in front of a camera that turns by
+    ``yaw_deg`` and moves by ``step`` (metres, its own axes) a frame."""
+    rng = np.random.default_rng(seed)
+    X = np.stack([rng.uniform(-8, 8, 600), rng.uniform(-3, 1.5, 600), rng.uniform(6, 40, 600)], axis=1)
+    out, R, t = [], np.eye(3), np.zeros(3)
+    c, s_ = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    dR = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+    for _ in range(frames):
+        Xc = (X - t) @ R  # camera-to-world (R, t): world points into the camera
+        p = Xc @ K.T
+        out.append(p[:, :2] / p[:, 2:3])
+        t, R = t + R @ step, R @ dR
+    return np.stack(out, axis=1)
+
+
+def test_window_turn_is_the_rotation_not_the_translation():
+    """The turn test of a window (window_turn_deg): a camera driving forward and sideways
+    without turning reads no turn, where the best pure rotation of its rays reads a turn of
+    several degrees (the translation taken for one); a turning drive and a pure rotation
+    read their true turn, under the true K and under a K 20 % off (the fit's pre-test)."""
+    hw = (120, 320)
+    K = intrinsics(65.0, hw)
+    drift = _projected_tracks(K, 0.0, np.array([0.25, 0.0, 1.0]))
+    rays = rotation_angle_deg(rotation_between_rays(drift[:, 0], drift[:, -1], K))
+    assert rays > 3.0 and window_turn_deg(drift, K) < 0.3
+    K_off = K.copy()
+    K_off[0, 0] = K_off[1, 1] = 1.2 * K[0, 0]
+    for step in (np.array([0.0, 0.0, 1.0]), np.zeros(3)):  # turning while driving; turning on the spot
+        tracks = _projected_tracks(K, 1.0, step)  # 9 degrees from the first frame to the last
+        assert abs(window_turn_deg(tracks, K) - 9.0) < 0.2
+        assert 9.0 / 1.3 < window_turn_deg(tracks, K_off) < 9.0 * 1.1
 
 
 # -------------------------------------------------------------------------- lens distortion

@@ -49,7 +49,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from savo.geometry.two_view import essential_pose, rotation_angle_deg, rotation_between_rays, triangulate_depth
+from savo.geometry.two_view import (
+    derotated_parallax,
+    essential_pose,
+    rotation_angle_deg,
+    rotation_between_rays,
+    triangulate_depth,
+)
 
 __all__ = [
     "PRIOR_FX_RATIO",
@@ -64,6 +70,7 @@ __all__ = [
     "window_tracks",
     "one_window_tracks",
     "may_observe_focal",
+    "window_turn_deg",
     "estimate_intrinsics",
     "estimate_from_windows",
     "observing_windows",
@@ -881,11 +888,26 @@ def one_window_tracks(
     return tracks
 
 
+def window_turn_deg(tracks: np.ndarray, K: np.ndarray, rotation_only_px: float = 0.3) -> float:
+    """How far a window's (N, n, 2) tracks turn from their first to their last frame under
+    ``K`` (degrees): the best pure rotation of their rays where the flow it leaves has a median
+    below ``rotation_only_px``, else the rotation of their essential matrix (a pure rotation
+    fitted to a translating camera's flow takes part of the translation for a turn: seq 06's
+    nearly straight windows read 2.3-3.5 deg so, 0.2-1.2 deg by their bundle adjustments);
+    the ray rotation where no essential matrix is found."""
+    p0, p1 = tracks[:, 0], tracks[:, -1]
+    rays = rotation_between_rays(p0, p1, K)
+    if np.median(derotated_parallax(p0, p1, K, rays)) < rotation_only_px:
+        return rotation_angle_deg(rays)
+    pose = essential_pose(p0, p1, K)
+    return rotation_angle_deg(rays if pose is None else pose.T_prev_new)
+
+
 def may_observe_focal(tracks: np.ndarray, K: np.ndarray, settings: SelfCalibrationSettings, share: float = 0.5) -> bool:
-    """Whether a window's tracks turn enough (``share`` of ``min_rotation_deg``, by the best
-    pure rotation of their rays under ``K``) to be worth a fit: one that hardly turns does
-    not observe f, and its fit would cost for nothing."""
-    return rotation_angle_deg(rotation_between_rays(tracks[:, 0], tracks[:, -1], K)) >= share * settings.min_rotation_deg
+    """Whether a window's tracks turn enough (``share`` of ``min_rotation_deg``, by
+    :func:`window_turn_deg` under ``K``) to be worth a fit: one that hardly turns does not
+    observe f, and its fit would cost for nothing."""
+    return window_turn_deg(tracks, K) >= share * settings.min_rotation_deg
 
 
 def estimate_intrinsics(

@@ -61,5 +61,5 @@ def write_folder(folder: Path, frames: list[np.ndarray], names: list[str] | None
     folder.mkdir(parents=True, exist_ok=True)
     for i, f in enumerate(frames):
         name = names[i] if names else f"{i:06d}.png"
-        cv2.imwrite(str(folder / name), f[:, :, ::-1])
+        cv2.imwrite(str(folder / name), f if f.ndim == 2 else f[:, :, ::-1])  # grey, or RGB
     return folder

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 import pytest
 
 from calibration_world import intrinsics, path, render
+from infer_fixtures import write_folder
 from savo.cli.main import main
 from savo.infer.engine.known_flows import KnownFlows
 
@@ -50,20 +50,13 @@ def test_the_budget_bounds_what_is_kept():
         KnownFlows(max_bytes=-1)
 
 
-def _folder(tmp_path, frames) -> str:
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for i, f in enumerate(frames):
-        cv2.imwrite(str(folder / f"{i:06d}.png"), f)
-    return str(folder)
-
 
 def test_savo_infer_takes_the_warm_ups_flows_and_gives_the_same_trajectory(tiny_ckpt, tmp_path, monkeypatch):
     """savo infer with no intrinsics on the ray-cast hall: every pair of the warm-up's frames
     reaches the geometric stage from the warm-up (none is computed twice), and the trajectory
     is the same, to the byte, as a run that computes them all again."""
     frames = [render(T, K_TRUE, HW) for T in path(24, yaw_deg_per_frame=2.0)]
-    folder = _folder(tmp_path, frames)
+    folder = str(write_folder(tmp_path / "frames", frames))
     taken = []
     take = KnownFlows.take
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 import pytest
 
 from calibration_world import flows, intrinsics, path, render
+from infer_fixtures import write_folder
 from savo.cli.main import main
 from savo.geometry.self_calibration import estimate_intrinsics, prior_intrinsics
 from savo.infer.engine.self_calibration import SelfCalibrationStage, calibrate_frames, intrinsics_record
@@ -27,13 +27,6 @@ def _frames(n: int = 28, yaw: float = 2.0) -> list[np.ndarray]:
 def turning() -> list[np.ndarray]:
     return _frames()
 
-
-def _folder(tmp_path, frames) -> str:
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for i, f in enumerate(frames):
-        cv2.imwrite(str(folder / f"{i:06d}.png"), f)
-    return str(folder)
 
 
 def test_stage_gives_what_the_geometry_gives_on_the_whole_clip(turning):
@@ -101,7 +94,8 @@ def test_savo_calibrate_writes_a_calib_file_savo_reads(turning, tmp_path, capsys
     from savo.io.kitti import intrinsics_from_calib
 
     out = tmp_path / "calib.txt"
-    rc = main(["calibrate", "--input", _folder(tmp_path, turning), "--out", str(out), "--json", str(tmp_path / "c.json")])
+    folder = str(write_folder(tmp_path / "frames", turning))
+    rc = main(["calibrate", "--input", folder, "--out", str(out), "--json", str(tmp_path / "c.json")])
     stdout = capsys.readouterr().out
     assert rc == 0 and "estimated from" in stdout
     K = np.asarray(intrinsics_from_calib(out))
@@ -116,7 +110,7 @@ def test_savo_calibrate_writes_a_calib_file_savo_reads(turning, tmp_path, capsys
 
     straight = tmp_path / "straight"
     straight.mkdir()
-    folder = _folder(straight, _frames(20, yaw=0.0))
+    folder = str(write_folder(straight / "frames", _frames(20, yaw=0.0)))
     rc = main(["calibrate", "--input", folder, "--out", str(straight / "calib.txt")])
     err = capsys.readouterr().err
     assert rc == 2 and "does not show the focal length" in err and not (straight / "calib.txt").exists()
@@ -132,7 +126,7 @@ def test_savo_infer_without_intrinsics_estimates_them(turning, tiny_ckpt, tmp_pa
     given --fx, the record says 'given'."""
     from savo.io.kitti import intrinsics_from_calib
 
-    folder = _folder(tmp_path, turning)
+    folder = str(write_folder(tmp_path / "frames", turning))
     out = tmp_path / "out"
     rc = main(["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(out),
                "--no-colormap", "--no-plot"])
@@ -261,7 +255,7 @@ def test_savo_infer_replaces_a_prior_as_the_turns_come(tiny_ckpt, tmp_path, caps
     monkeypatch.setattr(run, "SELF_CALIBRATION_FRAMES", 16)
     _, frames = _straight_then_turning(80)
     out = tmp_path / "out"
-    rc = main(["infer", "--checkpoint", str(tiny_ckpt), "--input", _folder(tmp_path, frames), "--out", str(out),
+    rc = main(["infer", "--checkpoint", str(tiny_ckpt), "--input", str(write_folder(tmp_path / "frames", frames)), "--out", str(out),
                "--no-colormap", "--no-plot"])
     err = capsys.readouterr().err
     assert rc == 0, err

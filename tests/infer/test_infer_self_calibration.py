@@ -46,6 +46,28 @@ def test_stage_gives_what_the_geometry_gives_on_the_whole_clip(turning):
         stage.add(turning[0][:64])
 
 
+def test_the_backward_flows_on_a_second_thread_change_nothing(turning):
+    """With a worker for the backward flows (savo infer's warm-up), the stage's windows,
+    estimate and kept flows are those of one thread, to the bit."""
+    from savo.infer.engine.known_flows import KnownFlows
+    from savo.infer.engine.threads import Worker
+
+    worker = Worker()
+    try:
+        stages = [SelfCalibrationStage(HW, known_flows=KnownFlows()), SelfCalibrationStage(HW, known_flows=KnownFlows(), worker=worker)]
+        for f in turning[:20]:
+            for stage in stages:
+                stage.add(f)
+    finally:
+        worker.close()
+    one, two = stages
+    assert [s for s, _ in one.windows] == [s for s, _ in two.windows] and one.windows
+    assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(one.windows, two.windows))
+    np.testing.assert_array_equal(one.estimate().K, two.estimate().K)
+    kept = [[f.tobytes() for pair in stage.known_flows._pairs.values() for f in pair] for stage in stages]
+    assert kept[0] == kept[1] and len(kept[0]) == 2 * 19
+
+
 def test_warm_up_stops_once_settled_and_reads_at_most_max_frames(turning):
     """calibrate_frames stops at the first check whose estimate is settled (sd within
     target_sd) and otherwise reads up to max_frames."""

@@ -42,6 +42,7 @@ from savo.geometry.self_calibration import (
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
 from savo.infer.engine.known_flows import KnownFlows
 from savo.infer.engine.road_scale import dis_flow
+from savo.infer.engine.threads import Worker
 
 __all__ = ["TrackWindows", "SelfCalibrationStage", "StreamCalibration", "Calibration", "WarmUp", "calibrate_frames", "intrinsics_record"]
 
@@ -127,6 +128,10 @@ class SelfCalibrationStage:
         geometry: the geometric stage's settings (its resolution and DIS preset).
         known_flows: where the pairs' flows are kept for the run that follows over the same
             frames (its geometric stage's, the same arrays).
+        worker: a second thread (:class:`~savo.infer.engine.threads.Worker`, the caller's to
+            close) for each pair's backward flow while this one computes the forward: where
+            nothing else runs beside the stage (``savo infer``'s warm-up before its run, whose
+            OpenCV has one thread), the second core is otherwise idle.
     """
 
     def __init__(
@@ -135,6 +140,7 @@ class SelfCalibrationStage:
         settings: SelfCalibrationSettings | None = None,
         geometry: GeometricPoseSettings | None = None,
         known_flows: KnownFlows | None = None,
+        worker: Worker | None = None,
     ):
         self.settings = settings or SelfCalibrationSettings()
         self.geometry = geometry or GeometricPoseSettings()
@@ -143,6 +149,7 @@ class SelfCalibrationStage:
         self._forward, self._backward = dis_flow(self.geometry.flow_preset), dis_flow(self.geometry.flow_preset)
         self._windows = TrackWindows(self.settings)
         self.known_flows = known_flows
+        self._worker = worker
         self._prev: np.ndarray | None = None  # the last frame at the geometry resolution, and its gradient
         self._prev_gradient: np.ndarray | None = None
         self.windows: list[tuple[int, np.ndarray]] = []
@@ -163,7 +170,11 @@ class SelfCalibrationStage:
         small = grey if grey.shape == (h, w) else cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA)
         gradient = texture_gradient(small)
         if self._prev is not None:
-            flows = (self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None))
+            if self._worker is None:
+                flows = (self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None))
+            else:  # OpenCV releases the GIL: both directions at once (the same arrays as one after the other)
+                backward = self._worker.submit(self._backward.calc, small, self._prev, None)
+                flows = (self._forward.calc(self._prev, small, None), backward.result())
             if self.known_flows is not None:
                 self.known_flows.put(self._prev, small, flows)
             window = self._windows.add(self.frames, flows, self._prev_gradient)
@@ -305,17 +316,21 @@ def calibrate_frames(
     """
     rule = WarmUp(max_frames, min_frames, check_every, target_sd)
     stage: SelfCalibrationStage | None = None
-    for grey in greys:
+    worker = Worker()  # the backward flows (nothing else runs beside the warm-up)
+    try:
+        for grey in greys:
+            if stage is None:
+                stage = SelfCalibrationStage(np.shape(grey)[:2], settings, geometry, known_flows, worker)
+            settled = stage.offer(grey, rule)
+            if settled is not None:
+                return settled
         if stage is None:
-            stage = SelfCalibrationStage(np.shape(grey)[:2], settings, geometry, known_flows)
-        settled = stage.offer(grey, rule)
-        if settled is not None:
-            return settled
-    if stage is None:
-        raise ValueError("no frame to calibrate from")
-    if stage.last is not None and stage.last.frames == stage.frames:
-        return stage.last
-    return stage.estimate()
+            raise ValueError("no frame to calibrate from")
+        if stage.last is not None and stage.last.frames == stage.frames:
+            return stage.last
+        return stage.estimate()
+    finally:
+        worker.close()
 
 
 def intrinsics_record(

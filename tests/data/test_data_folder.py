@@ -62,6 +62,11 @@ def test_long_folder_holds_out_its_end(tmp_path):
     train, val = build_dataset(cfg, "train"), build_dataset(cfg, "val")
     assert train.frame_ids("long").tolist() == list(range(36))
     assert val.frame_ids("long").tolist() == list(range(36, 40))
+    assert train.held_out_start == val.held_out_start == 36  # savo adapt's held-out check starts there
+    short = tmp_path / "short"
+    for i, img in enumerate(panning_frames(6, 40, 130)):
+        write_png(short / f"{i:04d}.jpg", img)
+    assert build_dataset(cfg_for("folder", short, "data.fx=100"), "train").held_out_start is None
 
 
 def test_video_decodes_on_demand(tmp_path):

@@ -206,6 +206,13 @@ def test_adapt_writes_every_output(adapted):
     assert a["steps"] == STEPS and a["stopped_by"] == "max_steps" and a["minutes_budget"] == 3.0
     assert a["adapted_checkpoint"] == "checkpoints/last.pt" and a["initial_checkpoint"] == str(adapted["init"])
     assert a["device"] == "cpu" and a["data_kind"] == "folder"
+    # the networks against the geometry on the held-out frames, before and after: figures, never NaN
+    g = a["geometry"]
+    assert g["measured_on"] == a["photometric"]["measured_on"]  # this clip is too short to hold frames out: all
+    for rec in (g["before"], g["after"]):
+        assert rec["frames"] == FRAMES and 0 < rec["steps"] < rec["frames"]
+        assert all(rec[k] is None or (np.isfinite(rec[k]) and rec[k] >= 0)
+                   for k in ("rotation_deg", "translation_direction_deg", "depth_log_l1"))
     assert summary["frames"] == FRAMES and summary["native_size"] == list(SMALL_HW)
     assert summary["checkpoint"] == str(out / "checkpoints" / "last.pt")
     assert summary["config"] == str((out / "config.yaml").resolve())

@@ -140,17 +140,28 @@ class _SingleSequence(SequenceDataset):
             raise ConfigError(f"data.fx and data.fy must be positive, got {fx}, {fy}")
         return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
-    def split_ids(self, n: int) -> list[int]:
+    def _first_held_out(self, n: int) -> int | None:
+        """The last ``max(10 %, one clip)`` of ``n`` frames are held out: the first of them,
+        None where ``n`` is too short to hold frames out (under two clips)."""
         span = (self.seq_len - 1) * self.frame_step + 1 + self.frame_step
         n_val = max(span, math.ceil(0.1 * n))
-        if n < 2 * span or n - n_val < span:
-            self.held_out = False
+        return None if n < 2 * span or n - n_val < span else n - n_val
+
+    def split_ids(self, n: int) -> list[int]:
+        start = self._first_held_out(n)
+        self.held_out = start is not None
+        if start is None:
             return list(range(n))
-        self.held_out = True
-        return list(range(n - n_val)) if self.split == "train" else list(range(n - n_val, n))
+        return list(range(start)) if self.split == "train" else list(range(start, n))
 
     def list_frames(self, seq: str) -> list[int]:
         return self.split_ids(len(self._all_ids))
+
+    @property
+    def held_out_start(self) -> int | None:
+        """The first frame held out of training (an index into the folder's files or the
+        video's frames), None where the input is too short to hold frames out."""
+        return self._first_held_out(len(self._all_ids))
 
 
 class ImageFolderDataset(_SingleSequence):

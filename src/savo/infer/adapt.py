@@ -26,7 +26,9 @@
 ``trajectory_kitti.txt``, ``trajectory_tum.txt``, ``trajectory_top.png``, ``calib.txt``,
 ``summary.json``) and the training run (``config.yaml``, ``metrics.jsonl``,
 ``checkpoints/last.pt`` = the adapted checkpoint, ``tb/``); ``summary.json`` has an
-``adapt`` entry with the photometric error before and after, the steps and the time taken.
+``adapt`` entry with the photometric error before and after, the networks' agreement with
+the geometry on the same held-out frames before and after (:mod:`savo.infer.held_out_geometry`),
+the steps and the time taken.
 """
 
 from __future__ import annotations
@@ -232,6 +234,8 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     model, _ = ckpt_io.load_model(init_path, device)
     before = photometric_error(model, cfg, val_set, device)
     del model, state
+    start = val_set.held_out_start if held_out else 0
+    geometry_before = _against_geometry(opts, init_path, start, device)
 
     ends = time.strftime("%H:%M:%S", time.localtime(time.time() + 60.0 * opts.minutes))
     _say(
@@ -250,6 +254,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     model, _ = ckpt_io.load_model(adapted, device)
     after = photometric_error(model, cfg, val_set, device)
     del model
+    geometry_after = _against_geometry(opts, adapted, start, device)
     if device.type == "cuda":
         torch.cuda.empty_cache()
 
@@ -297,11 +302,35 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             "before": before,
             "after": after,
         },
+        "geometry": {
+            "measured_on": where,
+            "note": "the networks against the geometry of the same frames (savo.infer.held_out_geometry): "
+            "rotation_deg, translation_direction_deg: medians over the geometric steps of the angle between the "
+            "network's step and the geometric one; depth_log_l1: median over the frames of the mean |log| ratio of "
+            "the network's map (median-scaled) to the fused one",
+            "before": geometry_before,
+            "after": geometry_after,
+        },
     }
     if calibration is not None:  # the run was given the estimate: the record says where it came from
         summary["intrinsics"] = calibration
     writers.write_summary(out / "summary.json", summary)
     return summary
+
+
+def _against_geometry(opts: AdaptOptions, checkpoint: Path, start: int, device) -> dict[str, Any]:
+    """:func:`savo.infer.held_out_geometry.network_against_geometry` of ``checkpoint`` on the
+    input's frames from ``start`` on (the held-out ones), with the run's intrinsics."""
+    from savo.infer.held_out_geometry import network_against_geometry
+    from savo.infer.stream.sources import open_source
+
+    source = open_source(opts.input, fps=opts.fps)
+    first = next(iter(source), None)
+    if first is None:
+        return {"steps": 0, "frames": 0}
+    K, distortion = resolve_camera(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, first.image.shape[:2])
+    return network_against_geometry(checkpoint, open_source(opts.input, fps=opts.fps), start, K, distortion=distortion,
+                                    device=str(device), camera_height=opts.camera_height)
 
 
 def _self_calibrated(opts: AdaptOptions) -> tuple[AdaptOptions, dict[str, Any]]:

@@ -17,7 +17,8 @@ examples:
 The architecture, image size, losses and optimiser settings come from the checkpoint's
 config (default: the weights shipped with savo); key=value overrides apply on top (not
 to model.* or the data source). No ground truth is read. The last 10 % of a long enough
-video is held out of training and measures the photometric error before and after.
+video is held out of training and measures the photometric error before and after, and
+how far the networks' pose and depth are from the geometry's on those frames.
 OUT holds savo infer's outputs, the training run (config.yaml, metrics.jsonl, tb/) and
 the adapted checkpoint checkpoints/last.pt.
 """
@@ -96,9 +97,13 @@ def run(args: argparse.Namespace) -> int:
         if ground and ground.get("scale") is not None
         else "(model units)"
     )
+    geo = a.get("geometry", {})
+    before, after = (geo.get(k, {}).get("rotation_deg") for k in ("before", "after"))
+    agreement = "" if before is None or after is None else (
+        f", the network's rotation {before:.3f} -> {after:.3f} deg a step from the geometry's")
     print(
         f"adapted {a['steps']} steps in {a['train_seconds']:.0f} s on {a['device']}: photometric error "
-        f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f} on {pho['measured_on']}; "
+        f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f}{agreement} on {pho['measured_on']}; "
         f"{summary['frames']} frames -> {args.out}, path length {summary['path_length']:.2f} {units}"
     )
     return 0

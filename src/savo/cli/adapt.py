@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         f", the network's rotation {before:.3f} -> {after:.3f} deg a step from the geometry's")
     print(
         f"adapted {a['steps']} steps in {a['train_seconds']:.0f} s on {a['device']}: photometric error "
-        f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f}{agreement} on {pho['measured_on']}; "
+        f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f} on {pho['measured_on']}{agreement}; "
         f"{summary['frames']} frames -> {args.out}, path length {summary['path_length']:.2f} {units}"
     )
     return 0

@@ -119,6 +119,11 @@ def test_sigkill_leaves_whole_files_and_resume_joins_without_a_jump(baseline_ckp
     np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt"), read_kitti_poses(whole / "trajectory_kitti.txt"), atol=1e-7)
     assert [r["frame"] for r in _frames(out)] == list(range(60))
     assert len(read_kitti_poses(out / "trajectory_refined_kitti.txt")) == 60  # the refined file joined too
+    # its TUM file, written at the end: the refined poses with the frames' timestamps
+    refined_tum, tum = read_tum(out / "trajectory_refined_tum.txt"), read_tum(out / "trajectory_tum.txt")
+    assert refined_tum.format == "tum" and _summary(out)["outputs"]["trajectory_refined_tum"] == "trajectory_refined_tum.txt"
+    np.testing.assert_allclose(refined_tum.timestamps, tum.timestamps)
+    np.testing.assert_allclose(refined_tum.poses, read_kitti_poses(out / "trajectory_refined_kitti.txt"), atol=1e-6)
 
 
 def test_resume_after_max_frames_continues_the_lstm_model(tiny_ckpt, long_folder, tmp_path, capsys):

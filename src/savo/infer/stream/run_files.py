@@ -11,7 +11,8 @@ files, and where ``--resume`` picks up.
   written), and ``stream.json``, the settings of the run that ``--resume`` checks. A
   resumed run keeps the refined file's lines up to the frames done and fills the ones it
   lacks (the open stretch of the stopped run) with the online poses: the refined
-  trajectory goes on from the online pose there.
+  trajectory goes on from the online pose there. At the end, :func:`write_refined_tum`
+  gives it a TUM file with the frames' timestamps (``trajectory_refined_tum.txt``).
 - :func:`resume_point`: what a stopped run left (frames done, the last pose, the source
   position to start from, skips so far), after cutting its files back to whole records.
 
@@ -39,7 +40,7 @@ from savo.infer.stream.records import TUM_HEADER, AppendLog, dumps, iter_records
 from savo.utils.atomic import atomic_open, atomic_write_json
 
 __all__ = ["StopSignals", "StreamFiles", "StreamState", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL",
-           "REFINED", "scale_kitti_file"]
+           "REFINED", "REFINED_TUM", "scale_kitti_file", "write_refined_tum"]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +49,7 @@ RUN_INFO = "stream.json"
 KITTI = "trajectory_kitti.txt"
 TUM = "trajectory_tum.txt"
 REFINED = "trajectory_refined_kitti.txt"
+REFINED_TUM = "trajectory_refined_tum.txt"
 #: Model-unit depth maps waiting for the ``--camera-height`` scale (kept for ``--resume``).
 SPILL = "depth_spill.f32"
 #: The settings a resumed run must share with the run it continues.
@@ -197,6 +199,28 @@ def scale_kitti_file(path: Path, scale: float) -> None:
             pose = np.eye(4)
             pose[:3, :] = v.reshape(3, 4)
             f.write(kitti_line(pose) + "\n")
+
+
+def write_refined_tum(out: Path) -> bool:
+    """``trajectory_refined_tum.txt``: the refined trajectory (``trajectory_refined_kitti.txt``,
+    final: after any metric rewrite) with each frame's timestamp from ``frames.jsonl``,
+    written whole and atomically at the end of a run; False (and nothing written) where the
+    refined file is empty or its lines do not pair one to one with the records."""
+    src = out / REFINED
+    if not src.is_file() or src.stat().st_size == 0:
+        return False
+    lines = [line for line in src.read_text().splitlines() if line.strip()]
+    times = [rec["t"] for rec in iter_records(out / RECORDS) if "frame" in rec]
+    if len(lines) != len(times):
+        log.warning("%s has %d poses for %d frames: %s not written", src, len(lines), len(times), REFINED_TUM)
+        return False
+    with atomic_open(out / REFINED_TUM) as f:
+        f.write(TUM_HEADER + "\n")
+        for t, line in zip(times, lines):
+            pose = np.eye(4)
+            pose[:3, :] = np.array([float(x) for x in line.split()]).reshape(3, 4)
+            f.write(tum_line(t, pose) + "\n")
+    return True
 
 
 class StreamFiles:

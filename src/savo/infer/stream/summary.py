@@ -14,7 +14,7 @@ import numpy as np
 
 from savo.infer.stream import writers
 from savo.infer.stream.records import iter_records
-from savo.infer.stream.run_files import RECORDS, REFINED, SPILL, StreamState
+from savo.infer.stream.run_files import RECORDS, REFINED, REFINED_TUM, SPILL, StreamState, write_refined_tum
 from savo.io.poses import read_trajectory
 
 if TYPE_CHECKING:  # annotations only
@@ -154,8 +154,8 @@ def records_units(engine, stream: StreamState) -> str:
 
 
 def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, records: RecordDigest) -> dict[str, str]:
-    """calib.txt and the top-view plot (the trajectories are written already); the names
-    of the outputs in OUT by kind."""
+    """calib.txt, the refined trajectory's TUM file and the top-view plot (the other
+    trajectories are written already); the names of the outputs in OUT by kind."""
     outputs = {"depth": "depth/", "trajectory_kitti": "trajectory_kitti.txt", "trajectory_tum": "trajectory_tum.txt",
                "trajectory_refined": REFINED, "records": RECORDS}
     if opts.save_npy:
@@ -166,6 +166,8 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
     if K is not None:
         writers.write_calib(out / "calib.txt", K)
         outputs["calib"] = "calib.txt"
+    if engine.refine and write_refined_tum(out):
+        outputs["trajectory_refined_tum"] = REFINED_TUM
     if opts.plot and records.frames:
         title = f"{Path(str(opts.input)).name}: {records.frames} frames"
         units = trajectory_units(stream.metric, engine.depth_scale)

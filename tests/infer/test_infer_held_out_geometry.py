@@ -38,3 +38,4 @@ def test_a_blank_video_gives_no_figure_and_no_nan(tiny_ckpt, tmp_path):
     rec = network_against_geometry(tiny_ckpt, open_source(folder), 0, K)
     assert rec["steps"] == 0 and rec["rotation_deg"] is None and rec["translation_direction_deg"] is None
     assert rec["frames"] == 6
+    assert network_against_geometry(tiny_ckpt, open_source(folder), 1, K, max_frames=3)["frames"] == 3

@@ -304,7 +304,8 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
         },
         "geometry": {
             "measured_on": where,
-            "note": "the networks against the geometry of the same frames (savo.infer.held_out_geometry): "
+            "note": "the networks against the geometry of the same frames, the first 300 at most "
+            "(savo.infer.held_out_geometry): "
             "rotation_deg, translation_direction_deg: medians over the geometric steps of the angle between the "
             "network's step and the geometric one; depth_log_l1: median over the frames of the mean |log| ratio of "
             "the network's map (median-scaled) to the fused one",

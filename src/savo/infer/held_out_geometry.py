@@ -25,9 +25,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["network_against_geometry"]
+__all__ = ["network_against_geometry", "MAX_FRAMES"]
 
 log = logging.getLogger(__name__)
+
+#: Frames measured at most (the first of the held-out ones): two engine passes over the last
+#: 10 % of a long video would cost minutes; 300 frames are 10 s of a 30 fps video.
+MAX_FRAMES = 300
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -43,10 +47,11 @@ def _median(values: list[float]) -> float | None:
 
 def network_against_geometry(
     checkpoint: str | Path, source, start: int, K: np.ndarray, *, distortion=None, device: str = "cpu",
-    camera_height: float | None = None,
+    camera_height: float | None = None, max_frames: int | None = MAX_FRAMES,
 ) -> dict[str, Any]:
     """The agreement of ``checkpoint``'s networks with the geometry on the frames of
-    ``source`` (:func:`savo.infer.stream.sources.open_source`) from ``start`` on.
+    ``source`` (:func:`savo.infer.stream.sources.open_source`) from ``start`` on, at most
+    ``max_frames`` of them (None: all).
 
     Args:
         K: (3, 3) intrinsics of the native frames; ``distortion``: the lens's OpenCV
@@ -69,6 +74,8 @@ def network_against_geometry(
     frames = 0
     with give_geometry_a_core(vo.device.type == "cpu"):
         for item in source.stream(start):
+            if max_frames is not None and frames >= max_frames:
+                break
             if not isinstance(item, Frame):
                 continue
             r = vo.process(item.image)

@@ -254,7 +254,6 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     model, _ = ckpt_io.load_model(adapted, device)
     after = photometric_error(model, cfg, val_set, device)
     del model
-    geometry_after = _against_geometry(opts, adapted, start, device)
     if device.type == "cuda":
         torch.cuda.empty_cache()
 
@@ -280,6 +279,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             pose=opts.pose,
         )
     )
+    geometry_after = _against_geometry(opts, adapted, start, device)  # after the outputs are on disk
     summary["adapt"] = {
         "initial_checkpoint": str(init_path),
         "adapted_checkpoint": str(adapted.relative_to(out)) if adapted.is_relative_to(out) else str(adapted),

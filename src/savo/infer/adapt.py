@@ -230,7 +230,8 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     where = "the held-out last frames" if held_out else "all frames (the video is too short to hold frames out)"
     n_frames = source.expected_frames
 
-    _say(opts, f"[1/4] photometric error of {init_path.name} (step {state['step']}) on {where} of {opts.input}")
+    _say(opts, f"[1/4] photometric error of {init_path.name} (step {state['step']}) and its agreement with the geometry "
+               f"on {where} of {opts.input}")
     model, _ = ckpt_io.load_model(init_path, device)
     before = photometric_error(model, cfg, val_set, device)
     del model, state
@@ -257,7 +258,8 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     if device.type == "cuda":
         torch.cuda.empty_cache()
 
-    _say(opts, f"[4/4] inference over {'all ' + str(n_frames) if n_frames else 'all the'} frames with the adapted weights")
+    _say(opts, f"[4/4] inference over {'all ' + str(n_frames) if n_frames else 'all the'} frames with the adapted weights, "
+               "then their agreement with the geometry on the held-out frames")
     summary = infer_to_folder(
         InferOptions(
             checkpoint=adapted,

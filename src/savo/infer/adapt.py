@@ -259,7 +259,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
         torch.cuda.empty_cache()
 
     _say(opts, f"[4/4] inference over {'all ' + str(n_frames) if n_frames else 'all the'} frames with the adapted weights, "
-               "then their agreement with the geometry on the held-out frames")
+               f"then their agreement with the geometry on {where}")
     summary = infer_to_folder(
         InferOptions(
             checkpoint=adapted,

@@ -37,6 +37,7 @@ import numpy as np
 
 from savo.errors import ArgumentError, DataError, SavoError
 from savo.infer.stream.records import TUM_HEADER, AppendLog, dumps, iter_records, kitti_line, tum_line
+from savo.io.poses import read_kitti_poses, write_tum
 from savo.utils.atomic import atomic_open, atomic_write_json
 
 __all__ = ["StopSignals", "StreamFiles", "StreamState", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL",
@@ -201,25 +202,19 @@ def scale_kitti_file(path: Path, scale: float) -> None:
             f.write(kitti_line(pose) + "\n")
 
 
-def write_refined_tum(out: Path) -> bool:
+def write_refined_tum(out: Path, times: np.ndarray) -> bool:
     """``trajectory_refined_tum.txt``: the refined trajectory (``trajectory_refined_kitti.txt``,
-    final: after any metric rewrite) with each frame's timestamp from ``frames.jsonl``,
-    written whole and atomically at the end of a run; False (and nothing written) where the
-    refined file is empty or its lines do not pair one to one with the records."""
+    final: after any metric rewrite) with each frame's timestamp (``times``, the records' ``t``
+    in order), written whole and atomically at the end of a run; False (and nothing written)
+    where the refined file is empty or its poses do not pair one to one with the records."""
     src = out / REFINED
     if not src.is_file() or src.stat().st_size == 0:
         return False
-    lines = [line for line in src.read_text().splitlines() if line.strip()]
-    times = [rec["t"] for rec in iter_records(out / RECORDS) if "frame" in rec]
-    if len(lines) != len(times):
-        log.warning("%s has %d poses for %d frames: %s not written", src, len(lines), len(times), REFINED_TUM)
+    poses = read_kitti_poses(src)
+    if len(poses) != len(times):
+        log.warning("%s has %d poses for %d frames: %s not written", src, len(poses), len(times), REFINED_TUM)
         return False
-    with atomic_open(out / REFINED_TUM) as f:
-        f.write(TUM_HEADER + "\n")
-        for t, line in zip(times, lines):
-            pose = np.eye(4)
-            pose[:3, :] = np.array([float(x) for x in line.split()]).reshape(3, 4)
-            f.write(tum_line(t, pose) + "\n")
+    write_tum(out / REFINED_TUM, poses, times)
     return True
 
 

@@ -59,6 +59,7 @@ class RecordDigest:
     depth_scale_sources: Counter = field(default_factory=Counter)
     depth_coverage: np.ndarray = field(default_factory=lambda: np.zeros(0))  # each frame's geometry share
     depth_scales: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the learned-depth factor of each frame with one
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # each frame's timestamp (s)
 
 
 def read_records(out: Path, metric: float | None) -> RecordDigest:
@@ -70,6 +71,7 @@ def read_records(out: Path, metric: float | None) -> RecordDigest:
     depth_scale_sources: Counter = Counter()
     coverage: array = array("d")
     scales: array = array("d")
+    times: array = array("d")
     for rec in iter_records(out / RECORDS):
         if "frame" not in rec:
             continue
@@ -83,6 +85,7 @@ def read_records(out: Path, metric: float | None) -> RecordDigest:
                 scales.append(depth["scale"])
         pose = rec["pose"]
         xyz.extend((pose[3], pose[7], pose[11]))
+        times.append(rec["t"])
         for k, v in rec["ms"].items():
             ms.setdefault(k, array("d")).append(v)
         if len(sources) < SUMMARY_SOURCES:
@@ -91,7 +94,7 @@ def read_records(out: Path, metric: float | None) -> RecordDigest:
     poses[:, :3, 3] = np.frombuffer(xyz, dtype=np.float64).reshape(frames, 3) * (metric or 1.0)
     return RecordDigest(poses, {k: np.frombuffer(v, dtype=np.float64) for k, v in ms.items()}, sources, frames,
                         depth_sources, depth_scale_sources, np.frombuffer(coverage, dtype=np.float64),
-                        np.frombuffer(scales, dtype=np.float64))
+                        np.frombuffer(scales, dtype=np.float64), np.frombuffer(times, dtype=np.float64))
 
 
 def depth_summary(engine, stream: StreamState, records: RecordDigest, camera_height: float | None) -> dict[str, Any]:
@@ -166,7 +169,7 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
     if K is not None:
         writers.write_calib(out / "calib.txt", K)
         outputs["calib"] = "calib.txt"
-    if engine.refine and write_refined_tum(out):
+    if engine.refine and write_refined_tum(out, records.times):
         outputs["trajectory_refined_tum"] = REFINED_TUM
     if opts.plot and records.frames:
         title = f"{Path(str(opts.input)).name}: {records.frames} frames"

@@ -236,7 +236,8 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     before = photometric_error(model, cfg, val_set, device)
     del model, state
     start = val_set.held_out_start if held_out else 0
-    geometry_before = _against_geometry(opts, init_path, start, device)
+    camera = _camera(opts, source)  # the intrinsics of both checks against the geometry
+    geometry_before = _against_geometry(opts, init_path, source, start, camera, device)
 
     ends = time.strftime("%H:%M:%S", time.localtime(time.time() + 60.0 * opts.minutes))
     _say(
@@ -281,7 +282,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             pose=opts.pose,
         )
     )
-    geometry_after = _against_geometry(opts, adapted, start, device)  # after the outputs are on disk
+    geometry_after = _against_geometry(opts, adapted, source, start, camera, device)  # after the outputs are on disk
     summary["adapt"] = {
         "initial_checkpoint": str(init_path),
         "adapted_checkpoint": str(adapted.relative_to(out)) if adapted.is_relative_to(out) else str(adapted),
@@ -321,19 +322,25 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     return summary
 
 
-def _against_geometry(opts: AdaptOptions, checkpoint: Path, start: int, device) -> dict[str, Any]:
-    """:func:`savo.infer.held_out_geometry.network_against_geometry` of ``checkpoint`` on the
-    input's frames from ``start`` on (the held-out ones), with the run's intrinsics."""
-    from savo.infer.held_out_geometry import network_against_geometry
-    from savo.infer.stream.sources import open_source
-
-    source = open_source(opts.input, fps=opts.fps)
+def _camera(opts: AdaptOptions, source) -> tuple | None:
+    """(K, lens distortion or None) of the input's native frames, from ``--calib`` or the
+    given (or estimated) fx/fy/cx/cy; None where the input delivers no frame."""
     first = next(iter(source), None)
     if first is None:
+        return None
+    return resolve_camera(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, first.image.shape[:2])
+
+
+def _against_geometry(opts: AdaptOptions, checkpoint: Path, source, start: int, camera, device) -> dict[str, Any]:
+    """:func:`savo.infer.held_out_geometry.network_against_geometry` of ``checkpoint`` on the
+    frames of ``source`` from ``start`` on (the held-out ones), with ``camera`` (:func:`_camera`)."""
+    from savo.infer.held_out_geometry import network_against_geometry
+
+    if camera is None:
         return {"steps": 0, "frames": 0}
-    K, distortion = resolve_camera(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, first.image.shape[:2])
-    return network_against_geometry(checkpoint, open_source(opts.input, fps=opts.fps), start, K, distortion=distortion,
-                                    device=str(device), camera_height=opts.camera_height)
+    K, distortion = camera
+    return network_against_geometry(checkpoint, source, start, K, distortion=distortion, device=str(device),
+                                    camera_height=opts.camera_height)
 
 
 def _self_calibrated(opts: AdaptOptions) -> tuple[AdaptOptions, dict[str, Any]]:

@@ -19,15 +19,13 @@ The medians over the frames are returned (None where no step or map qualifies).
 
 from __future__ import annotations
 
-import logging
+import contextlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 __all__ = ["network_against_geometry", "MAX_FRAMES"]
-
-log = logging.getLogger(__name__)
 
 #: Frames measured at most (the first of the held-out ones): two engine passes over the last
 #: 10 % of a long video would cost minutes; 300 frames are 10 s of a 30 fps video.
@@ -72,7 +70,7 @@ def network_against_geometry(
                                   camera_height=camera_height, refine=False, check_intrinsics=False, self_calibrate=False)
     rotation, direction, depth = [], [], []
     frames = 0
-    with give_geometry_a_core(vo.device.type == "cpu"):
+    with give_geometry_a_core(vo.device.type == "cpu"), contextlib.closing(vo):
         for item in source.stream(start):
             if max_frames is not None and frames >= max_frames:
                 break
@@ -93,6 +91,5 @@ def network_against_geometry(
                 if ok.any():
                     ratio = np.log(net[ok]) - np.log(fused[ok])
                     depth.append(float(np.mean(np.abs(ratio - np.median(ratio)))))
-    vo.close()
     return {"rotation_deg": _median(rotation), "translation_direction_deg": _median(direction),
             "depth_log_l1": _median(depth), "steps": len(rotation), "frames": frames}

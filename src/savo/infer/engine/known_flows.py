@@ -75,11 +75,6 @@ class KnownFlows:
             self.taken += 1
             return flows
 
-    def close(self) -> None:
-        """Drop every flow held; nothing is kept after."""
-        with self._lock:
-            self._clear()
-
     def _clear(self) -> None:
         self._pairs.clear()
         self.nbytes = 0

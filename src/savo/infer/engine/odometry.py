@@ -694,7 +694,7 @@ class Odometry:
     def _release_warm_up(self) -> None:
         """A warm-up that ends without an estimate (the stream ends, or intrinsics are given):
         its held-back frames are handed out with their online steps."""
-        warm, self._warm_frames = getattr(self, "_warm_frames", None), None
+        warm, self._warm_frames = self._warm_frames, None
         if warm is not None and getattr(self, "_history", None) is not None:
             for i, T in warm.online():
                 self._hand_out([i], T[None])

@@ -49,13 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from savo.geometry.two_view import (
-    derotated_parallax,
-    essential_pose,
-    rotation_angle_deg,
-    rotation_between_rays,
-    triangulate_depth,
-)
+from savo.geometry.two_view import essential_pose, rotation_angle_deg, rotation_or_essential, triangulate_depth
 
 __all__ = [
     "PRIOR_FX_RATIO",
@@ -895,12 +889,8 @@ def window_turn_deg(tracks: np.ndarray, K: np.ndarray, rotation_only_px: float =
     fitted to a translating camera's flow takes part of the translation for a turn: seq 06's
     nearly straight windows read 2.3-3.5 deg so, 0.2-1.2 deg by their bundle adjustments);
     the ray rotation where no essential matrix is found."""
-    p0, p1 = tracks[:, 0], tracks[:, -1]
-    rays = rotation_between_rays(p0, p1, K)
-    if np.median(derotated_parallax(p0, p1, K, rays)) < rotation_only_px:
-        return rotation_angle_deg(rays)
-    pose = essential_pose(p0, p1, K)
-    return rotation_angle_deg(rays if pose is None else pose.T_prev_new)
+    motion = rotation_or_essential(tracks[:, 0], tracks[:, -1], K, rotation_only_px=rotation_only_px)
+    return rotation_angle_deg(motion.rotation if motion.pure or motion.pose is None else motion.pose.T_prev_new)
 
 
 def may_observe_focal(tracks: np.ndarray, K: np.ndarray, settings: SelfCalibrationSettings, share: float = 0.5) -> bool:

@@ -45,6 +45,8 @@ __all__ = [
     "triangulate_depth",
     "derotated_parallax",
     "rotation_between_rays",
+    "RayMotion",
+    "rotation_or_essential",
     "rotation_angle_deg",
     "epipolar_distance",
     "backproject_points",
@@ -251,6 +253,27 @@ def derotated_parallax(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, T_p
     q = np.concatenate([p_prev, np.ones((len(p_prev), 1))], axis=1) @ H.T
     q = q[:, :2] / q[:, 2:3]
     return np.linalg.norm(q - p_new, axis=1)
+
+
+class RayMotion(NamedTuple):
+    """What :func:`rotation_or_essential` found between two views."""
+
+    rotation: np.ndarray  # (4, 4) T_prev_new of the best pure rotation of the rays
+    pure: bool  # its derotated parallax is below the threshold: a pure rotation (no translation seen)
+    pose: TwoViewPose | None  # the essential matrix's pose where not pure (None there, or where none is found)
+
+
+def rotation_or_essential(p_prev: np.ndarray, p_new: np.ndarray, K: np.ndarray, *, rotation_only_px: float = 0.3,
+                          threshold_px: float = 0.5) -> RayMotion:
+    """The motion between two views of the (N, 2) correspondences: the best pure rotation of
+    their rays (:func:`rotation_between_rays`), which is the answer where the flow it leaves
+    has a median (:func:`derotated_parallax`) below ``rotation_only_px`` (the essential matrix
+    of a pure rotation is degenerate); else the essential matrix's pose
+    (:func:`essential_pose` with ``threshold_px``)."""
+    rotation = rotation_between_rays(p_prev, p_new, K)
+    if np.median(derotated_parallax(p_prev, p_new, K, rotation)) < rotation_only_px:
+        return RayMotion(rotation, True, None)
+    return RayMotion(rotation, False, essential_pose(p_prev, p_new, K, threshold_px=threshold_px))
 
 
 def rotation_angle_deg(R: np.ndarray) -> float:

@@ -53,11 +53,9 @@ from savo.geometry import resize_intrinsics
 from savo.geometry.two_view import (
     Triangulation,
     TwoViewPose,
-    derotated_parallax,
-    essential_pose,
     flow_correspondences,
     rotation_angle_deg,
-    rotation_between_rays,
+    rotation_or_essential,
     triangulate_depth,
 )
 from savo.infer.engine.known_flows import KnownFlows
@@ -234,10 +232,8 @@ def measure_pair(prev: np.ndarray, grey: np.ndarray, prev_gradient: np.ndarray, 
     median = float(np.median(np.linalg.norm(p_new - p_prev, axis=1))) if len(p_prev) else 0.0
     pose = rotation = None
     if len(p_prev) >= st.min_points and median >= st.stationary_px:
-        rotation = rotation_between_rays(p_prev, p_new, K)
-        if np.median(derotated_parallax(p_prev, p_new, K, rotation)) >= st.rotation_only_px:
-            rotation = None
-            pose = essential_pose(p_prev, p_new, K, threshold_px=st.threshold_px)
+        motion = rotation_or_essential(p_prev, p_new, K, rotation_only_px=st.rotation_only_px, threshold_px=st.threshold_px)
+        rotation, pose = (motion.rotation, None) if motion.pure else (None, motion.pose)
     return PairMeasurement(p_prev, p_new, median, rotation, pose, (forward, backward))
 
 

@@ -124,10 +124,7 @@ def snippet_re(frames: list[np.ndarray], K: np.ndarray, seq: str, out: Path) -> 
     from savo.infer.stream.options import InferOptions
     from savo.infer.stream.run import infer_to_folder
 
-    images = out / "images"
-    images.mkdir(parents=True, exist_ok=True)
-    for i, f in enumerate(frames):
-        cv2.imwrite(str(images / f"{i:06d}.png"), f)
+    images = write_pngs(frames, out / "images")
     run = out / "run"
     infer_to_folder(
         InferOptions(checkpoint=None, input=images, out=run, fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]),
@@ -139,17 +136,21 @@ def snippet_re(frames: list[np.ndarray], K: np.ndarray, seq: str, out: Path) -> 
     return math.degrees(evaluate(gt, traj, False)["snippet"]["re_mean"])
 
 
-def speed(frames: list[np.ndarray], K: np.ndarray, out: Path) -> dict:
-    """ms a frame: savo infer with no intrinsics (engine median step, warm-up over the run's
-    frames) and the classical pipeline with ``K`` (median), on the same PNGs."""
-    from savo.infer.stream.options import InferOptions
-    from savo.infer.stream.run import infer_to_folder
-
-    images = out / "images"
+def write_pngs(frames: list[np.ndarray], images: Path) -> Path:
+    """The case's frames as the PNG folder both pipelines read."""
     images.mkdir(parents=True, exist_ok=True)
     for i, f in enumerate(frames):
         cv2.imwrite(str(images / f"{i:06d}.png"), f)
-    summary = infer_to_folder(InferOptions(checkpoint=None, input=images, out=out / "run", colormap=False, plot=False,
+    return images
+
+
+def speed(images: Path, K: np.ndarray, out: Path) -> dict:
+    """ms a frame: savo infer with no intrinsics (engine median step, warm-up over the run's
+    frames) and the classical pipeline with ``K`` (median), on the same PNGs (``images``)."""
+    from savo.infer.stream.options import InferOptions
+    from savo.infer.stream.run import infer_to_folder
+
+    summary = infer_to_folder(InferOptions(checkpoint=None, input=images, out=out, colormap=False, plot=False,
                                            progress=False))
     rec = summary["intrinsics"]
     warm = rec["ms_per_frame"] * rec["frames_read"] / summary["frames"]
@@ -207,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
                 goal = 1.5 * row["re_true_deg"] + 0.02
                 line += f" {row['re_estimate_deg']:>8.3f} {row['re_true_deg']:>8.3f} {goal:>7.3f}"
             if args.speed:
-                rounds = [speed(frames, K_true, Path(tmp) / f"{name}_speed{i}") for i in range(max(1, args.rounds))]
+                images = write_pngs(frames, Path(tmp) / f"{name}_speed" / "images")
+                rounds = [speed(images, K_true, Path(tmp) / f"{name}_speed" / f"run{i}") for i in range(max(1, args.rounds))]
                 row["speed"] = sp = {k: float(np.median([r[k] for r in rounds])) for k in rounds[0]}
                 row["speed_rounds"] = rounds
                 line += f" {sp['engine_ms']:>7.1f} {sp['warm_up_ms']:>7.1f} {sp['classical_ms']:>7.1f} {sp['ratio']:>6.2f}"

@@ -81,3 +81,47 @@ def test_savo_infer_takes_the_warm_ups_flows_and_gives_the_same_trajectory(tiny_
     taken.clear()
     again, _ = run("again")
     assert not any(taken) and again == shared
+
+
+def test_fine_flow_runs_on_its_own_flows_and_takes_none_of_the_warm_ups(tiny_ckpt, tmp_path, monkeypatch):
+    """``savo infer --fine-flow`` with no intrinsics: the warm-up's preset flows are not the
+    stage's, so none is handed on; the run says so in stream.json, estimates the same
+    intrinsics (the calibration keeps its flows) and its trajectory comes from other flows."""
+    frames = [render(T, K_TRUE, HW) for T in path(24, yaw_deg_per_frame=2.0)]
+    folder = str(write_folder(tmp_path / "frames", frames))
+    taken = []
+    take = KnownFlows.take
+
+    def counting(self, prev, new):
+        got = take(self, prev, new)
+        taken.append(got is not None)
+        return got
+
+    monkeypatch.setattr(KnownFlows, "take", counting)
+
+    def run(name: str, *extra: str) -> tuple[str, dict, dict]:
+        out = tmp_path / name
+        rc = main(["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(out),
+                   "--no-colormap", "--no-plot", *extra])
+        assert rc == 0
+        return ((out / "trajectory_kitti.txt").read_text(), json.loads((out / "summary.json").read_text()),
+                json.loads((out / "stream.json").read_text()))
+
+    preset, summary, info = run("preset")
+    assert any(taken) and info["fine_flow"] is False
+    taken.clear()
+    fine, fine_summary, fine_info = run("fine", "--fine-flow")
+    assert not any(taken) and fine_info["fine_flow"] is True
+    assert fine_summary["intrinsics"]["fx"] == summary["intrinsics"]["fx"]
+    assert fine != preset
+
+
+def test_fine_flow_settings_reach_the_dis_instances():
+    from savo.infer.engine.geometric_pose import FINE_FLOW, GeometricPoseSettings
+
+    preset, fine = GeometricPoseSettings(), GeometricPoseSettings(**FINE_FLOW)
+    assert preset.preset_flow and not fine.preset_flow
+    assert preset.pair_flow().getFinestScale() == 1 and preset.pair_flow().getVariationalRefinementIterations() == 5
+    assert fine.pair_flow().getFinestScale() == 0 and fine.pair_flow().getVariationalRefinementIterations() == 0
+    with pytest.raises(ValueError, match="flow_finest_scale"):
+        GeometricPoseSettings(flow_finest_scale=-1)

@@ -69,6 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "then repeats the online trajectory",
     )
     parser.add_argument(
+        "--fine-flow", action="store_true",
+        help="the geometric pose's and depth's flows down to the finest level: better depth and rotations at about "
+        "twice the time a frame (for recorded video; the self-calibration keeps its own flows)",
+    )
+    parser.add_argument(
         "--lstm-window", type=int, metavar="N",
         help="reset the CodeLSTM state every N frames (default: carry it over the whole stream)",
     )
@@ -107,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
             pose=args.pose,
             fuse_depth=not args.no_depth_fusion,
             refine=not args.no_refinement,
+            fine_flow=args.fine_flow,
             resume=args.resume,
             max_seconds=args.max_seconds,
             read_timeout=args.read_timeout,

@@ -61,13 +61,19 @@ from savo.geometry.two_view import (
 from savo.infer.engine.known_flows import KnownFlows
 from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, RoadTrack, dis_flow
 
-__all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "geometry_hw",
+__all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "FINE_FLOW", "geometry_hw",
            "texture_gradient", "PairMeasurement", "measure_pair"]
 
 log = logging.getLogger(__name__)
 
 #: ``pose`` values of the engine: where each step's pose comes from.
 POSE_MODES = ("geometric", "network")
+#: The :class:`GeometricPoseSettings` changes of ``savo infer --fine-flow``: the pair flows down
+#: to the geometry resolution's own pixels, without the variational refinement (which adds
+#: nothing there and costs a third of the flow).
+FINE_FLOW = {"flow_finest_scale": 0, "flow_variational_iterations": 0}
+
+
 @dataclass(frozen=True)
 class GeometricPoseSettings:
     """Settings of the geometric stage (pixels are at the geometry resolution).
@@ -78,6 +84,13 @@ class GeometricPoseSettings:
             but never narrower than ``min_width`` pixels (nor wider than the frame).
         min_width: the narrowest geometry image (a small frame is used at its own size).
         flow_preset: the OpenCV DIS preset of both flows (forward and backward).
+        flow_finest_scale, flow_variational_iterations: None (default): the preset's own
+            (``medium``: down to pyramid level 1, half the geometry resolution, with 5
+            iterations of variational refinement). :data:`FINE_FLOW` (``savo infer
+            --fine-flow``) takes them down to level 0 without the refinement: on real KITTI
+            better depth and rotations at about twice the stage's time, which breaks the
+            default path's speed bound (docs/experiments/real_video.md, "The pair flows down
+            to the finest level"): for recorded video, where time matters less.
         grid_step: spacing of the correspondence grid.
         max_fb_error_px: forward-backward consistency bound of a correspondence.
         threshold_px: epipolar inlier threshold of the essential matrix.
@@ -115,6 +128,8 @@ class GeometricPoseSettings:
     scale: float = 0.4
     min_width: int = 320
     flow_preset: str = "medium"
+    flow_finest_scale: int | None = None
+    flow_variational_iterations: int | None = None
     grid_step: int = 4
     max_fb_error_px: float = 1.0
     threshold_px: float = 0.5
@@ -140,6 +155,21 @@ class GeometricPoseSettings:
             raise ValueError(f"road_width must be at least 16 pixels, got {self.road_width}")
         if self.flow_preset not in DIS_PRESETS:
             raise ValueError(f"flow_preset must be one of {', '.join(DIS_PRESETS)}, got {self.flow_preset!r}")
+        for name in ("flow_finest_scale", "flow_variational_iterations"):
+            if getattr(self, name) is not None and getattr(self, name) < 0:
+                raise ValueError(f"{name} must be None or >= 0, got {getattr(self, name)}")
+
+    @property
+    def preset_flow(self) -> bool:
+        """Whether the pair flows are the preset's own (those the self-calibration's warm-up
+        computes, and so may hand on: :class:`~savo.infer.engine.known_flows.KnownFlows`)."""
+        return self.flow_finest_scale is None and self.flow_variational_iterations is None
+
+    def pair_flow(self):
+        """A DIS instance of the stage's pair flows (one per direction: an instance keeps
+        state between calls)."""
+        return dis_flow(self.flow_preset, finest_scale=self.flow_finest_scale,
+                        variational_iterations=self.flow_variational_iterations)
 
 
 @dataclass
@@ -268,7 +298,7 @@ class GeometricPose:
         self.K = np.asarray(resize_intrinsics(self.K_native, (h0, w0), self.geometry_hw))
         self.road = None if camera_height is None else RoadScale(self.K_native, (h0, w0), st, camera_height)
         # One DIS instance per direction: observe() runs on one thread at a time.
-        self._forward, self._backward = dis_flow(st.flow_preset), dis_flow(st.flow_preset)
+        self._forward, self._backward = st.pair_flow(), st.pair_flow()
         self.known_flows = known_flows
         self.reset()
 

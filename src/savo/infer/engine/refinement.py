@@ -111,10 +111,8 @@ class KeyframeRefinement:
     def __init__(self, K: np.ndarray, settings: RefinementSettings | None = None):
         self.settings = st = settings or RefinementSettings()
         self.K = np.asarray(K, dtype=np.float64)
-        self._forward = dis_flow(st.flow_preset, finest_scale=st.finest_scale)
-        self._backward = dis_flow(st.flow_preset, finest_scale=st.finest_scale)
-        for d in (self._forward, self._backward):
-            d.setVariationalRefinementIterations(st.refinement_iterations)
+        self._forward, self._backward = (dis_flow(st.flow_preset, finest_scale=st.finest_scale,
+                                                  variational_iterations=st.refinement_iterations) for _ in range(2))
         self.counts: Counter = Counter()
         self.reset()
 

@@ -49,13 +49,16 @@ ROAD_AGREEMENT = 1.4
 DIS_PRESETS = {"ultrafast": "DISOPTICAL_FLOW_PRESET_ULTRAFAST", "fast": "DISOPTICAL_FLOW_PRESET_FAST", "medium": "DISOPTICAL_FLOW_PRESET_MEDIUM"}
 
 
-def dis_flow(preset: str, *, finest_scale: int | None = None):
-    """An OpenCV DIS instance of ``preset`` (its finest pyramid level ``finest_scale`` if given)."""
+def dis_flow(preset: str, *, finest_scale: int | None = None, variational_iterations: int | None = None):
+    """An OpenCV DIS instance of ``preset`` (its finest pyramid level ``finest_scale`` and its
+    variational refinement's iterations ``variational_iterations`` where given)."""
     import cv2
 
     dis = cv2.DISOpticalFlow_create(getattr(cv2, DIS_PRESETS[preset]))
     if finest_scale is not None:
         dis.setFinestScale(finest_scale)
+    if variational_iterations is not None:
+        dis.setVariationalRefinementIterations(variational_iterations)
     return dis
 
 

@@ -127,7 +127,8 @@ class SelfCalibrationStage:
         settings: the estimate's (:class:`SelfCalibrationSettings`).
         geometry: the geometric stage's settings (its resolution and DIS preset).
         known_flows: where the pairs' flows are kept for the run that follows over the same
-            frames (its geometric stage's, the same arrays).
+            frames (its geometric stage's, the same arrays); not used where ``geometry``'s
+            pair flows are not the preset's (:attr:`GeometricPoseSettings.preset_flow`).
         worker: a second thread (:class:`~savo.infer.engine.threads.Worker`, the caller's to
             close) for each pair's backward flow while this one computes the forward: where
             nothing else runs beside the stage (``savo infer``'s warm-up before its run, whose
@@ -146,9 +147,12 @@ class SelfCalibrationStage:
         self.geometry = geometry or GeometricPoseSettings()
         self.native_hw = (int(native_hw[0]), int(native_hw[1]))
         self.hw = geometry_hw(self.native_hw, self.geometry)
+        # The preset's own flows: the windows' tracks were measured on them (finer ones gave
+        # worse focal lengths: docs/experiments/real_video.md, "The pair flows down to the finest level").
         self._forward, self._backward = dis_flow(self.geometry.flow_preset), dis_flow(self.geometry.flow_preset)
+        # Handed on only where they are the geometric stage's own.
+        self.known_flows = known_flows if self.geometry.preset_flow else None
         self._windows = TrackWindows(self.settings)
-        self.known_flows = known_flows
         self._worker = worker
         self._prev: np.ndarray | None = None  # the last frame at the geometry resolution, and its gradient
         self._prev_gradient: np.ndarray | None = None

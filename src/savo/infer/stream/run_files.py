@@ -55,7 +55,7 @@ REFINED_TUM = "trajectory_refined_tum.txt"
 SPILL = "depth_spill.f32"
 #: The settings a resumed run must share with the run it continues.
 RESUME_KEYS = ("input", "checkpoint", "fps", "depth_scale", "camera_height", "calib", "fx", "fy", "cx", "cy", "pose",
-               "fuse_depth", "refine")
+               "fuse_depth", "refine", "fine_flow")
 
 
 class StopSignals:
@@ -258,6 +258,7 @@ class StreamFiles:
             "pose": opts.pose,
             "fuse_depth": opts.fuse_depth,
             "refine": opts.refine,
+            "fine_flow": opts.fine_flow,
         }
 
     def write_info(self, info: dict[str, Any]) -> None:

@@ -369,7 +369,8 @@ def test_adapt_errors_are_one_line(tiny_ckpt, clip, tmp_path, capsys):
 
 
 def test_adapt_a_video_with_the_default_weights(monkeypatch, tiny_ckpt, tmp_path, capsys):
-    """A colour video (data.kind=video), the shipped weights when --checkpoint is left out."""
+    """A colour video (data.kind=video), the shipped weights when --checkpoint is left out,
+    --fine-flow passed on to the inference."""
     import cv2
 
     import savo.weights
@@ -386,10 +387,11 @@ def test_adapt_a_video_with_the_default_weights(monkeypatch, tiny_ckpt, tmp_path
     monkeypatch.setattr(savo.weights, "default_checkpoint", lambda: tiny_ckpt)
     rc, stdout, err = _savo(
         capsys, "adapt", "--quiet", "--input", video, "--out", tmp_path / "o", "--fx", "100", "--max-steps", "1",
-        "data.num_workers=0", "train.val_every=0", "--no-colormap", "--no-plot",
+        "data.num_workers=0", "train.val_every=0", "--no-colormap", "--no-plot", "--fine-flow",
     )
     assert rc == 0, err
     assert "adapted 1 steps" in stdout
+    assert json.loads((tmp_path / "o" / "stream.json").read_text())["fine_flow"] is True  # the inference took it
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["adapt"]["initial_checkpoint"] == str(tiny_ckpt) and summary["adapt"]["data_kind"] == "video"
     assert summary["frames"] == FRAMES and summary["input_kind"] == "video" and summary["fps"] == 25.0

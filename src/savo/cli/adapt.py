@@ -58,6 +58,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--pose", default="geometric", choices=["geometric", "network"],
         help="inference: where each step's pose comes from (see savo infer --help; default geometric)",
     )
+    parser.add_argument(
+        "--fine-flow", action="store_true",
+        help="inference: the geometric stage's finer, slower flow (see savo infer --help); the checks against the "
+        "geometry keep the default flow, so their figures compare between runs",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -87,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
             lstm_window=args.lstm_window,
             progress=not args.quiet,
             pose=args.pose,
+            fine_flow=args.fine_flow,
         )
     )
     a = summary["adapt"]

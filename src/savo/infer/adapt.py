@@ -88,6 +88,7 @@ class AdaptOptions:
     lstm_window: int | None = None
     progress: bool = True
     pose: str = "geometric"  # inference: geometric | network (savo infer --pose)
+    fine_flow: bool = False  # inference: savo infer --fine-flow (the checks against the geometry keep the default flows)
 
 
 def check_adapt_arguments(opts: AdaptOptions) -> None:
@@ -280,6 +281,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             progress=opts.progress,
             camera_height=opts.camera_height,
             pose=opts.pose,
+            fine_flow=opts.fine_flow,
         )
     )
     geometry_after = _against_geometry(opts, adapted, source, start, camera, device)  # after the outputs are on disk

@@ -51,10 +51,11 @@ def test_the_budget_bounds_what_is_kept():
 
 
 
-def test_savo_infer_takes_the_warm_ups_flows_and_gives_the_same_trajectory(tiny_ckpt, tmp_path, monkeypatch):
-    """savo infer with no intrinsics on the ray-cast hall: every pair of the warm-up's frames
-    reaches the geometric stage from the warm-up (none is computed twice), and the trajectory
-    is the same, to the byte, as a run that computes them all again."""
+def _counting_runs(tiny_ckpt, tmp_path, monkeypatch):
+    """(run, taken): ``run(name, *flags)`` runs savo infer with no intrinsics on the ray-cast
+    hall turning 2 deg a frame and gives (trajectory_kitti.txt's text, summary.json,
+    stream.json); ``taken`` records, for each pair the geometric stage asked the store for,
+    whether the warm-up had handed it on."""
     frames = [render(T, K_TRUE, HW) for T in path(24, yaw_deg_per_frame=2.0)]
     folder = str(write_folder(tmp_path / "frames", frames))
     taken = []
@@ -67,19 +68,28 @@ def test_savo_infer_takes_the_warm_ups_flows_and_gives_the_same_trajectory(tiny_
 
     monkeypatch.setattr(KnownFlows, "take", counting)
 
-    def run(name: str) -> tuple[str, dict]:
+    def run(name: str, *flags: str) -> tuple[str, dict, dict]:
         out = tmp_path / name
         rc = main(["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(out),
-                   "--no-colormap", "--no-plot"])
+                   "--no-colormap", "--no-plot", *flags])
         assert rc == 0
-        return (out / "trajectory_kitti.txt").read_text(), json.loads((out / "summary.json").read_text())
+        return ((out / "trajectory_kitti.txt").read_text(), json.loads((out / "summary.json").read_text()),
+                json.loads((out / "stream.json").read_text()))
 
-    shared, summary = run("shared")
+    return run, taken
+
+
+def test_savo_infer_takes_the_warm_ups_flows_and_gives_the_same_trajectory(tiny_ckpt, tmp_path, monkeypatch):
+    """savo infer with no intrinsics on the ray-cast hall: every pair of the warm-up's frames
+    reaches the geometric stage from the warm-up (none is computed twice), and the trajectory
+    is the same, to the byte, as a run that computes them all again."""
+    run, taken = _counting_runs(tiny_ckpt, tmp_path, monkeypatch)
+    shared, summary, _ = run("shared")
     read = summary["intrinsics"]["frames_read"]
     assert summary["intrinsics"]["source"] == "estimated" and taken[: read - 1] == [True] * (read - 1)
     monkeypatch.setattr(KnownFlows, "put", lambda self, prev, new, flows: False)
     taken.clear()
-    again, _ = run("again")
+    again, _, _ = run("again")
     assert not any(taken) and again == shared
 
 
@@ -87,26 +97,7 @@ def test_fine_flow_runs_on_its_own_flows_and_takes_none_of_the_warm_ups(tiny_ckp
     """``savo infer --fine-flow`` with no intrinsics: the warm-up's preset flows are not the
     stage's, so none is handed on; the run says so in stream.json, estimates the same
     intrinsics (the calibration keeps its flows) and its trajectory comes from other flows."""
-    frames = [render(T, K_TRUE, HW) for T in path(24, yaw_deg_per_frame=2.0)]
-    folder = str(write_folder(tmp_path / "frames", frames))
-    taken = []
-    take = KnownFlows.take
-
-    def counting(self, prev, new):
-        got = take(self, prev, new)
-        taken.append(got is not None)
-        return got
-
-    monkeypatch.setattr(KnownFlows, "take", counting)
-
-    def run(name: str, *extra: str) -> tuple[str, dict, dict]:
-        out = tmp_path / name
-        rc = main(["infer", "--quiet", "--checkpoint", str(tiny_ckpt), "--input", folder, "--out", str(out),
-                   "--no-colormap", "--no-plot", *extra])
-        assert rc == 0
-        return ((out / "trajectory_kitti.txt").read_text(), json.loads((out / "summary.json").read_text()),
-                json.loads((out / "stream.json").read_text()))
-
+    run, taken = _counting_runs(tiny_ckpt, tmp_path, monkeypatch)
     preset, summary, info = run("preset")
     assert any(taken) and info["fine_flow"] is False
     taken.clear()

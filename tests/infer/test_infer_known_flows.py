@@ -114,5 +114,6 @@ def test_fine_flow_settings_reach_the_dis_instances():
     assert preset.preset_flow and not fine.preset_flow
     assert preset.pair_flow().getFinestScale() == 1 and preset.pair_flow().getVariationalRefinementIterations() == 5
     assert fine.pair_flow().getFinestScale() == 0 and fine.pair_flow().getVariationalRefinementIterations() == 0
+    assert fine.length_anchor == preset.length_anchor / 2  # its carried lengths are about half as noisy
     with pytest.raises(ValueError, match="flow_finest_scale"):
         GeometricPoseSettings(flow_finest_scale=-1)

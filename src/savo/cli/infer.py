@@ -70,8 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--fine-flow", action="store_true",
-        help="the geometric pose's and depth's flows down to the finest level: better depth and rotations at about "
-        "twice the time a frame (for recorded video; the self-calibration keeps its own flows)",
+        help="the geometric pose's and depth's flows down to the finest level (and the step lengths leaning half as "
+        "much on the learned depth): better depth, rotations and step lengths at about 1.7x the time a frame "
+        "(for recorded video; the self-calibration keeps its own flows)",
     )
     parser.add_argument(
         "--lstm-window", type=int, metavar="N",

@@ -70,8 +70,11 @@ log = logging.getLogger(__name__)
 POSE_MODES = ("geometric", "network")
 #: The :class:`GeometricPoseSettings` changes of ``savo infer --fine-flow``: the pair flows down
 #: to the geometry resolution's own pixels, without the variational refinement (which adds
-#: nothing there and costs a third of the flow).
-FINE_FLOW = {"flow_finest_scale": 0, "flow_variational_iterations": 0}
+#: nothing there and costs a third of the flow); and half the length anchor, because the
+#: relative lengths carried from pair to pair are about half as noisy on that flow (their log
+#: error a step 0.0041 against 0.0091 on seq 06, 0.0087 against 0.0146 on 07), and the weight
+#: the noisier depth's length deserves scales with that noise (a random walk's steady-state gain).
+FINE_FLOW = {"flow_finest_scale": 0, "flow_variational_iterations": 0, "length_anchor": 0.015}
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ without it gives its cost in the same run), the keyframe refinement
 beside the depth stage, waited for at the end of the frame; a path without it gives its cost). The metric path adds the road's flow
 (:mod:`savo.infer.engine.road_scale`, on whichever of the two threads is free first) and
 its plane. ``--fine-flow`` takes the geometric stage's flows down to the finest level
-(:data:`savo.infer.engine.geometric_pose.FINE_FLOW`). ``--pose network`` is the paper's PoseMaskNet pose. Frames: the real KITTI odometry images
+(:func:`savo.infer.engine.odometry.fine_flow_settings`). ``--pose network`` is the paper's PoseMaskNet pose. Frames: the real KITTI odometry images
 of ``../shared/data`` (seq 07, 1226x370 grey as RGB), decoded before the clock starts (a
 camera hands over decoded frames). The engines take the frames in turn, one frame each
 before the next frame (the same frames under the same load: the ratios are of one run
@@ -46,8 +46,7 @@ import torch
 
 from savo import weights
 from savo.infer.engine.frame import STAGES
-from savo.infer.engine.geometric_pose import FINE_FLOW, GeometricPoseSettings
-from savo.infer.engine.odometry import Odometry
+from savo.infer.engine.odometry import Odometry, fine_flow_settings
 from savo.infer.engine.threads import give_geometry_a_core
 from savo.io.kitti import intrinsics_from_calib, read_image
 
@@ -93,7 +92,7 @@ PATHS = {
     "no check": {"check_intrinsics": False},
     "no refinement": {"refine": False},
     "pose network": {"pose": "network"},
-    "fine flow": {"geometry": GeometricPoseSettings(**FINE_FLOW)},
+    "fine flow": fine_flow_settings(),
 }
 LABELS = {"default": "savo infer (default)", "metric": "savo infer --camera-height",
           "no fusion": "default without depth fusion", "no check": "default without the calib check",

@@ -108,12 +108,15 @@ def test_fine_flow_runs_on_its_own_flows_and_takes_none_of_the_warm_ups(tiny_ckp
 
 
 def test_fine_flow_settings_reach_the_dis_instances():
-    from savo.infer.engine.geometric_pose import FINE_FLOW, GeometricPoseSettings
+    from savo.geometry.depth_fusion import FusionSettings
+    from savo.infer.engine.geometric_pose import GeometricPoseSettings
+    from savo.infer.engine.odometry import fine_flow_settings
 
-    preset, fine = GeometricPoseSettings(), GeometricPoseSettings(**FINE_FLOW)
+    preset, fine = GeometricPoseSettings(), fine_flow_settings()["geometry"]
     assert preset.preset_flow and not fine.preset_flow
     assert preset.pair_flow().getFinestScale() == 1 and preset.pair_flow().getVariationalRefinementIterations() == 5
     assert fine.pair_flow().getFinestScale() == 0 and fine.pair_flow().getVariationalRefinementIterations() == 0
     assert fine.length_anchor == preset.length_anchor / 2  # its carried lengths are about half as noisy
+    assert fine_flow_settings()["fusion"].spread_px == FusionSettings().spread_px / 2  # and its depths
     with pytest.raises(ValueError, match="flow_finest_scale"):
         GeometricPoseSettings(flow_finest_scale=-1)

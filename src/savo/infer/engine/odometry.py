@@ -71,6 +71,7 @@ from savo.infer.engine.calibration_check import CalibrationCheck
 from savo.infer.engine.depth_stage import TRUSTED_STEPS, DepthFrame, DepthStage
 from savo.infer.engine.frame import STAGES, FrameResult, to_uint8_rgb
 from savo.infer.engine.geometric_pose import (
+    FINE_FLOW,
     POSE_MODES,
     GeometricPose,
     GeometricPoseSettings,
@@ -92,7 +93,17 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "Odometry", "FrameResult", "STAGES", "PRECISIONS", "Precision", "choose_precision", "POSE_MODES", "give_geometry_a_core",
+    "fine_flow_settings",
 ]
+
+
+def fine_flow_settings() -> dict:
+    """The :class:`Odometry` keyword arguments of ``savo infer --fine-flow``: the geometric
+    stage's :data:`~savo.infer.engine.geometric_pose.FINE_FLOW`, and the depth fusion's
+    corrections spread half as far (``spread_px`` 6: the finer flow's measurements are less
+    noisy, so fewer neighbours need to agree; measured on seq 06, docs/experiments/real_video.md,
+    "The pair flows down to the finest level")."""
+    return {"geometry": GeometricPoseSettings(**FINE_FLOW), "fusion": FusionSettings(spread_px=6.0)}
 
 
 class Odometry:

@@ -55,7 +55,7 @@ class InferOptions:
     skip_duplicates: bool = True  # skip blank frames and frames repeating the last one (savo.infer.stream.frame_screen)
     fuse_depth: bool = True  # with the geometric pose: each map fused with the geometry (savo.infer.engine.depth_stage)
     refine: bool = True  # with the geometric pose: the keyframe refinement (savo.infer.engine.refinement)
-    fine_flow: bool = False  # the geometric stage's flows down to the finest level (savo.infer.engine.geometric_pose.FINE_FLOW)
+    fine_flow: bool = False  # the geometric stage's flows down to the finest level (savo.infer.engine.odometry.fine_flow_settings)
 
 
 def check_device(spec: str, flag: str = "--device") -> None:

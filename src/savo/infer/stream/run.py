@@ -104,7 +104,7 @@ def _open_input(opts: InferOptions, out: Path):
 
 def _load_engine(opts: InferOptions):
     """(the checkpoint used: ``opts.checkpoint`` or the shipped default weights, the engine)."""
-    from savo.infer.engine.geometric_pose import FINE_FLOW, GeometricPoseSettings  # lazy, as load_engine
+    from savo.infer.engine.odometry import fine_flow_settings  # lazy, as load_engine
 
     checkpoint = opts.checkpoint
     if checkpoint is None:
@@ -113,7 +113,7 @@ def _load_engine(opts: InferOptions):
         checkpoint, opts.device, depth_scale=opts.depth_scale, lstm_window=opts.lstm_window, precision=opts.precision,
         pose=opts.pose, camera_height=opts.camera_height if opts.pose == "geometric" else None, fuse_depth=opts.fuse_depth,
         refine=opts.refine, history=2,  # every frame goes to disk as it is done: the engine keeps only what the next step needs
-        geometry=GeometricPoseSettings(**FINE_FLOW) if opts.fine_flow else None,
+        **(fine_flow_settings() if opts.fine_flow else {}),
     )
     return checkpoint, engine
 

@@ -153,6 +153,8 @@ def test_resume_with_other_settings_or_nothing_to_resume(tiny_ckpt, long_folder,
     assert rc == 2 and "pose 'geometric' -> 'network'" in user_error(err, "--resume")
     rc, err = _infer(capsys, tiny_ckpt, long_folder, out, "--resume", "--no-depth-fusion")
     assert rc == 2 and "fuse_depth True -> False" in user_error(err, "--resume")
+    rc, err = _infer(capsys, tiny_ckpt, long_folder, out, "--resume", "--fine-flow")
+    assert rc == 2 and "fine_flow False -> True" in user_error(err, "--resume")
     fresh = tmp_path / "fresh"
     rc, err = _infer(capsys, tiny_ckpt, long_folder, fresh, "--resume", "--max-frames", "2")
     assert rc == 0 and "holds no frame done; starting from the first frame" in caplog.text

@@ -41,7 +41,7 @@ from savo.io.poses import read_kitti_poses, write_tum
 from savo.utils.atomic import atomic_open, atomic_write_json
 
 __all__ = ["StopSignals", "StreamFiles", "StreamState", "ResumePoint", "resume_point", "RECORDS", "RUN_INFO", "SPILL",
-           "REFINED", "REFINED_TUM", "scale_kitti_file", "write_refined_tum"]
+           "REFINED", "REFINED_TUM", "scale_kitti_file", "read_refined", "write_refined_tum"]
 
 log = logging.getLogger(__name__)
 
@@ -202,17 +202,22 @@ def scale_kitti_file(path: Path, scale: float) -> None:
             f.write(kitti_line(pose) + "\n")
 
 
-def write_refined_tum(out: Path, times: np.ndarray) -> bool:
-    """``trajectory_refined_tum.txt``: the refined trajectory (``trajectory_refined_kitti.txt``,
-    final: after any metric rewrite) with each frame's timestamp (``times``, the records' ``t``
-    in order), written whole and atomically at the end of a run; False (and nothing written)
-    where the refined file is empty or its poses do not pair one to one with the records."""
+def read_refined(out: Path) -> np.ndarray | None:
+    """(N, 4, 4) poses of ``trajectory_refined_kitti.txt`` in ``out``, None where it is missing
+    or empty."""
     src = out / REFINED
     if not src.is_file() or src.stat().st_size == 0:
-        return False
-    poses = read_kitti_poses(src)
+        return None
+    return read_kitti_poses(src)
+
+
+def write_refined_tum(out: Path, poses: np.ndarray, times: np.ndarray) -> bool:
+    """``trajectory_refined_tum.txt``: the refined trajectory (``poses``, :func:`read_refined`
+    of the final file: after any metric rewrite) with each frame's timestamp (``times``, the
+    records' ``t`` in order), written whole and atomically at the end of a run; False (and
+    nothing written) where its poses do not pair one to one with the records."""
     if len(poses) != len(times):
-        log.warning("%s has %d poses for %d frames: %s not written", src, len(poses), len(times), REFINED_TUM)
+        log.warning("%s has %d poses for %d frames: %s not written", out / REFINED, len(poses), len(times), REFINED_TUM)
         return False
     write_tum(out / REFINED_TUM, poses, times)
     return True

@@ -14,8 +14,15 @@ import numpy as np
 
 from savo.infer.stream import writers
 from savo.infer.stream.records import iter_records
-from savo.infer.stream.run_files import RECORDS, REFINED, REFINED_TUM, SPILL, StreamState, write_refined_tum
-from savo.io.poses import read_trajectory
+from savo.infer.stream.run_files import (
+    RECORDS,
+    REFINED,
+    REFINED_TUM,
+    SPILL,
+    StreamState,
+    read_refined,
+    write_refined_tum,
+)
 
 if TYPE_CHECKING:  # annotations only
     from savo.infer.stream.options import InferOptions
@@ -169,12 +176,12 @@ def write_outputs(opts: InferOptions, out: Path, engine, stream: StreamState, re
     if K is not None:
         writers.write_calib(out / "calib.txt", K)
         outputs["calib"] = "calib.txt"
-    if engine.refine and write_refined_tum(out, records.times):
+    refined = read_refined(out) if engine.refine else None  # read once: the TUM file and the plot
+    if refined is not None and write_refined_tum(out, refined, records.times):
         outputs["trajectory_refined_tum"] = REFINED_TUM
     if opts.plot and records.frames:
         title = f"{Path(str(opts.input)).name}: {records.frames} frames"
         units = trajectory_units(stream.metric, engine.depth_scale)
-        refined = read_trajectory(out / REFINED).poses if engine.refine and (out / REFINED).stat().st_size else None
         writers.plot_top_view(out / "trajectory_top.png", records.poses, title=title, units=units, refined=refined)
         outputs["trajectory_plot"] = "trajectory_top.png"
     if stream.stopped is not None and opts.camera_height is not None:

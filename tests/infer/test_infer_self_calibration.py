@@ -167,6 +167,21 @@ def test_savo_infer_without_intrinsics_estimates_them(turning, tiny_ckpt, tmp_pa
     assert json.loads((given / "summary.json").read_text())["intrinsics"]["source"] == "given"
 
 
+def test_a_straight_metric_run_on_the_prior_says_its_metres_follow_the_focal_length(tiny_ckpt, tmp_path, capsys):
+    """No intrinsics, a straight drive, --camera-height: the road turns the prior's focal length
+    into metres (a depth is f h / (v - cy)), so the warning that the prior is used says the
+    path's length scales with it; without --camera-height it does not (no metres claimed)."""
+    folder = str(write_folder(tmp_path / "frames", _frames(20, yaw=0.0)))
+    common = ["infer", "--checkpoint", str(tiny_ckpt), "--input", folder, "--no-colormap", "--no-plot"]
+    assert main(common + ["--out", str(tmp_path / "metric"), "--camera-height", "1.5"]) == 0
+    err = capsys.readouterr().err
+    assert "the prior fx" in err and "the path's length scales with the focal length" in err
+    assert json.loads((tmp_path / "metric" / "summary.json").read_text())["intrinsics"]["source"] == "prior"
+    assert main(common + ["--out", str(tmp_path / "units")]) == 0
+    err = capsys.readouterr().err
+    assert "the prior fx" in err and "scales with the focal length" not in err
+
+
 def test_odometry_without_intrinsics_calibrates_its_stream(turning, tiny_ckpt):
     """savo.Odometry with no K: the warm-up's frames take the network's pose, the frame whose
     estimate settles fixes the intrinsics (within 2 %), and from the next frame the geometric

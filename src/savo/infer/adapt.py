@@ -352,7 +352,7 @@ def _self_calibrated(opts: AdaptOptions) -> tuple[AdaptOptions, dict[str, Any]]:
     import dataclasses
 
     from savo.infer.engine.self_calibration import intrinsics_record
-    from savo.infer.stream.calibration import calibrate_input
+    from savo.infer.stream.calibration import calibrate_input, prior_metres_note
 
     _say(opts, f"[0/4] no intrinsics given: estimating them from the first frames of {opts.input}")
     cal = calibrate_input(opts.input, fps=opts.fps)
@@ -362,6 +362,6 @@ def _self_calibrated(opts: AdaptOptions) -> tuple[AdaptOptions, dict[str, Any]]:
                  cal.frames, K[0, 0], K[0, 2], K[1, 2])
     else:
         log.warning("no intrinsics given and %s: training and inference use the prior fx = %.1f (0.7 x width); "
-                    "give --calib or --fx for a better model", cal.estimate.reason, K[0, 0])
+                    "give --calib or --fx for a better model%s", cal.estimate.reason, K[0, 0], prior_metres_note(opts.camera_height))
     given = dataclasses.replace(opts, fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
     return given, intrinsics_record(K, cal.estimate.source, cal)

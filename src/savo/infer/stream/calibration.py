@@ -13,13 +13,23 @@ from savo.errors import DataError
 from savo.infer.engine.self_calibration import Calibration, calibrate_frames
 from savo.infer.engine.threads import one_blas_thread
 
-__all__ = ["calibrate_input", "check_given_intrinsics", "DISAGREEMENT"]
+__all__ = ["calibrate_input", "check_given_intrinsics", "prior_metres_note", "DISAGREEMENT"]
 
 log = logging.getLogger(__name__)
 
 #: Given intrinsics whose focal length differs from an observed estimate by more than this
 #: factor get a warning (10 % off costs 4-5x in rotation error where the camera turns).
 DISAGREEMENT = 1.10
+
+
+def prior_metres_note(camera_height: float | None) -> str:
+    """What the warning that the prior focal length is used adds for a metric run: the road
+    gives metres through the focal length (a road depth is ``f h / (v - cy)``), so a prior
+    ``k`` times the true focal length makes the path ``k`` times as long; "" without
+    ``--camera-height`` (no metres are claimed)."""
+    if camera_height is None:
+        return ""
+    return " (and for true metres: with --camera-height the path's length scales with the focal length)"
 
 
 def calibrate_input(

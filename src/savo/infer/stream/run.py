@@ -187,7 +187,7 @@ class _Loop:
         (:mod:`savo.infer.engine.known_flows`), they are not computed twice."""
         from savo.infer.engine.known_flows import KnownFlows  # lazy: the engine loads OpenCV and torch
         from savo.infer.engine.self_calibration import intrinsics_record
-        from savo.infer.stream.calibration import calibrate_input
+        from savo.infer.stream.calibration import calibrate_input, prior_metres_note
 
         limit = SELF_CALIBRATION_FRAMES if self.opts.max_frames is None else min(self.opts.max_frames, SELF_CALIBRATION_FRAMES)
         flows = KnownFlows() if self.resume is None else None  # a resumed run starts past the warm-up's frames
@@ -204,7 +204,7 @@ class _Loop:
                      cal.frames, est.windows, cal.K[0, 0], cal.K[0, 2], cal.K[1, 2], 100 * est.sd_log_f)
         else:
             log.warning("no intrinsics given and %s: the prior fx = %.1f (0.7 x width) is used; give --calib or --fx "
-                        "for a better trajectory", est.reason, cal.K[0, 0])
+                        "for a better trajectory%s", est.reason, cal.K[0, 0], prior_metres_note(self.opts.camera_height))
         return cal.K
 
     def _open_ground_scale(self) -> None:

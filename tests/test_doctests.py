@@ -33,6 +33,7 @@ MODULES = [
     "savo.geometry.two_view",
     "savo.geometry.warp",
     "savo.losses.adversarial",
+    "savo.losses.geometric_targets",
     "savo.losses.motion_smoothness",
     "savo.losses.no_slip",
     "savo.losses.smoothness",
@@ -40,6 +41,7 @@ MODULES = [
     "savo.losses.total",
     "savo.losses.trajectory_consistency",
     "savo.utils.shapes",
+    "savo.data.targets",
     "savo.models.depth_net",
     "savo.models.sequence_model",
 ]

@@ -149,6 +149,13 @@ class LossConfig:
     # ramps up linearly over slip_warmup_steps (0: full weight from step 0).
     lambda_slip: float = 0.0
     slip_warmup_steps: int = 300
+    # Weights of the geometric targets (savo.losses.geometric_targets; not in the paper: 0, off;
+    # savo adapt sets them): the log depth's weighted L1 against the triangulated depth, the
+    # consecutive poses' rotation angle (degrees) and translation difference (the targets'
+    # units: metres with --camera-height) against the geometric stage's confident steps.
+    lambda_geo_depth: float = 0.0
+    lambda_geo_rot: float = 0.0
+    lambda_geo_trans: float = 0.0
 
 
 @dataclass
@@ -186,6 +193,11 @@ class DataConfig:
     # net's flow input); a checkpoint's inference uses the method it was trained with.
     flow_method: FlowMethod = "farneback"
     flow_cache: str | None = None
+    # folder/video: the geometric stage's targets of the frames (savo.data.targets; savo adapt writes it)
+    geometry_targets: str | None = None
+    # their units: model (divided by the file's metres per model unit: the network keeps its own
+    # scale and learns the geometry's shape and its scale consistency) | metres (as measured)
+    geometry_targets_units: str = "model"
     num_workers: int = 2
     cache_dir: str | None = None  # where the synthetic world is rendered (default ~/.cache/savo)
     synth: SynthConfig = field(default_factory=SynthConfig)

@@ -409,3 +409,15 @@ def test_adapt_without_intrinsics_takes_the_videos_own(clip):
     assert (opts.fy, opts.cx, opts.cy) == (record["fy"], record["cx"], record["cy"])
     if record["source"] == "prior":
         assert record["reason"]  # a prior always says why the video did not show the focal length
+
+
+def test_adapt_anneals_the_end_of_its_budget_unless_told_otherwise():
+    """A checkpoint whose config ends at the full learning rate (the shipped weights' has no
+    annealing) is adapted with the last quarter of the budget annealed; an override wins."""
+    from savo.infer.adapt import ADAPT_ANNEAL_FRACTION, AdaptOptions, adapt_config
+
+    stored = {"optim": {"anneal_fraction": 0.0}}
+    cfg = adapt_config(stored, AdaptOptions(input="clip", out="out"), "folder", "ckpt")
+    assert cfg.optim.anneal_fraction == ADAPT_ANNEAL_FRACTION == 0.25
+    off = adapt_config(stored, AdaptOptions(input="clip", out="out", overrides=["optim.anneal_fraction=0"]), "folder", "ckpt")
+    assert off.optim.anneal_fraction == 0.0

@@ -188,8 +188,8 @@ def test_generator_loss_reaches_every_generator_parameter_and_no_discriminator_p
     images, flows, K = clip(2, 3, 64, 64)
     out = model(images, flows, K)
     losses = compute_generator_losses(out, {"images": images}, cfg, model.discriminator)
-    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "smooth", "tc", "ap_span", "accel", "slip", "gan_g", "total"}
-    assert all(v > 0 for k, v in losses.items() if k not in ("ap_span", "accel", "slip"))  # 0 in the paper preset
+    assert set(losses) == {"ap", "pho", "ssim", "mask_reg", "smooth", "tc", "ap_span", "accel", "slip", "gan_g", "geo_depth", "geo_rot", "geo_trans", "total"}
+    assert all(v > 0 for k, v in losses.items() if k not in ("ap_span", "accel", "slip", "geo_depth", "geo_rot", "geo_trans"))  # 0 in the paper preset, no targets
     losses["total"].backward()
     for name, p in model.named_parameters():
         if name.startswith("discriminator."):

@@ -16,9 +16,12 @@ examples:
 
 The architecture, image size, losses and optimiser settings come from the checkpoint's
 config (default: the weights shipped with savo); key=value overrides apply on top (not
-to model.* or the data source). No ground truth is read. The last 10 % of a long enough
-video is held out of training and measures the photometric error before and after, and
-how far the networks' pose and depth are from the geometry's on those frames.
+to model.* or the data source). No ground truth is read. Before training the geometric stage runs
+over the video: its confident poses and triangulated depths become extra, confidence-weighted
+loss terms (loss.lambda_geo_depth/rot/trans; --no-geometry-targets: off). The last 10 % of a
+long enough video is held out of training and measures the photometric error before and after,
+how far the networks' pose and depth are from the geometry's on those frames, and the
+network's agreement with its targets.
 OUT holds savo infer's outputs, the training run (config.yaml, metrics.jsonl, tb/) and
 the adapted checkpoint checkpoints/last.pt.
 """
@@ -54,6 +57,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plot", action="store_true", help="do not draw trajectory_top.png")
     parser.add_argument("--fps", type=float, help="frame rate for the TUM timestamps (default: the video's, 10 for folders)")
     parser.add_argument("--lstm-window", type=int, metavar="N", help="inference: reset the CodeLSTM state every N frames")
+    parser.add_argument(
+        "--no-geometry-targets", action="store_true",
+        help="train with the paper's losses alone (default: also with the geometric stage's poses and triangulated "
+        "depths of the video as confidence-weighted targets, loss.lambda_geo_*)",
+    )
     parser.add_argument(
         "--pose", default="geometric", choices=["geometric", "network"],
         help="inference: where each step's pose comes from (see savo infer --help; default geometric)",
@@ -93,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             pose=args.pose,
             fine_flow=args.fine_flow,
+            geometry_targets=not args.no_geometry_targets,
         )
     )
     a = summary["adapt"]
@@ -112,4 +121,17 @@ def run(args: argparse.Namespace) -> int:
         f"{pho['before']['error']:.4f} -> {pho['after']['error']:.4f} on {pho['measured_on']}{agreement}; "
         f"{summary['frames']} frames -> {args.out}, path length {summary['path_length']:.2f} {units}"
     )
+    targets = a["geometry_targets"]
+    fit = targets.get("agreement")
+    if fit is not None:
+        b, f = fit["before"], fit["after"]
+
+        def show(key: str) -> str:
+            return "n/a" if b[key] is None or f[key] is None else f"{b[key]:.3g} -> {f[key]:.3g}"
+
+        print(f"geometric targets ({targets['confident_steps']} confident steps): on {fit['measured_on']}, the network "
+              f"against its targets: depth |log| {show('depth_log_l1')}, rotation {show('rot_deg')} deg, "
+              f"relative translation {show('trans')}")
+    elif targets.get("reason"):
+        print(f"geometric targets not used: {targets['reason']}")
     return 0

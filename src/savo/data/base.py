@@ -22,6 +22,8 @@ An item (``dataset[i]``) is the dict of the batch contract, without the batch ax
 - ``depth_gt`` (L, 1, H, W) float32 metres, 0 = none (datasets with depth only);
 - ``poses_gt`` (L, 4, 4) float32 camera-to-world (datasets with poses only; rotated with
   the augmentation's camera rotation);
+- ``depth_target``, ``depth_weight``, ``pose_target``, ``pose_weight``: the geometric stage's
+  targets (folder and video datasets given ``data.geometry_targets``, :mod:`savo.data.targets`);
 - ``sequence`` str and ``frame_ids`` (L,) int64.
 
 Determinism: an item's augmentation comes from ``numpy.random.default_rng([seed, epoch,
@@ -71,6 +73,8 @@ class SequenceDataset(Dataset):
     kind = "base"
     has_depth = False
     has_poses = False
+    #: A :class:`savo.data.targets.GeometricTargets` (``data.geometry_targets``) or None.
+    targets = None
 
     def __init__(
         self,
@@ -309,6 +313,8 @@ class SequenceDataset(Dataset):
             if params.angle != 0.0:
                 P = rotate_poses(P, plan.R_cam)
             item["poses_gt"] = torch.from_numpy(P.astype(np.float32))
+        if self.targets is not None:
+            item.update(self.targets.clip_item(ids, native_hw, plan, params, where=f"of {seq}"))  # type: ignore[typeddict-item]
         item["sequence"] = seq
         item["frame_ids"] = torch.tensor(ids, dtype=torch.int64)
         return item

@@ -17,6 +17,9 @@ Intrinsics, at the native resolution of the frames:
   ``(w-1)/2``, ``(h-1)/2``);
 - neither: a ConfigError saying what to set. Both: a ConfigError too (which one is meant?).
 
+``data.geometry_targets``: a file of the geometric stage's targets for these frames
+(:mod:`savo.data.targets`, written by ``savo adapt``): each clip carries them.
+
 Validation split: the last ``max(10%, one clip)`` frames are held out when the sequence is
 at least two clips long; a shorter one serves all its frames to both splits (there is no
 held-out part then; ``check-data`` warns).
@@ -98,6 +101,10 @@ class _SingleSequence(SequenceDataset):
         if cfg.calib is not None and has_manual:
             raise ConfigError("set either data.calib or data.fx/fy/cx/cy, not both")
         self._all_ids: list[int] = []
+        if cfg.geometry_targets:
+            from savo.data.targets import GeometricTargets
+
+            self.targets = GeometricTargets(cfg.geometry_targets, cfg.geometry_targets_units)
         super().__init__(cfg, split, **kwargs)
 
     def native_size(self) -> tuple[int, int]:

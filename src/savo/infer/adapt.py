@@ -12,13 +12,24 @@
    those datasets have none. As for ``savo train`` on a folder or video, the last
    ``max(10 %, one clip)`` frames are held out of training when the video is at least two
    clips long (a shorter one trains and measures on all its frames);
+   Before it, the geometric stage (the engine with the checkpoint, ``--camera-height`` when
+   given) runs over the video (:mod:`savo.infer.geometric_targets`, cached in
+   ``OUT/geometry_targets.npz``): its confident steps (source ``geometric``, weighted by their
+   inliers) and its triangulated depths (parallax and forward-backward checked, weighted by
+   their sigma) become the clips' targets (:mod:`savo.data.targets`) and three loss terms
+   beside the paper's (:mod:`savo.losses.geometric_targets`, :data:`GEOMETRY_WEIGHTS`), in
+   the trajectory's units: metres with ``--camera-height``, so the network's depth and
+   translation learn that scale. A video with fewer than
+   :data:`savo.infer.geometric_targets.MIN_CONFIDENT_STEPS` confident steps (too short, too
+   static, no texture) adapts with the paper's losses alone and the summary says so;
 3. the photometric error of the checkpoint is measured on the held-out clips
    (:func:`photometric_error`: each frame re-synthesised from its predecessor with the
-   predicted depth and pose, L1 + SSIM without the explainability mask, un-augmented, eval mode);
+   predicted depth and pose, L1 + SSIM without the explainability mask, un-augmented, eval mode)
+   and, with targets, the network's agreement with them (:func:`geometry_agreement`);
 4. ``savo train`` runs with ``--init CHECKPOINT`` semantics (the weights, fresh optimisers,
    step 0) into ``OUT`` for at most ``--minutes`` (``train.max_minutes``; ``optim.max_steps``
    is only a cap, ``--max-steps``), on the GPU when there is one (``--device auto``);
-5. the photometric error is measured again on the same clips with the adapted weights;
+5. both are measured again on the same clips with the adapted weights;
 6. :func:`savo.infer.stream.run.infer_to_folder` runs the adapted checkpoint over every frame
    of the input (optionally with ``--camera-height`` for metric outputs).
 
@@ -28,7 +39,8 @@
 ``checkpoints/last.pt`` = the adapted checkpoint, ``tb/``); ``summary.json`` has an
 ``adapt`` entry with the photometric error before and after, the networks' agreement with
 the geometry on the same held-out frames before and after (:mod:`savo.infer.held_out_geometry`),
-the steps and the time taken.
+the steps and the time taken, and ``geometry_targets`` (the pass's record, the weights, the
+network's agreement with its targets before and after).
 """
 
 from __future__ import annotations
@@ -52,15 +64,27 @@ from savo.infer.stream.run import infer_to_folder
 # The modules that load torch (datasets, training) are imported where they are used:
 # importing this module stays cheap.
 
-__all__ = ["AdaptOptions", "adapt_to_folder", "ADAPT_MAX_STEPS", "FIXED_KEYS"]
+__all__ = ["AdaptOptions", "adapt_to_folder", "ADAPT_MAX_STEPS", "FIXED_KEYS", "GEOMETRY_WEIGHTS", "geometry_agreement"]
 
 log = logging.getLogger(__name__)
 
 #: The default cap on training steps (the time budget normally ends the run first).
 ADAPT_MAX_STEPS = 100_000
 
+#: ``optim.anneal_fraction`` of an adaptation (a time-budgeted run: without it the last iterate is
+#: taken at the full learning rate; measured with the geometric targets, docs/experiments/real_video.md).
+ADAPT_ANNEAL_FRACTION = 0.25
+
+#: The geometric targets' loss weights savo adapt trains with (where the checkpoint's config has
+#: them off; ``loss.lambda_geo_*=...`` overrides them): a log-depth L1 of 0.2 or a rotation error of
+#: 0.2 deg a step weigh about as much as a fifth of the appearance term.
+GEOMETRY_WEIGHTS = {"lambda_geo_depth": 0.1, "lambda_geo_rot": 0.1, "lambda_geo_trans": 0.1}
+
 #: Config keys savo adapt sets itself (the rest of the checkpoint's config may be overridden).
-FIXED_KEYS = ("model.", "data.kind", "data.root", "data.height", "data.width", "data.calib", "data.fx", "data.fy", "data.cx", "data.cy")
+FIXED_KEYS = (
+    "model.", "data.kind", "data.root", "data.height", "data.width", "data.calib", "data.fx", "data.fy", "data.cx", "data.cy",
+    "data.geometry_targets",
+)
 
 
 @dataclass
@@ -89,6 +113,7 @@ class AdaptOptions:
     progress: bool = True
     pose: str = "geometric"  # inference: geometric | network (savo infer --pose)
     fine_flow: bool = False  # inference: savo infer --fine-flow (the checks against the geometry keep the default flows)
+    geometry_targets: bool = True  # train with the geometric stage's targets (--no-geometry-targets: off)
 
 
 def check_adapt_arguments(opts: AdaptOptions) -> None:
@@ -129,20 +154,30 @@ def check_adapt_arguments(opts: AdaptOptions) -> None:
     check_device(opts.device)
 
 
-def adapt_config(stored: dict[str, Any], opts: AdaptOptions, kind: str, where: str):
+def adapt_config(stored: dict[str, Any], opts: AdaptOptions, kind: str, where: str, targets: str | Path | None = None):
     """The training config of the adaptation: the checkpoint's ``stored`` config with its
-    data section pointed at the input, the time budget and the user's overrides."""
+    data section pointed at the input, the time budget and the user's overrides; with
+    ``targets`` (a :mod:`savo.data.targets` file) the clips carry them and the loss weights of
+    :data:`GEOMETRY_WEIGHTS` are set where the stored config has them off."""
     values = copy.deepcopy(stored)
     data = values.setdefault("data", {})
-    for key in ("calib", "fx", "fy", "cx", "cy", "train_sequences", "val_sequences", "flow_cache"):
+    for key in ("calib", "fx", "fy", "cx", "cy", "train_sequences", "val_sequences", "flow_cache", "geometry_targets"):
         data[key] = None
+    if targets is not None:
+        data["geometry_targets"] = str(Path(targets).resolve())
+        loss = values.setdefault("loss", {})
+        for key, value in GEOMETRY_WEIGHTS.items():
+            if not loss.get(key):
+                loss[key] = value
     data["kind"] = kind
     data["root"] = str(Path(opts.input).expanduser().resolve())
     if opts.calib is not None:
         data["calib"] = str(Path(opts.calib).expanduser().resolve())
     else:
         data.update(fx=opts.fx, fy=opts.fy, cx=opts.cx, cy=opts.cy)
-    values.setdefault("optim", {})["max_steps"] = int(opts.max_steps or ADAPT_MAX_STEPS)
+    optim = values.setdefault("optim", {})
+    optim["max_steps"] = int(opts.max_steps or ADAPT_MAX_STEPS)
+    optim["anneal_fraction"] = ADAPT_ANNEAL_FRACTION  # an override may set it again
     train = values.setdefault("train", {})
     train["max_minutes"] = float(opts.minutes)
     train["device"] = opts.device
@@ -190,6 +225,73 @@ def photometric_error(model, cfg, dataset, device) -> dict[str, Any]:
     return result | {"clips": len(indices)}
 
 
+def geometry_agreement(model, cfg, dataset, device) -> dict[str, Any] | None:
+    """How well ``model`` agrees with the geometric targets on ``dataset``'s clips (the same
+    evenly spread, un-augmented clips as :func:`photometric_error`, eval mode): ``depth_log_l1``
+    the confidence-weighted mean ``|log d - log d*|`` over the pixels with a target, ``rot_deg``
+    and ``trans`` the weighted mean rotation angle (degrees) and relative translation difference
+    of the consecutive poses against the confident geometric steps, with the
+    weights they were taken over (``depth_pixels``: weighted pixels; ``steps``: weighted steps).
+    None when the dataset carries no targets."""
+    import torch
+
+    from savo.losses.geometric_targets import depth_target_error, pose_target_errors
+    from savo.train.loader import val_batches
+    from savo.train.validate import evenly_spread
+
+    if getattr(dataset, "targets", None) is None:
+        return None
+    device = torch.device(device)
+    count = max(1, int(cfg.train.val_batches)) * int(cfg.optim.batch_size)
+    indices = evenly_spread(len(dataset), count)
+    sums = {"depth": 0.0, "rot": 0.0, "trans": 0.0, "w_depth": 0.0, "w_pose": 0.0}
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            for batch in val_batches(dataset, indices, cfg.optim.batch_size, cfg.data.num_workers, device, cfg.train.seed):
+                out = model(batch["images"], batch.get("flows"), batch["K"])
+                d, wd = depth_target_error(out.depth[0], batch["depth_target"], batch["depth_weight"])
+                r, t, wp = pose_target_errors(out.T, batch["pose_target"], batch["pose_weight"])
+                sums["depth"] += float(d) * float(wd)
+                sums["w_depth"] += float(wd)
+                sums["rot"] += float(r) * float(wp)
+                sums["trans"] += float(t) * float(wp)
+                sums["w_pose"] += float(wp)
+    finally:
+        model.train(was_training)
+
+    def mean(key: str, w: str) -> float | None:
+        return round(sums[key] / sums[w], 5) if sums[w] > 0 else None
+
+    return {
+        "depth_log_l1": mean("depth", "w_depth"), "rot_deg": mean("rot", "w_pose"), "trans": mean("trans", "w_pose"),
+        "depth_pixels": round(sums["w_depth"], 1), "steps": round(sums["w_pose"], 2), "clips": len(indices),
+    }
+
+
+def _geometry_targets(opts: AdaptOptions, init_path: Path, source, out: Path, device: str) -> tuple[Path | None, dict[str, Any]]:
+    """The geometric pass before training (:mod:`savo.infer.geometric_targets`): (the targets
+    file, or None where the video gives too few confident steps, and the record)."""
+    from savo.infer.geometric_targets import MIN_CONFIDENT_STEPS, compute_targets
+
+    first = next(iter(source), None)
+    if first is None:
+        return None, {"used": False, "reason": "the input delivered no frame"}
+    K, distortion = resolve_camera(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, first.image.shape[:2])
+    path = out / "geometry_targets.npz"
+    out.mkdir(parents=True, exist_ok=True)
+    _say(opts, f"[0/4] the geometric stage over {opts.input} for the training targets")
+    targets, record = compute_targets(opts.input, path, init_path, K, camera_height=opts.camera_height, fps=opts.fps,
+                                      device=device, distortion=distortion)
+    if targets.confident_steps < MIN_CONFIDENT_STEPS:
+        reason = (f"only {targets.confident_steps} confident geometric steps (fewer than {MIN_CONFIDENT_STEPS}): "
+                  "adapting with the paper's losses alone")
+        log.warning("adapt: %s", reason)
+        return None, record | {"used": False, "reason": reason, "file": path.name}
+    return path, record | {"used": True, "file": path.name}
+
+
 def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     """Adapt a checkpoint to one video and write every output (see the module docstring).
 
@@ -220,10 +322,15 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
         opts, calibration = _self_calibrated(opts)
     init_path = Path(opts.checkpoint) if opts.checkpoint is not None else weights.default_checkpoint()
     state = ckpt_io.load_checkpoint(init_path)
-    cfg = adapt_config(state["config"], opts, source.kind, str(init_path))
-    device = resolve_device(cfg.train.device)
+    plain = adapt_config(state["config"], opts, source.kind, str(init_path))
+    device = resolve_device(plain.train.device)
+    build_dataset(plain, split="train")  # a video too short for one clip fails here, before the geometric pass
+    targets_path, targets_record = None, {"used": False, "reason": "--no-geometry-targets"}
+    if opts.geometry_targets:
+        targets_path, targets_record = _geometry_targets(opts, init_path, source, out, str(device))
+    cfg = adapt_config(state["config"], opts, source.kind, str(init_path), targets=targets_path)
 
-    train_set = build_dataset(cfg, split="train")  # a video too short for one clip fails here
+    train_set = build_dataset(cfg, split="train")
     val_set = build_dataset(cfg, split="val", allow_empty=True)
     held_out = bool(getattr(val_set, "held_out", False))
     if len(val_set) == 0:
@@ -235,6 +342,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
                f"on {where} of {opts.input}")
     model, _ = ckpt_io.load_model(init_path, device)
     before = photometric_error(model, cfg, val_set, device)
+    geo_before = geometry_agreement(model, cfg, val_set, device)
     del model, state
     start = val_set.held_out_start if held_out else 0
     camera = _camera(opts, source)  # the intrinsics of both checks against the geometry
@@ -256,6 +364,7 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     _say(opts, f"[3/4] photometric error after {result.step} steps on the same clips")
     model, _ = ckpt_io.load_model(adapted, device)
     after = photometric_error(model, cfg, val_set, device)
+    geo_after = geometry_agreement(model, cfg, val_set, device)
     del model
     if device.type == "cuda":
         torch.cuda.empty_cache()
@@ -316,6 +425,22 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
             "the network's map (median-scaled) to the fused one",
             "before": geometry_before,
             "after": geometry_after,
+        },
+        "geometry_targets": targets_record
+        | {
+            "weights": {k: getattr(cfg.loss, k) for k in GEOMETRY_WEIGHTS},
+            "training_units": cfg.data.geometry_targets_units,
+            "agreement": None
+            if geo_before is None
+            else {
+                "measured_on": where,
+                "note": "the network against the geometric stage's targets: depth_log_l1 the confidence-weighted "
+                "mean |log d - log d*| over the triangulated pixels, rot_deg / trans the weighted mean rotation "
+                "angle (deg) / relative translation difference of the consecutive poses against the confident "
+                f"geometric steps; targets in {cfg.data.geometry_targets_units} units",
+                "before": geo_before,
+                "after": geo_after,
+            },
         },
     }
     if calibration is not None:  # the run was given the estimate: the record says where it came from

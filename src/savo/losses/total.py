@@ -3,6 +3,7 @@
     L_final = l_ap L_ap + l_smo L_smo + l_tc L_TC                               (the paper ...)
             + l_span L_ap_span + l_accel L_accel + l_slip L_slip             (0 in the paper)
             + l_gan L_GAN                                                    (... the paper)
+            + l_gd L_geo_depth + l_gr L_geo_rot + l_gt L_geo_trans         (0: savo adapt's targets)
 
 with the paper's weights 0.75, 0.1, 0.14, 0.01 (``loss.lambda_*``). Each term reads what it
 needs from the forward's :class:`savo.models.outputs.SequenceOutputs` and the data batch
@@ -20,7 +21,12 @@ needs from the forward's :class:`savo.models.outputs.SequenceOutputs` and the da
   i+span with the composed consecutive poses, for the pairs of ``loss.tc_spans``
   (:func:`span_appearance`);
 - ``accel``, ``slip``: the smooth-motion and no-sideslip priors on the consecutive poses
-  (:mod:`savo.losses.motion_smoothness`, :mod:`savo.losses.no_slip`).
+  (:mod:`savo.losses.motion_smoothness`, :mod:`savo.losses.no_slip`);
+- ``geo_depth``, ``geo_rot``, ``geo_trans``: the geometric targets' terms (the depth's
+  log error; the pose errors through their Huber loss, ``POSE_HUBER``;
+  :mod:`savo.losses.geometric_targets`; ``savo adapt``), measured whenever the batch carries
+  targets (``depth_target`` ..., :mod:`savo.data.targets`) and added to ``total`` with
+  ``loss.lambda_geo_depth`` / ``lambda_geo_rot`` / ``lambda_geo_trans`` (0: a logged value only).
 
 :func:`compute_generator_losses` returns every term, always with the same keys
 (:data:`GENERATOR_TERMS`); a term that is off is a zero tensor and adds nothing to ``total``.
@@ -38,6 +44,7 @@ from torch import nn
 from savo.config import Config, LossConfig
 from savo.losses.adversarial import composite_fake, discriminator_bce, generator_bce
 from savo.losses.appearance import appearance_loss
+from savo.losses.geometric_targets import POSE_HUBER, depth_target_error, pose_target_errors
 from savo.losses.motion_smoothness import acceleration_penalty
 from savo.losses.no_slip import sideslip_penalty
 from savo.losses.smoothness import multiscale_smoothness
@@ -50,7 +57,9 @@ __all__ = [
     "compute_generator_losses", "compute_discriminator_loss", "frozen", "gan_pair", "span_appearance", "tc_weight", "ramp_weight",
 ]
 
-GENERATOR_TERMS = ("ap", "pho", "ssim", "mask_reg", "smooth", "tc", "ap_span", "accel", "slip", "gan_g", "total")
+GENERATOR_TERMS = (
+    "ap", "pho", "ssim", "mask_reg", "smooth", "tc", "ap_span", "accel", "slip", "gan_g", "geo_depth", "geo_rot", "geo_trans", "total",
+)
 
 
 def _fold(x: torch.Tensor) -> torch.Tensor:
@@ -183,6 +192,13 @@ def compute_generator_losses(
     else:
         terms["gan_g"] = zero
 
+    terms["geo_depth"] = terms["geo_rot"] = terms["geo_trans"] = zero
+    if "depth_target" in batch:
+        terms["geo_depth"], _ = depth_target_error(outputs.depth[0], batch["depth_target"], batch["depth_weight"])
+    if "pose_target" in batch:
+        terms["geo_rot"], terms["geo_trans"], _ = pose_target_errors(outputs.T, batch["pose_target"], batch["pose_weight"],
+                                                                        huber=POSE_HUBER)
+
     def warm(value: float, warmup_steps: int) -> float:
         return value if step is None else ramp_weight(value, max(step, 0), 0, warmup_steps)
 
@@ -195,6 +211,9 @@ def compute_generator_losses(
         + warm(lc.lambda_slip, lc.slip_warmup_steps) * terms["slip"]
         + lc.lambda_gan * terms["gan_g"]
     )
+    for name, weight in (("geo_depth", lc.lambda_geo_depth), ("geo_rot", lc.lambda_geo_rot), ("geo_trans", lc.lambda_geo_trans)):
+        if weight > 0:  # off: the value is logged, the total is the paper's (no term, not 0 x term)
+            terms["total"] = terms["total"] + weight * terms[name]
     return {k: terms[k] for k in GENERATOR_TERMS}
 
 

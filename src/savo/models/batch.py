@@ -15,6 +15,9 @@ Shapes and conventions (H x W = ``data.height`` x ``data.width``):
 - ``K`` (B, 3, 3) float32 intrinsics of the images;
 - ``depth_gt`` (B, L, 1, H, W) float32 metres, 0 = no measurement;
 - ``poses_gt`` (B, L, 4, 4) float32 camera-to-world poses;
+- ``depth_target`` / ``depth_weight`` (B, L, 1, H, W) float32 and ``pose_target`` (B, L, 4, 4) /
+  ``pose_weight`` (B, L) float32: the geometric stage's targets and their confidences
+  (:mod:`savo.data.targets`; ``savo adapt``), weight 0 = none;
 - ``sequence`` the sequence id of each clip; ``frame_ids`` (B, L) int64.
 
 It lives beside the models (layer 4, see docs/layers.md) because the losses read it as well
@@ -43,6 +46,10 @@ class ClipItem(_ClipItemRequired, total=False):
     flows: torch.Tensor  # (L, 2, H, W); only when the dataset computes flow
     depth_gt: torch.Tensor  # (L, 1, H, W); datasets with depth only
     poses_gt: torch.Tensor  # (L, 4, 4); datasets with poses only
+    depth_target: torch.Tensor  # (L, 1, H, W); datasets with geometric targets only
+    depth_weight: torch.Tensor  # (L, 1, H, W)
+    pose_target: torch.Tensor  # (L, 4, 4)
+    pose_weight: torch.Tensor  # (L,)
 
 
 class _ClipBatchRequired(TypedDict):
@@ -58,3 +65,7 @@ class ClipBatch(_ClipBatchRequired, total=False):
     flows: torch.Tensor  # (B, L, 2, H, W)
     depth_gt: torch.Tensor  # (B, L, 1, H, W)
     poses_gt: torch.Tensor  # (B, L, 4, 4)
+    depth_target: torch.Tensor  # (B, L, 1, H, W)
+    depth_weight: torch.Tensor  # (B, L, 1, H, W)
+    pose_target: torch.Tensor  # (B, L, 4, 4)
+    pose_weight: torch.Tensor  # (B, L)

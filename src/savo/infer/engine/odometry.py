@@ -446,6 +446,15 @@ class Odometry:
         return self._geometry
 
     @property
+    def depth_measurements(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last frame's measured depth and its log-depth standard deviation ((h, w) float32 each, at
+        the depth stage's working size; NaN / inf where nothing was measured), in the
+        trajectory's units: the triangulated (parallax and forward-backward checked) and carried
+        points of :func:`savo.geometry.depth_fusion.fuse_frame`. None where the frame was not fused."""
+        last = None if self._depth_stage is None else self._depth_stage.last
+        return None if last is None else (last.measured, last.measured_sigma)
+
+    @property
     def uses_fusion(self) -> bool:
         """Whether each frame's depth is fused with the geometry (the geometric stage runs and ``fuse_depth``)."""
         return self.fuse_depth and self.uses_geometry

@@ -270,15 +270,16 @@ def geometry_agreement(model, cfg, dataset, device) -> dict[str, Any] | None:
     }
 
 
-def _geometry_targets(opts: AdaptOptions, init_path: Path, source, out: Path, device: str) -> tuple[Path | None, dict[str, Any]]:
-    """The geometric pass before training (:mod:`savo.infer.geometric_targets`): (the targets
-    file, or None where the video gives too few confident steps, and the record)."""
+def _geometry_targets(opts: AdaptOptions, init_path: Path, camera: tuple | None, out: Path,
+                      device: str) -> tuple[Path | None, dict[str, Any]]:
+    """The geometric pass before training (:mod:`savo.infer.geometric_targets`) with the input's
+    ``camera`` (:func:`_camera`): (the targets file, or None where the video gives too few
+    confident steps, and the record)."""
     from savo.infer.geometric_targets import MIN_CONFIDENT_STEPS, compute_targets
 
-    first = next(iter(source), None)
-    if first is None:
+    if camera is None:
         return None, {"used": False, "reason": "the input delivered no frame"}
-    K, distortion = resolve_camera(opts.calib, opts.fx, opts.fy, opts.cx, opts.cy, first.image.shape[:2])
+    K, distortion = camera
     path = out / "geometry_targets.npz"
     out.mkdir(parents=True, exist_ok=True)
     _say(opts, f"[0/4] the geometric stage over {opts.input} for the training targets")
@@ -325,9 +326,10 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     plain = adapt_config(state["config"], opts, source.kind, str(init_path))
     device = resolve_device(plain.train.device)
     build_dataset(plain, split="train")  # a video too short for one clip fails here, before the geometric pass
+    camera = _camera(opts, source)  # the intrinsics of the geometric pass and of both checks against the geometry
     targets_path, targets_record = None, {"used": False, "reason": "--no-geometry-targets"}
     if opts.geometry_targets:
-        targets_path, targets_record = _geometry_targets(opts, init_path, source, out, str(device))
+        targets_path, targets_record = _geometry_targets(opts, init_path, camera, out, str(device))
     cfg = adapt_config(state["config"], opts, source.kind, str(init_path), targets=targets_path)
 
     train_set = build_dataset(cfg, split="train")
@@ -345,7 +347,6 @@ def adapt_to_folder(opts: AdaptOptions) -> dict[str, Any]:
     geo_before = geometry_agreement(model, cfg, val_set, device)
     del model, state
     start = val_set.held_out_start if held_out else 0
-    camera = _camera(opts, source)  # the intrinsics of both checks against the geometry
     geometry_before = _against_geometry(opts, init_path, source, start, camera, device)
 
     ends = time.strftime("%H:%M:%S", time.localtime(time.time() + 60.0 * opts.minutes))

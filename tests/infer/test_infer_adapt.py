@@ -303,17 +303,17 @@ def test_adapting_does_not_worsen_the_pose_on_seq_07(adapted, kitti_data, tmp_pa
     from savo.io.poses import read_kitti_poses
 
     gt = read_kitti_poses(kitti_data / "kitti_odometry" / "poses" / "07.txt")[:FRAMES]
-    runs = {
-        "network before": (adapted["init"], "network"),
-        "network after": (adapted["out"] / "checkpoints" / "last.pt", "network"),
-        "written before": (adapted["init"], "geometric"),
+    runs = {  # the written trajectory is savo adapt's inference, on the fine flow: so is the one before
+        "network before": (adapted["init"], "network", ()),
+        "network after": (adapted["out"] / "checkpoints" / "last.pt", "network", ()),
+        "written before": (adapted["init"], "geometric", ("--fine-flow",)),
     }
     errors = {}
-    for name, (checkpoint, pose) in runs.items():
+    for name, (checkpoint, pose, extra) in runs.items():
         out = tmp_path / name.replace(" ", "_")
         rc, _, err = _savo(
             capsys, "infer", "--quiet", "--checkpoint", checkpoint, "--input", adapted["frames"], "--out", out,
-            "--calib", adapted["calib"], "--no-colormap", "--no-plot", "--pose", pose,
+            "--calib", adapted["calib"], "--no-colormap", "--no-plot", "--pose", pose, *extra,
         )
         assert rc == 0, err
         errors[name] = _pose_errors(gt, out / "trajectory_kitti.txt")
@@ -369,8 +369,8 @@ def test_adapt_errors_are_one_line(tiny_ckpt, clip, tmp_path, capsys):
 
 
 def test_adapt_a_video_with_the_default_weights(monkeypatch, tiny_ckpt, tmp_path, capsys):
-    """A colour video (data.kind=video), the shipped weights when --checkpoint is left out,
-    --fine-flow passed on to the inference."""
+    """A colour video (data.kind=video), the shipped weights when --checkpoint is left out, the
+    targets and the inference on the fine flow (savo infer --fine-flow) unless --fast-flow."""
     import cv2
 
     import savo.weights
@@ -387,12 +387,13 @@ def test_adapt_a_video_with_the_default_weights(monkeypatch, tiny_ckpt, tmp_path
     monkeypatch.setattr(savo.weights, "default_checkpoint", lambda: tiny_ckpt)
     rc, stdout, err = _savo(
         capsys, "adapt", "--quiet", "--input", video, "--out", tmp_path / "o", "--fx", "100", "--max-steps", "1",
-        "data.num_workers=0", "train.val_every=0", "--no-colormap", "--no-plot", "--fine-flow",
+        "data.num_workers=0", "train.val_every=0", "--no-colormap", "--no-plot",
     )
     assert rc == 0, err
     assert "adapted 1 steps" in stdout
     assert json.loads((tmp_path / "o" / "stream.json").read_text())["fine_flow"] is True  # the inference took it
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["adapt"]["geometry_targets"]["flow"] == "fine"  # and the targets' pass
     assert summary["adapt"]["initial_checkpoint"] == str(tiny_ckpt) and summary["adapt"]["data_kind"] == "video"
     assert summary["frames"] == FRAMES and summary["input_kind"] == "video" and summary["fps"] == 25.0
     # A second adaptation into the same folder is refused, before any work.

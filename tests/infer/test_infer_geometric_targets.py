@@ -156,7 +156,7 @@ def test_resume_keeps_the_targets_and_their_weights(scene, tmp_path):
 
 def test_a_video_without_geometry_adapts_with_the_papers_losses_and_says_so(tiny_ckpt, tmp_path, capsys):
     """No texture and no motion (a still grey ramp): the geometric stage takes no step itself; the adaptation runs with the paper's
-    losses alone, with finite losses, and the summary and the output say why."""
+    losses alone, with finite losses, and the summary and the output say why (--fast-flow: the preset flow throughout)."""
     from savo.cli.main import main
     from savo.infer.geometric_targets import MIN_CONFIDENT_STEPS
 
@@ -164,13 +164,30 @@ def test_a_video_without_geometry_adapts_with_the_papers_losses_and_says_so(tiny
     blank = write_folder(tmp_path / "blank", [ramp.copy() for _ in range(20)])  # no texture, no motion
     out = tmp_path / "out"
     rc = main(["adapt", "--quiet", "--input", str(blank), "--out", str(out), "--fx", "100", "--checkpoint", str(tiny_ckpt),
-               "--max-steps", "2", "data.num_workers=0", "train.val_every=0", "--no-colormap", "--no-plot"])
+               "--max-steps", "2", "data.num_workers=0", "train.val_every=0", "--no-colormap", "--no-plot", "--fast-flow"])
     stdout = capsys.readouterr().out
     assert rc == 0
     geo = json.loads((out / "summary.json").read_text())["adapt"]["geometry_targets"]
     assert geo["used"] is False and geo["confident_steps"] < MIN_CONFIDENT_STEPS and "paper's losses alone" in geo["reason"]
+    assert geo["flow"] == "preset" and json.loads((out / "stream.json").read_text())["fine_flow"] is False  # --fast-flow
     assert geo["agreement"] is None and "geometric targets not used" in stdout
     cfg = (out / "config.yaml").read_text()
     assert "geometry_targets: null" in cfg and "lambda_geo_depth: 0.0" in cfg
     records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert records and all(math.isfinite(r["total"]) for r in records)
+
+
+def test_targets_are_reused_only_for_the_same_flow(scene, tiny_ckpt, tmp_path):
+    """A second pass with the same input, checkpoint, intrinsics and flow reads the file; another
+    flow (savo adapt's fine default against --fast-flow's preset) computes the targets again."""
+    from savo.infer.geometric_targets import compute_targets
+
+    path = tmp_path / "targets.npz"
+    first, record = compute_targets(scene["frames"], path, tiny_ckpt, world.K, fine_flow=True)
+    assert record["flow"] == "fine" and "cached" not in record and len(first) == N_FRAMES
+    written = path.stat().st_mtime_ns
+    _, again = compute_targets(scene["frames"], path, tiny_ckpt, world.K, fine_flow=True)
+    assert again["cached"] is True and path.stat().st_mtime_ns == written
+    _, preset = compute_targets(scene["frames"], path, tiny_ckpt, world.K, fine_flow=False)
+    assert preset["flow"] == "preset" and "cached" not in preset
+    assert GeometricTargets(path).meta["identity"]["flow"] == "preset"

@@ -67,9 +67,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="inference: where each step's pose comes from (see savo infer --help; default geometric)",
     )
     parser.add_argument(
-        "--fine-flow", action="store_true",
-        help="inference: the geometric stage's finer, slower flow (see savo infer --help); the checks against the "
-        "geometry keep the default flow, so their figures compare between runs",
+        "--fast-flow", action="store_true",
+        help="the geometric stage's preset flow for the training targets and the inference (1.7x faster a frame; "
+        "default: its finest flow, as savo infer --fine-flow, which gives better targets and depth); the checks "
+        "against the geometry use the preset flow either way, so their figures compare between runs",
     )
 
 
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
             lstm_window=args.lstm_window,
             progress=not args.quiet,
             pose=args.pose,
-            fine_flow=args.fine_flow,
+            fine_flow=not args.fast_flow,
             geometry_targets=not args.no_geometry_targets,
         )
     )

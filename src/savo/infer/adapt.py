@@ -112,7 +112,11 @@ class AdaptOptions:
     lstm_window: int | None = None
     progress: bool = True
     pose: str = "geometric"  # inference: geometric | network (savo infer --pose)
-    fine_flow: bool = False  # inference: savo infer --fine-flow (the checks against the geometry keep the default flows)
+    # The targets pass and the inference on the geometric stage's finest flow (savo infer --fine-flow):
+    # the adapted depth and its targets are better for it (docs/experiments/real_video.md, "Seventh
+    # session"); False (--fast-flow): the preset flow, 1.7x faster a frame. The checks against the
+    # geometry keep the preset flow either way, so their figures compare between runs.
+    fine_flow: bool = True
     geometry_targets: bool = True  # train with the geometric stage's targets (--no-geometry-targets: off)
 
 
@@ -284,7 +288,7 @@ def _geometry_targets(opts: AdaptOptions, init_path: Path, camera: tuple | None,
     out.mkdir(parents=True, exist_ok=True)
     _say(opts, f"[0/4] the geometric stage over {opts.input} for the training targets")
     targets, record = compute_targets(opts.input, path, init_path, K, camera_height=opts.camera_height, fps=opts.fps,
-                                      device=device, distortion=distortion)
+                                      device=device, distortion=distortion, fine_flow=opts.fine_flow)
     if targets.confident_steps < MIN_CONFIDENT_STEPS:
         reason = (f"only {targets.confident_steps} confident geometric steps (fewer than {MIN_CONFIDENT_STEPS}): "
                   "adapting with the paper's losses alone")

@@ -15,7 +15,8 @@ adaptation starts from over every frame of the input, and keeps per frame:
 The targets are in the trajectory's units (metres with ``camera_height``); the file also keeps
 the stream's metres per model unit (the road's factor), with which a dataset can give them in
 the network's own units (``data.geometry_targets_units``, :mod:`savo.data.targets`). The file is written
-atomically and reused when its record (input, checkpoint, intrinsics, camera height) matches.
+atomically and reused when its record (input, checkpoint, intrinsics, camera height, flow)
+matches.
 """
 
 from __future__ import annotations
@@ -39,9 +40,10 @@ MIN_CONFIDENT_STEPS = 8
 
 
 def targets_identity(input_path: str | Path, checkpoint: str | Path, K: np.ndarray | None, camera_height: float | None,
-                     fps: float | None) -> dict[str, Any]:
+                     fps: float | None, fine_flow: bool = False) -> dict[str, Any]:
     """What a targets file was computed from (a cached file is reused only when it matches)."""
     return {
+        "flow": "fine" if fine_flow else "preset",
         "input": str(Path(input_path).expanduser().resolve()),
         "checkpoint": str(Path(checkpoint).expanduser().resolve()),
         "K": None if K is None else np.round(np.asarray(K, dtype=np.float64), 6).tolist(),
@@ -60,19 +62,22 @@ def compute_targets(
     fps: float | None = None,
     device: str = "cpu",
     distortion: np.ndarray | None = None,
+    fine_flow: bool = False,
 ) -> tuple[GeometricTargets, dict[str, Any]]:
     """(the targets, their record for the summary): computed into ``out_path``, or read from it
-    when it holds the targets of the same input, checkpoint, intrinsics and camera height.
+    when it holds the targets of the same input, checkpoint, intrinsics, camera height and flow.
 
     ``K``: (3, 3) intrinsics of the frames at their native size (None: the engine's
     self-calibration, whose warm-up frames have no geometric step); ``distortion``: the lens's
-    OpenCV coefficients (the engine undistorts every frame first).
+    OpenCV coefficients (the engine undistorts every frame first); ``fine_flow``: the engine with
+    :func:`savo.infer.engine.odometry.fine_flow_settings` (``savo adapt``'s default), its flows
+    down to the finest level.
     """
-    from savo.infer.engine.odometry import Odometry
+    from savo.infer.engine.odometry import Odometry, fine_flow_settings
     from savo.infer.stream.sources import open_source
 
     out_path = Path(out_path)
-    identity = targets_identity(input_path, checkpoint, K, camera_height, fps)
+    identity = targets_identity(input_path, checkpoint, K, camera_height, fps, fine_flow)
     if distortion is not None:
         identity["distortion"] = np.round(np.asarray(distortion, dtype=np.float64), 8).tolist()
     if out_path.is_file():
@@ -86,7 +91,7 @@ def compute_targets(
     t0 = time.perf_counter()
     source = open_source(input_path, fps=fps)
     engine = Odometry.from_checkpoint(checkpoint, device=device, K=K, distortion=distortion, camera_height=camera_height,
-                                      pose="geometric")
+                                      pose="geometric", **(fine_flow_settings() if fine_flow else {}))
     poses, weights, logs, sigmas, sources = [], [], [], [], Counter()
     native_hw = None
     try:
@@ -124,6 +129,7 @@ def compute_targets(
         "pose_sources": dict(sources),
         "units": "metres (camera height)" if camera_height is not None else "the trajectory's (model units)",
         "metres_per_model_unit": None if factor is None else round(float(factor), 4),
+        "flow": identity["flow"],
         "seconds": round(time.perf_counter() - t0, 1),
     }
     save_targets(out_path, np.stack(poses), pose_weight, log_depth, depth_sigma, native_hw,

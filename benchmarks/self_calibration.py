@@ -27,7 +27,7 @@ ratio's median over the rounds): this machine's speed drifts between runs.
 With ``--e2e``, each case also runs ``savo infer`` (the shipped weights, the default
 geometric pose) twice over its frames (written as PNGs to a temporary folder): with the
 estimated intrinsics (the prior where the estimate is not observed: what the engine would
-use) and with the true ones, and prints the snippet RE (5-frame snippets, the protocol of
+use) and with the true ones, and prints the snippet RE and ATE (5-frame snippets, the protocol of
 ``benchmarks/real_kitti_vo.py``, whose ``evaluate`` it uses) of both; the ground-truth poses
 are those of the uncropped sequence (a crop or a resize does not move the camera).
 
@@ -119,8 +119,8 @@ def estimate(frames: list[np.ndarray], settings: SelfCalibrationSettings):
     return est, K_native, 1000.0 * (t1 - t0) / n, 1000.0 * (t2 - t1) / n
 
 
-def snippet_re(frames: list[np.ndarray], K: np.ndarray, seq: str, out: Path) -> float:
-    """Snippet RE (deg) of savo infer (default geometric pose) over the frames with K."""
+def snippet_errors(frames: list[np.ndarray], K: np.ndarray, seq: str, out: Path) -> tuple[float, float]:
+    """(snippet RE in deg, snippet ATE in m) of savo infer (default geometric pose) over the frames with K."""
     from savo.infer.stream.options import InferOptions
     from savo.infer.stream.run import infer_to_folder
 
@@ -133,7 +133,8 @@ def snippet_re(frames: list[np.ndarray], K: np.ndarray, seq: str, out: Path) -> 
     traj = read_trajectory(run / "trajectory_kitti.txt").poses
     gt = read_trajectory(data_root() / "poses" / f"{seq}.txt").poses
     gt = np.linalg.inv(gt[0]) @ gt[: len(traj)]
-    return math.degrees(evaluate(gt, traj, False)["snippet"]["re_mean"])
+    snippet = evaluate(gt, traj, False)["snippet"]
+    return math.degrees(snippet["re_mean"]), snippet["ate_mean"]
 
 
 def write_pngs(frames: list[np.ndarray], images: Path) -> Path:
@@ -167,18 +168,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=1,
                    help="--speed: this many rounds of savo and the classical pipeline, one after the other; the medians")
     p.add_argument("--window", type=int, default=SelfCalibrationSettings.window)
+    p.add_argument("--pp-min-offset", type=float, default=SelfCalibrationSettings.pp_min_offset,
+                   help="the found principal point replaces the centre beyond this share of the width")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
     if not data_root().is_dir():
         print(f"no KITTI odometry samples at {data_root()} (set SAVO_DATA)", file=sys.stderr)
         return 2
-    settings = SelfCalibrationSettings(window=args.window)
+    settings = SelfCalibrationSettings(window=args.window, pp_min_offset=args.pp_min_offset)
     print(f"self-calibration, window {settings.window} frames every {settings.stride}; {cpu_name()}; "
           "one BLAS thread (savo.infer.engine.threads.one_blas_thread)")
     head = (f"{'case':<22} {'size':>9} {'fx true':>8} {'fx est':>8} {'err %':>7} {'cx t/e':>13} {'cy t/e':>13} "
             f"{'source':>9} {'sd':>6} {'win':>6} {'frames':>6} {'k1':>7} {'flow ms':>7} {'est ms':>7}")
     if args.e2e:
-        head += f" {'RE est°':>8} {'RE true°':>8} {'goal°':>7}"
+        head += f" {'RE est°':>8} {'RE true°':>8} {'goal°':>7} {'ATE est':>8} {'ATE true':>8}"
     if args.speed:
         head += f" {'engine':>7} {'warm-up':>7} {'classic':>7} {'ratio':>6}"
     print(head)
@@ -203,10 +206,11 @@ def main(argv: list[str] | None = None) -> int:
                     f"{est.sd_log_f:>6.3f} {est.windows:>2}/{est.windows_tried:<3} {est.frames:>6} {est.distortion_k1:>+7.3f} "
                     f"{flow_ms:>7.1f} {est_ms:>7.1f}")
             if args.e2e:
-                row["re_estimate_deg"] = snippet_re(frames, K, seq, Path(tmp) / f"{name}_est")
-                row["re_true_deg"] = snippet_re(frames, K_true, seq, Path(tmp) / f"{name}_true")
+                row["re_estimate_deg"], row["ate_estimate_m"] = snippet_errors(frames, K, seq, Path(tmp) / f"{name}_est")
+                row["re_true_deg"], row["ate_true_m"] = snippet_errors(frames, K_true, seq, Path(tmp) / f"{name}_true")
                 goal = 1.5 * row["re_true_deg"] + 0.02
-                line += f" {row['re_estimate_deg']:>8.3f} {row['re_true_deg']:>8.3f} {goal:>7.3f}"
+                line += (f" {row['re_estimate_deg']:>8.3f} {row['re_true_deg']:>8.3f} {goal:>7.3f}"
+                         f" {row['ate_estimate_m']:>8.4f} {row['ate_true_m']:>8.4f}")
             if args.speed:
                 images = write_pngs(frames, Path(tmp) / f"{name}_speed" / "images")
                 rounds = [speed(images, K_true, Path(tmp) / f"{name}_speed" / f"run{i}") for i in range(max(1, args.rounds))]

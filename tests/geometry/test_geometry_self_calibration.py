@@ -44,15 +44,16 @@ def _drive(hfov: float, hw: tuple[int, int], yaw: float, frames: int = 28, offse
 def test_turning_drive_gives_the_focal_length_within_2_percent(hfov, hw, yaw, frames):
     """A drive that turns left and right by 2-3 deg a frame: the focal length within 2 % at
     fields of view 40-100 deg and four sizes (the issue's goal on synthetic worlds; measured
-    -0.4 to +0.6 %), observed, with the principal point left at the centre (it is there) and
-    a finite confidence."""
+    -0.4 to +1.5 %), observed, with a finite confidence. The principal point is at the centre:
+    the joint fit puts it within a camera's own offset of it, so only its cx is taken (measured
+    0.05-4.0 px, at most 1.3 % of the width; bound 2 %) and cy stays at the centre."""
     K, images = _drive(hfov, hw, yaw, frames)
     est = estimate_intrinsics(*flows(images))
     assert est.source == "estimated" and est.observed and est.reason == ""
     assert abs(est.fx / K[0, 0] - 1.0) < 0.02, (est.fx, K[0, 0])
     assert est.K[1, 1] == est.K[0, 0]  # square pixels
-    assert est.principal_point == "centre"
-    assert est.K[0, 2] == (hw[1] - 1) / 2 and est.K[1, 2] == (hw[0] - 1) / 2
+    assert est.principal_point == "horizontal"
+    assert abs(est.K[0, 2] - K[0, 2]) < 0.02 * hw[1] and est.K[1, 2] == (hw[0] - 1) / 2
     assert 0.0 < est.sd_log_f < 0.03 and 0.0 < est.confidence <= 1.0
     assert est.windows >= 3 and est.frames >= 12
 
@@ -66,6 +67,18 @@ def test_off_centre_principal_point_is_found():
     assert est.observed and est.principal_point == "estimated"
     assert abs(est.K[0, 2] - K[0, 2]) < 2.0 and abs(est.K[1, 2] - K[1, 2]) < 2.0, est.K
     assert abs(est.fx / K[0, 0] - 1.0) < 0.02
+
+
+@pytest.mark.parametrize("dx", [6.0, -6.0])
+def test_a_cameras_own_horizontal_offset_is_found(dx):
+    """A principal point 6 px (1.9 % of the width) beside the centre, as a camera's own offset
+    (KITTI's: 0.9 %): below the crop threshold, so only cx is taken, and it lies within 1.5 px
+    of the truth (measured 0.1-0.5 px), where the centre was 6 px off; cy stays at the centre."""
+    K, images = _drive(60.0, (128, 320), 2.0, offset=(dx, 0.0))
+    est = estimate_intrinsics(*flows(images))
+    assert est.observed and est.principal_point == "horizontal"
+    assert abs(est.K[0, 2] - K[0, 2]) < 1.5, (est.K[0, 2], K[0, 2])
+    assert est.K[1, 2] == (128 - 1) / 2 and abs(est.fx / K[0, 0] - 1.0) < 0.02
 
 
 def test_estimating_again_with_a_cache_gives_the_same_answer():
@@ -256,7 +269,8 @@ def test_prior_and_settings_check_their_arguments():
 def test_kitti_07_second_turn_focal_within_3_percent(kitti_data):
     """The second turn of real KITTI seq 07 (frames 112-159, about 40 deg), at the engine's
     geometry resolution (0.4 of 1226x370): fx within 3 % of calib.txt's (measured -0.6 %,
-    the whole sequence -1.5 %: docs/experiments/real_video.md)."""
+    the whole sequence -1.5 %: docs/experiments/real_video.md), and cx nearer the truth than
+    the image centre is."""
     from savo.geometry import resize_intrinsics
     from savo.io.kitti import intrinsics_from_calib
 
@@ -269,3 +283,6 @@ def test_kitti_07_second_turn_focal_within_3_percent(kitti_data):
     est = estimate_intrinsics(*flows(images))
     assert est.observed
     assert abs(est.fx / K[0, 0] - 1.0) < 0.03, (est.fx, K[0, 0])
+    # KITTI's principal point lies 4.2 px (at this size) left of the centre: the turn finds part of it
+    centre = (490 - 1) / 2
+    assert est.principal_point == "horizontal" and abs(est.K[0, 2] - K[0, 2]) < 0.75 * abs(centre - K[0, 2]), (est.K, K)

@@ -28,7 +28,12 @@ point's depth across the window, and that pins the focal length:
 4. The principal point (:func:`joint_principal_point`): one window hardly separates it from
    f, but turns in both directions pull f in opposite directions where it is wrong, so the
    observing windows are fitted together with (f, cx, cy) shared; off the centre by more than
-   3 % of the width (a crop), the windows are fitted again with it.
+   3 % of the width (a crop), the windows are fitted again with it. Nearer the centre (a
+   camera's own offset) only its cx is taken, f staying that of the windows at the centre:
+   the turns (yaw) pin cx, which sets each step's direction (on KITTI 07 the snippet ATE
+   halves with it), while cy, which only pitching would pin, wanders by more than its offset;
+   fitted again at the found cx the windows' f came further from the truth (−2.3 % against
+   −1.6 %, docs/experiments/real_video.md, "Seventh session").
 5. Lens distortion: one radial term of the division model ``p = c + (p_d - c) / (1 + k1 r^2)``
    (``r`` in half image widths) fitted jointly with f over the observing windows; detected
    above ``|k1| = 0.06`` (renders through a barrel lens: found with the right sign at 35-75 %
@@ -112,7 +117,8 @@ class SelfCalibrationSettings:
             centre, one bundle adjustment of all observing windows with (f, cx, cy) shared
             (:func:`joint_principal_point`); where its principal point lies more than
             ``pp_min_offset`` of the width from the centre (a cropped video: a camera's own
-            offset is about 1 % of the width), the windows are fitted again with it.
+            offset is about 1 % of the width), the windows are fitted again with it; nearer,
+            its cx alone replaces the centre's (``principal_point`` ``horizontal``).
         prior_fx_ratio: the prior focal length over the width.
         check_distortion: with the focal length observed, fit one radial term of the division
             model jointly with it over the observing windows (:attr:`IntrinsicsEstimate.distortion`).
@@ -193,7 +199,8 @@ class IntrinsicsEstimate:
         windows: observing windows combined.
         windows_tried: windows fitted (observing or not).
         frames: frames the observing windows span (counted once).
-        principal_point: ``estimated`` or ``centre``.
+        principal_point: ``estimated`` (both coordinates: a crop), ``horizontal`` (cx from
+            the video, cy at the centre) or ``centre``.
         per_window: every fitted window (for diagnostics).
         distortion: ``detected`` (a radial term the pinhole model does not explain),
             ``none`` or ``not checked`` (the focal length was not observed).
@@ -977,7 +984,7 @@ def estimate_from_windows(
         return fits, states
 
     fits, states = fit_all(K0)
-    pp = None
+    pp = cx_only = None
     if st.estimate_principal_point:
         first = combine_windows(fits, hw, st, windows_tried=len(windows))
         observing = [w for c, w in zip(fits, states) if c in _observing(fits, st)]
@@ -990,7 +997,13 @@ def estimate_from_windows(
                 pp = (joint[1], joint[2])
                 K1 = np.array([[joint[0], 0.0, pp[0]], [0.0, joint[0], pp[1]], [0.0, 0.0, 1.0]])
                 fits, states = fit_all(K1)
+            elif joint is not None and 0 <= joint[1] <= w - 1:
+                cx_only = float(joint[1])
     est = combine_windows(fits, hw, st, windows_tried=len(windows), principal_point=pp)
+    if cx_only is not None and est.observed:
+        K = est.K.copy()
+        K[0, 2] = cx_only
+        est = dataclasses.replace(est, K=K, principal_point="horizontal")
     if st.check_distortion and est.observed:
         observing = [w for c, w in zip(fits, states) if c in _observing(fits, st)]
         found = _distortion(observing, st.huber_px, st.iterations, hw[1] / 2.0)

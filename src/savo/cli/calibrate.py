@@ -58,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
     K = cal.K
     what = (f"estimated from {est.windows} windows over {cal.frames} frames, +-{100 * est.sd_log_f:.1f} %"
             if est.observed else f"the prior: {est.reason}")
+    point = {"horizontal": "cx estimated, cy at the centre", "centre": "at the centre"}.get(est.principal_point,
+                                                                                          est.principal_point)
     print(f"fx = fy = {K[0, 0]:.2f}, cx = {K[0, 2]:.2f}, cy = {K[1, 2]:.2f} ({what}; principal point "
-          f"{est.principal_point}; lens distortion: {est.distortion}) -> {args.out}; {cal.ms_per_frame:.1f} ms/frame")
+          f"{point}; lens distortion: {est.distortion}) -> {args.out}; {cal.ms_per_frame:.1f} ms/frame")
     return 0

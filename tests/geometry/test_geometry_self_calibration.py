@@ -238,6 +238,19 @@ def test_combine_windows_of_nothing_and_of_disagreeing_windows():
     assert est.observed and est.fx == pytest.approx(150.1, rel=0.01)
 
 
+def test_each_turn_counts_once_however_many_windows_it_has():
+    """Ten overlapping windows of one turn at f 100 and two of a later turn at 102, all with the
+    same formal deviation: the windows of a turn share their frames and flow errors, so the
+    answer is the mean over the two turns (101.0), not over the twelve windows (100.3)."""
+    from savo.geometry.self_calibration import WindowCalibration
+
+    first = [WindowCalibration(4 * i, 100.0, 99.5, 49.5, 0.005, 8.0, 0.3, 200) for i in range(10)]
+    later = [WindowCalibration(100 + 4 * i, 102.0, 99.5, 49.5, 0.005, 8.0, 0.3, 200) for i in range(2)]
+    est = combine_windows(later + first, (100, 200), SelfCalibrationSettings())  # in any order
+    assert est.observed and est.windows == 12
+    assert est.fx == pytest.approx(math.sqrt(100.0 * 102.0), rel=1e-9)
+
+
 # ------------------------------------------------------------------------------------ pieces
 def test_chain_tracks_follow_a_constant_flow_and_drop_inconsistent_points():
     """A constant flow of (1.5, 0.5) px a frame carries every grid point by that much a

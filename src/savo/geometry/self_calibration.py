@@ -21,8 +21,9 @@ point's depth across the window, and that pins the focal length:
    rotation and its reprojection RMS.
 3. :func:`combine_windows`: windows whose rotation is below ``min_rotation_deg`` or whose
    standard deviation is above ``max_sd_log_f`` do not observe the focal length (a straight
-   drive); the others are combined in log space (inverse-variance weights, windows beyond
-   3 robust deviations dropped), and the confidence is the *empirical* spread of the windows
+   drive); the others are combined in log space (inverse-variance weights within a turn,
+   each turn, a run of overlapping windows, counted once; windows beyond 3 robust deviations
+   dropped), and the confidence is the *empirical* spread of the windows
    (on real video the formal deviation is several times too small: the flow's errors are
    correlated). Fewer than ``min_windows`` observing windows: the prior, with the reason.
 4. The principal point (:func:`joint_principal_point`): one window hardly separates it from
@@ -827,7 +828,7 @@ def combine_windows(
     inlier = np.abs(lf - centre) <= 3.0 * max(mad, 0.01)
     lf, wt = lf[inlier], wt[inlier]
     used = [c for c, k in zip(good, inlier) if k]
-    mean = float((wt * lf).sum() / wt.sum())
+    mean = _mean_over_turns(used, lf, wt, st.window)
     n_eff = float(wt.sum() ** 2 / (wt**2).sum())
     spread = math.sqrt(float((wt * (lf - mean) ** 2).sum() / wt.sum()) * len(lf) / max(1, len(lf) - 1))
     sd = max(spread / math.sqrt(n_eff), math.sqrt(1.0 / wt.sum()))
@@ -844,6 +845,23 @@ def combine_windows(
     K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
     pp = "centre" if principal_point is None else "estimated"
     return IntrinsicsEstimate(K, "estimated", True, "", sd, len(used), tried, frames, pp, list(windows))
+
+
+def _mean_over_turns(used: list[WindowCalibration], lf: np.ndarray, wt: np.ndarray, window: int) -> float:
+    """The mean of the windows' log f: inverse-variance weighted within each run of windows
+    whose frames overlap (one turn: they share frames, tracks and the flow's errors, so their
+    formal deviations are not independent), and each run counted once. On 07's left-top crop
+    one turn's windows came 6 % low and the other's 1 %, and the windows' own weights gave
+    the first most of the say (docs/experiments/real_video.md, "Seventh session")."""
+    order = np.argsort([c.first_frame for c in used], kind="stable")
+    runs, end = [], -1
+    for i in order:
+        c = used[i]
+        if not runs or c.first_frame > end:
+            runs.append([])
+        runs[-1].append(i)
+        end = max(end, c.first_frame + (c.frames or window) - 1)
+    return float(np.mean([(wt[r] * lf[r]).sum() / wt[r].sum() for r in map(np.asarray, runs)]))
 
 
 def window_tracks(

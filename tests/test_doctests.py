@@ -33,7 +33,6 @@ MODULES = [
     "savo.geometry.two_view",
     "savo.geometry.warp",
     "savo.losses.adversarial",
-    "savo.losses.geometric_targets",
     "savo.losses.motion_smoothness",
     "savo.losses.no_slip",
     "savo.losses.smoothness",

@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from savo.config import load_config
+from savo.geometry.transforms import rotation_angle  # the pose terms' angle
 from savo.losses import compute_generator_losses
-from savo.losses.geometric_targets import depth_target_error, pose_target_errors, rotation_angle
+from savo.losses.geometric_targets import depth_target_error, pose_target_errors
 from savo.models import SequenceModel
 from test_losses_total import OVERRIDES
 

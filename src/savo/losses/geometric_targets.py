@@ -24,9 +24,10 @@ import math
 
 import torch
 
+from savo.geometry.transforms import rotation_angle
 from savo.utils.shapes import check_shape
 
-__all__ = ["depth_target_error", "pose_target_errors", "rotation_angle", "MIN_STEP", "POSE_HUBER"]
+__all__ = ["depth_target_error", "pose_target_errors", "MIN_STEP", "POSE_HUBER"]
 
 #: Target steps shorter than this (in their units) have no usable relative translation error.
 MIN_STEP = 1e-6
@@ -64,22 +65,6 @@ def depth_target_error(depth: torch.Tensor, target: torch.Tensor, weight: torch.
     return _weighted_mean(err, w)
 
 
-def rotation_angle(R: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
-    """(...,) rotation angle in radians of (..., 3, 3) rotations, ``atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2)``
-    (accurate at small angles, finite gradient at 0 through ``eps``).
-
-    >>> import math
-    >>> c, s = math.cos(0.3), math.sin(0.3)
-    >>> round(float(rotation_angle(torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))), 6)
-    0.3
-    """
-    check_shape("R", R, (..., 3, 3), "rotation_angle")
-    v = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    sin = 0.5 * torch.sqrt((v * v).sum(-1) + eps)
-    cos = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
-    return torch.atan2(sin, cos)
-
-
 def pose_target_errors(
     T: torch.Tensor, poses: torch.Tensor, weight: torch.Tensor, eps: float = 1e-12, huber: tuple[float, float] | None = None
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -108,7 +93,7 @@ def pose_target_errors(
     w = torch.where(usable, w, torch.zeros_like(w))
     target = torch.where(w[..., None, None] > 0, target, torch.eye(4, device=T.device).expand_as(target))
     R_err = Tn[..., :3, :3].transpose(-1, -2) @ target[..., :3, :3]
-    rot = rotation_angle(R_err, eps) * (180.0 / math.pi)
+    rot = rotation_angle(R_err) * (180.0 / math.pi)
     dt = Tn[..., :3, 3] - target[..., :3, 3]
     rel = torch.sqrt((dt * dt).sum(-1) + eps) / length.clamp(min=MIN_STEP)
     # Beyond 1 (a step off by its own length) the error grows as 1 + log: bounded against an

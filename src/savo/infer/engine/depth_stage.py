@@ -79,8 +79,12 @@ class DepthStage:
 
     def reset(self) -> None:
         self._previous: FrameFusion | None = None
-        self.last: FrameFusion | None = None  # the last frame's fusion (None: nothing measured for it)
         self.last_scale: float | None = None  # the last scale that came from a frame's points
+
+    @property
+    def last(self) -> FrameFusion | None:
+        """The last frame's fusion, from which the next frame carries (None: nothing measured for it)."""
+        return self._previous
 
     def seed_scale(self, scale: float | None) -> None:
         """Start from a known scale (``--resume``: the last frame written's), so that the frames
@@ -101,7 +105,7 @@ class DepthStage:
         """
         t0 = time.perf_counter()
         if flows is None or T_prev_new is None:
-            self._previous = self.last = None  # no pose: nothing carries over
+            self._previous = None  # no pose: nothing carries over
             scale, source = (self.last_scale, "last") if self.last_scale is not None else (unscaled, "none")
             depth = resize_depth(np.asarray(learned, dtype=np.float32) * np.float32(scale), self.native_hw)
             return DepthFrame(self._positive(depth), "learned", 0.0, float(scale), source, 1000.0 * (time.perf_counter() - t0))
@@ -109,7 +113,7 @@ class DepthStage:
         fused = fuse_frame(np.asarray(learned, dtype=np.float32), backward, forward, self.K, T_prev_new,
                            previous=self._previous, fallback_scale=self.last_scale if self.last_scale is not None else unscaled,
                            settings=self.settings)
-        self._previous = self.last = fused
+        self._previous = fused
         scale_source = fused.scale_source if fused.scale_source != "last" or self.last_scale is not None else "none"
         if fused.scale_source == "frame":
             self.last_scale = fused.scale

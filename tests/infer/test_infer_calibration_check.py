@@ -81,3 +81,26 @@ def test_savo_infer_summary_carries_the_check(zooming, tiny_ckpt, tmp_path, caps
     check = json.loads((out / "summary.json").read_text())["intrinsics"]["check"]
     assert [e["kind"] for e in check["events"]] == ["disagrees"] and abs(check["fx_video"] / WIDE[0, 0] - 1.0) < 0.03
     assert check["cpu_ms_per_frame"] >= 0 and "differs from the one the video shows" in err
+
+
+def test_a_zoom_in_a_video_without_calibration_is_flagged_not_averaged(zooming, tiny_ckpt, tmp_path, capsys):
+    """savo infer with no intrinsics on the zooming video: the warm-up's estimate is the camera
+    before the zoom (the windows across the zoom do not fit one camera and are left out, not
+    averaged in: within 3 % of the wide focal length), and the check after it reports the
+    change at the zoom's window in summary.json and on stderr."""
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, f in enumerate(zooming):
+        cv2.imwrite(str(folder / f"{i:06d}.png"), f)
+    out = tmp_path / "out"
+    rc = main(["infer", "--checkpoint", str(tiny_ckpt), "--input", str(folder), "--out", str(out),
+               "--no-colormap", "--no-plot"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    rec = json.loads((out / "summary.json").read_text())["intrinsics"]
+    assert rec["source"] == "estimated" and abs(rec["fx"] / WIDE[0, 0] - 1.0) < 0.03, rec
+    assert rec["frames_observing"] <= ZOOM_AT
+    events = rec["check"]["events"]
+    assert [e["kind"] for e in events] == ["changed"] and events[0]["frame"] == ZOOM_AT, events
+    assert abs(events[0]["fx_video"] / NARROW[0, 0] - 1.0) < 0.2
+    assert "zoom" in err

@@ -89,10 +89,6 @@ class FusionSettings:
         max_fb_px: a pixel's flow is trusted where the forward-backward error is below this.
         max_epipolar_px: and where its match lies this close to the epipolar line of the pose
             (further: a moving object or a wrong flow).
-        border_px: a pixel this close to the image's edge is not triangulated: DIS's flow
-            shrinks toward the edge (its patches and pyramid levels lose the outside), and
-            the depths there come out too far (KITTI 06, the bottom rows: see
-            ``docs/experiments/real_video.md``, "The flow's border").
         min_parallax_px: the match minus where the rotation alone takes the pixel (the flow the
             translation makes) at least this: near the epipole, on the sky, at a standstill
             the depth is not observable.
@@ -129,7 +125,6 @@ class FusionSettings:
     work_scale: float = 0.5
     max_fb_px: float = 0.5
     max_epipolar_px: float = 1.0
-    border_px: float = 0.0
     min_parallax_px: float = 1.0
     flow_sigma_px: float = 0.25
     sigma_floor: float = 0.05
@@ -152,7 +147,7 @@ class FusionSettings:
         """These settings for flows ``factor`` times the size (pixel quantities scaled)."""
         f = float(factor)
         return dataclasses.replace(self, max_fb_px=self.max_fb_px * f, max_epipolar_px=self.max_epipolar_px * f,
-                                   min_parallax_px=self.min_parallax_px * f, border_px=self.border_px * f, flow_sigma_px=self.flow_sigma_px * f,
+                                   min_parallax_px=self.min_parallax_px * f, flow_sigma_px=self.flow_sigma_px * f,
                                    spread_px=self.spread_px * f, work_scale=1.0)
 
     def __post_init__(self):
@@ -321,10 +316,6 @@ def triangulation_confidence(tri: DenseTriangulation, settings: FusionSettings |
         check_array(f"tri.{name}", getattr(tri, name), ("H", "W"), "triangulation_confidence", dims)
     ok = np.isfinite(tri.depth) & (tri.fb_px < st.max_fb_px) & (tri.epipolar_px < st.max_epipolar_px)
     ok &= tri.parallax_px >= st.min_parallax_px
-    if st.border_px > 0:
-        h, w = dims["H"], dims["W"]
-        u, v = _grid(h, w)
-        ok &= (np.minimum(u, w - 1 - u) >= st.border_px) & (np.minimum(v, h - 1 - v) >= st.border_px)
     with np.errstate(divide="ignore", invalid="ignore"):
         sigma = np.hypot(st.sigma_floor, (st.flow_sigma_px + 0.5 * tri.fb_px) / tri.parallax_px)
     ok &= sigma <= st.max_sigma

@@ -38,6 +38,36 @@ def test_forward_motion_direction_and_length_from_the_depth():
         assert np.linalg.norm(t) == pytest.approx(2.0 * 0.6, rel=0.05)  # in the depth's units
 
 
+def _true_backward_flow(stage, T_prev, T_new):
+    """F(new -> prev) of the render on the stage's geometry grid, from the true depth and poses."""
+    import cv2
+
+    h, w = stage.geometry_hw
+    Kg = stage.K
+    z = cv2.resize(depth_of(T_new), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.float64)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    X = np.stack([(u - Kg[0, 2]) / Kg[0, 0] * z, (v - Kg[1, 2]) / Kg[1, 1] * z, z], -1)
+    T = np.linalg.inv(T_prev) @ T_new
+    Y = X @ T[:3, :3].T + T[:3, 3]
+    return np.stack([Kg[0, 0] * Y[..., 0] / Y[..., 2] + Kg[0, 2] - u, Kg[1, 1] * Y[..., 1] / Y[..., 2] + Kg[1, 2] - v], -1)
+
+
+def test_the_near_roads_large_flow_is_read_from_the_last_pairs_start():
+    # 1 m a frame: the road's flow grows to about 18 px in the bottom rows; DIS from zero
+    # reads it about half as long, from the last pair's flow nearly in full.
+    poses = [pose(z=1.0 * i) for i in range(5)]
+    stage = GeometricPose(K, HW)
+    for T in poses:
+        obs = stage.observe(render(T)[..., 0])
+    truth = _true_backward_flow(stage, poses[-2], poses[-1])
+    prev, new = (stage.shrink(render(T)[..., 0]) for T in poses[-2:])
+    from_zero = stage.settings.pair_flow().calc(new, prev, None)
+    bottom = slice(stage.geometry_hw[0] - 12, None)
+    epe = {name: float(np.linalg.norm(F - truth, axis=-1)[bottom].mean()) for name, F in (("engine", obs.flows[1]), ("zero", from_zero))}
+    assert epe["zero"] > 4.0  # the trap is there
+    assert epe["engine"] < 0.35 * epe["zero"]
+
+
 def test_a_stationary_camera_adds_no_motion():
     _, steps = _run([pose(z=1.0)] * 5)
     assert [s.source for s in steps] == ["stationary"] * 4

@@ -101,8 +101,10 @@ def test_ctrl_c_and_sigterm_end_cleanly_with_the_summary(sig, code, baseline_ckp
 
 
 def test_sigkill_leaves_whole_files_and_resume_joins_without_a_jump(baseline_ckpt, long_folder, tmp_path, capsys):
-    """The single-view baseline (no LSTM) makes each step a function of its two frames, so
-    the resumed trajectory must equal the uninterrupted one."""
+    """The single-view baseline (no LSTM) makes each step a function of its two frames and
+    of the flow its DIS started from (the last pair's: the resumed run's first pair starts
+    from zero), so the resumed trajectory equals the uninterrupted one to that start's
+    difference (measured 4e-4 at most; a jump at the join would be a whole step)."""
     whole = tmp_path / "whole"
     assert _infer(capsys, baseline_ckpt, long_folder, whole)[0] == 0
     out = tmp_path / "out"
@@ -116,7 +118,7 @@ def test_sigkill_leaves_whole_files_and_resume_joins_without_a_jump(baseline_ckp
     rc, err = _infer(capsys, baseline_ckpt, long_folder, out, "--resume")
     assert rc == 0, err
     assert _summary(out)["resumed_from_frame"] == done and _summary(out)["frames"] == 60
-    np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt"), read_kitti_poses(whole / "trajectory_kitti.txt"), atol=1e-7)
+    np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt"), read_kitti_poses(whole / "trajectory_kitti.txt"), atol=2e-3)
     assert [r["frame"] for r in _frames(out)] == list(range(60))
     assert len(read_kitti_poses(out / "trajectory_refined_kitti.txt")) == 60  # the refined file joined too
     # its TUM file, written at the end: the refined poses with the frames' timestamps
@@ -215,10 +217,12 @@ def test_frozen_and_blank_stretches_are_skipped_and_add_no_motion(baseline_ckpt,
     assert _infer(capsys, baseline_ckpt, folder, out)[0] == 0
     summary = _summary(out)
     assert summary["skipped"] == {"unreadable": 0, "duplicate": 2, "blank": 1} and summary["frames"] == 5
-    # The same five distinct frames without the frozen stretch give the same trajectory.
+    # The same five distinct frames without the frozen stretch give the same trajectory (to
+    # where the pair after the stretch started its flow: the warm-up's flows of the plain
+    # frames start from zero, the stage's from the last pair's; measured 4e-5).
     plain = tmp_path / "plain"
     assert _infer(capsys, baseline_ckpt, write_folder(tmp_path / "in2", frames), plain)[0] == 0
-    np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt"), read_kitti_poses(plain / "trajectory_kitti.txt"), atol=1e-7)
+    np.testing.assert_allclose(read_kitti_poses(out / "trajectory_kitti.txt"), read_kitti_poses(plain / "trajectory_kitti.txt"), atol=1e-3)
     # --keep-duplicates processes them all.
     kept = tmp_path / "kept"
     assert _infer(capsys, baseline_ckpt, folder, kept, "--keep-duplicates")[0] == 0

@@ -62,7 +62,7 @@ from savo.infer.engine.known_flows import KnownFlows
 from savo.infer.engine.road_scale import DIS_PRESETS, RoadScale, RoadTrack, dis_flow
 
 __all__ = ["GeometricPoseSettings", "GeometricPose", "GeometricStep", "TwoViewObservation", "POSE_MODES", "FINE_FLOW", "geometry_hw",
-           "texture_gradient", "PairMeasurement", "measure_pair"]
+           "texture_gradient", "PairMeasurement", "measure_pair", "pair_flows"]
 
 log = logging.getLogger(__name__)
 
@@ -227,6 +227,30 @@ def texture_gradient(image: np.ndarray) -> np.ndarray:
     return cv2.magnitude(gx, gy) / 8.0
 
 
+def pair_flows(forward_dis, backward_dis, prev: np.ndarray, grey: np.ndarray,
+               initial: tuple[np.ndarray, np.ndarray] | None = None, worker=None) -> tuple[np.ndarray, np.ndarray]:
+    """The (forward ``F(prev, grey)``, backward ``F(grey, prev)``) DIS flows of two (H, W)
+    uint8 grey frames, each (H, W, 2) float32, started from ``initial`` (the last pair's
+    (forward, backward) flows of the same stream) where given, else from zero.
+
+    Why the last pair's: DIS refines coarse to fine from its start, and from zero it reads a
+    large flow short where the flow changes fast across the image: the near road's, at the
+    bottom rows (KITTI 06, 490x148: 0.67 of the true flow in the last 2 rows and 0.82 at
+    12-16 rows from the edge; started from the last pair's, 0.87 and 0.98). A short flow
+    puts the road too far in the triangulation and carries the depth too near. Consecutive
+    pairs of a video move alike, so the last pair's flow starts near the answer.
+    (docs/experiments/real_video.md, "The pair flows started from the last pair's".)
+    ``worker``: a :class:`~savo.infer.engine.threads.Worker` computes the backward flow beside
+    the forward one (OpenCV releases the GIL; the same arrays as one after the other).
+    """
+    # DIS writes its result into the array it starts from: copies, the last pair's stay as they are.
+    f0, b0 = (None, None) if initial is None else (initial[0].copy(), initial[1].copy())
+    if worker is None:
+        return forward_dis.calc(prev, grey, f0), backward_dis.calc(grey, prev, b0)
+    backward = worker.submit(backward_dis.calc, grey, prev, b0)
+    return forward_dis.calc(prev, grey, f0), backward.result()
+
+
 @dataclass
 class PairMeasurement:
     """What :func:`measure_pair` found between two frames (pixels at the geometry resolution)."""
@@ -241,7 +265,8 @@ class PairMeasurement:
 
 def measure_pair(prev: np.ndarray, grey: np.ndarray, prev_gradient: np.ndarray, gradient: np.ndarray,
                  forward_dis, backward_dis, K: np.ndarray, settings,
-                 flows: tuple[np.ndarray, np.ndarray] | None = None) -> PairMeasurement:
+                 flows: tuple[np.ndarray, np.ndarray] | None = None,
+                 initial: tuple[np.ndarray, np.ndarray] | None = None) -> PairMeasurement:
     """The two-view measurement of the geometric stage and of the keyframe refinement: DIS
     forward and backward (``forward_dis`` / ``backward_dis``) of two (H, W) uint8 grey frames,
     the consistent grid points where both frames have texture (``prev_gradient`` /
@@ -251,10 +276,11 @@ def measure_pair(prev: np.ndarray, grey: np.ndarray, prev_gradient: np.ndarray, 
     those fields and ``grid_step``, ``max_fb_error_px``, ``min_gradient``
     (:class:`GeometricPoseSettings`, :class:`~savo.infer.engine.refinement.RefinementSettings`).
     ``flows``: the pair's (forward, backward) DIS flows where they are known already
-    (:class:`~savo.infer.engine.known_flows.KnownFlows`): the same arrays, not computed again."""
+    (:class:`~savo.infer.engine.known_flows.KnownFlows`): the same arrays, not computed again;
+    else ``initial``: the flows DIS starts from (:func:`pair_flows`)."""
     st = settings
     if flows is None:
-        flows = (forward_dis.calc(prev, grey, None), backward_dis.calc(grey, prev, None))
+        flows = pair_flows(forward_dis, backward_dis, prev, grey, initial)
     forward, backward = flows
     p_prev, p_new = flow_correspondences(forward, backward, step=st.grid_step, max_fb_error=st.max_fb_error_px)
     keep = np.ones(len(p_prev), dtype=bool)
@@ -281,6 +307,10 @@ class GeometricPose:
             depth's units).
         known_flows: the flows of pairs computed before (the self-calibration's warm-up over
             the same frames): :meth:`observe` takes them instead of computing them.
+
+    Each pair's flows start from the last pair's (:func:`pair_flows`) where that pair
+    measured a motion (an essential matrix or a rotation): after a standstill, a pair with
+    too few points or :meth:`reset` they start from zero.
     """
 
     def __init__(
@@ -300,16 +330,19 @@ class GeometricPose:
         self.K_native = np.asarray(K_native, dtype=np.float64)
         self.K = np.asarray(resize_intrinsics(self.K_native, (h0, w0), self.geometry_hw))
         self.road = None if camera_height is None else RoadScale(self.K_native, (h0, w0), st, camera_height)
-        # One DIS instance per direction: observe() runs on one thread at a time.
-        self._forward, self._backward = st.pair_flow(), st.pair_flow()
         self.known_flows = known_flows
         self.reset()
 
     def reset(self) -> None:
+        # One DIS instance per direction: observe() runs on one thread at a time. New ones: an
+        # instance that started from a given flow keeps some of it (its next flow from zero
+        # differs from a new instance's), and a stream after reset() must repeat the first.
+        self._forward, self._backward = self.settings.pair_flow(), self.settings.pair_flow()
         self._prev: np.ndarray | None = None
         self._prev_gradient: np.ndarray | None = None  # the previous frame's, for the texture test
         self._last_rotation: np.ndarray | None = None
         self._prev_backward: np.ndarray | None = None  # F(t -> t-1) of the last pair
+        self._start_flows: tuple[np.ndarray, np.ndarray] | None = None  # where the next pair's flows start
         self._prev_pair: np.ndarray | None = None  # its T_prev_new (unit translation), None without one
         self._last_length: float | None = None  # the last geometric step's length (depth units)
         if self.road is not None:
@@ -340,7 +373,9 @@ class GeometricPose:
         if prev is None:
             return None
         known = None if self.known_flows is None else self.known_flows.take(prev, grey)
-        m = measure_pair(prev, grey, prev_gradient, gradient, self._forward, self._backward, self.K, self.settings, known)
+        m = measure_pair(prev, grey, prev_gradient, gradient, self._forward, self._backward, self.K, self.settings, known,
+                         self._start_flows)
+        self._start_flows = m.flows if (m.pose is not None or m.rotation is not None) else None
         p_prev, p_new, pose = m.p_prev, m.p_new, m.pose
         relative = tri = None
         if pose is not None:

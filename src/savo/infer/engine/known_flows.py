@@ -2,8 +2,10 @@
 (:class:`~savo.infer.engine.self_calibration.SelfCalibrationStage`) reads a file's first
 frames and computes the DIS flows the geometric stage computes again for the same pairs when
 the run starts from the first frame (the same grey frames at the same geometry resolution,
-the same DIS preset: OpenCV's DIS is deterministic, so the flows are the same arrays). The
-warm-up :meth:`KnownFlows.put` them here and the geometric stage
+the same DIS preset; the warm-up's start from zero, the stage's own from the last pair's,
+:func:`~savo.infer.engine.geometric_pose.pair_flows`, so they differ by where DIS started,
+not by what it measures: the stage takes them as they are and starts its next pair from the
+last of them). The warm-up :meth:`KnownFlows.put` them here and the geometric stage
 (:meth:`~savo.infer.engine.geometric_pose.GeometricPose.observe`) :meth:`KnownFlows.take` s
 them instead of computing them.
 

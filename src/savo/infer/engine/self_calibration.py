@@ -39,7 +39,7 @@ from savo.geometry.self_calibration import (
     one_window_tracks,
     prior_intrinsics,
 )
-from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, texture_gradient
+from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, pair_flows, texture_gradient
 from savo.infer.engine.known_flows import KnownFlows
 from savo.infer.engine.road_scale import dis_flow
 from savo.infer.engine.threads import Worker
@@ -174,11 +174,10 @@ class SelfCalibrationStage:
         small = grey if grey.shape == (h, w) else cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA)
         gradient = texture_gradient(small)
         if self._prev is not None:
-            if self._worker is None:
-                flows = (self._forward.calc(self._prev, small, None), self._backward.calc(small, self._prev, None))
-            else:  # OpenCV releases the GIL: both directions at once (the same arrays as one after the other)
-                backward = self._worker.submit(self._backward.calc, small, self._prev, None)
-                flows = (self._forward.calc(self._prev, small, None), backward.result())
+            # From zero, not from the last pair's as the geometric stage's: on the ray-cast hall
+            # the windows' focal length is worse on those (docs/experiments/real_video.md, "The
+            # pair flows started from the last pair's").
+            flows = pair_flows(self._forward, self._backward, self._prev, small, None, self._worker)
             if self.known_flows is not None:
                 self.known_flows.put(self._prev, small, flows)
             window = self._windows.add(self.frames, flows, self._prev_gradient)

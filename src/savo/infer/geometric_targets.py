@@ -44,6 +44,9 @@ def targets_identity(input_path: str | Path, checkpoint: str | Path, K: np.ndarr
     """What a targets file was computed from (a cached file is reused only when it matches)."""
     return {
         "flow": "fine" if fine_flow else "preset",
+        # Each pair's flow starts from the last pair's (geometric_pose.pair_flows): a file of
+        # the flows from zero (before that) has other depths and is computed again.
+        "flow_start": "last pair",
         "input": str(Path(input_path).expanduser().resolve()),
         "checkpoint": str(Path(checkpoint).expanduser().resolve()),
         "K": None if K is None else np.round(np.asarray(K, dtype=np.float64), 6).tolist(),

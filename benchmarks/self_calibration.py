@@ -54,7 +54,7 @@ import numpy as np
 
 from savo.geometry import resize_intrinsics
 from savo.geometry.self_calibration import SelfCalibrationSettings, estimate_intrinsics
-from savo.infer.engine.geometric_pose import GeometricPose, texture_gradient
+from savo.infer.engine.geometric_pose import GeometricPose, pair_flows, texture_gradient
 from savo.infer.engine.threads import one_blas_thread
 from savo.io.kitti import intrinsics_from_calib
 from savo.io.poses import read_trajectory
@@ -108,8 +108,8 @@ def estimate(frames: list[np.ndarray], settings: SelfCalibrationSettings):
     fw_dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     bw_dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     t0 = time.perf_counter()
-    forward = [fw_dis.calc(a, b, None) for a, b in zip(small[:-1], small[1:])]
-    backward = [bw_dis.calc(b, a, None) for a, b in zip(small[:-1], small[1:])]
+    pairs = [pair_flows(fw_dis, bw_dis, a, b) for a, b in zip(small[:-1], small[1:])]  # as the warm-up's
+    forward, backward = [f for f, _ in pairs], [b for _, b in pairs]
     t1 = time.perf_counter()
     with one_blas_thread():  # as savo infer's warm-up and savo calibrate run it
         est = estimate_intrinsics(forward, backward, gradients, settings)

@@ -127,12 +127,15 @@ def path(frames: int, *, yaw_deg_per_frame: float = 0.0, step_m: float = 0.4, tu
 
 
 def flows(frames: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
-    """The engine's flows of consecutive frames (OpenCV DIS ``medium``, forward and backward)
+    """The self-calibration warm-up's flows of consecutive frames (OpenCV DIS ``medium``,
+    forward and backward, from zero: :func:`~savo.infer.engine.geometric_pose.pair_flows`)
     and each frame's Sobel gradient (grey levels a pixel)."""
     import cv2
 
+    from savo.infer.engine.geometric_pose import pair_flows
+
     fw, bw = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM), cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-    forward = [fw.calc(a, b, None) for a, b in zip(frames[:-1], frames[1:])]
-    backward = [bw.calc(b, a, None) for a, b in zip(frames[:-1], frames[1:])]
+    pairs = [pair_flows(fw, bw, a, b) for a, b in zip(frames[:-1], frames[1:])]
+    forward, backward = [f for f, _ in pairs], [b for _, b in pairs]
     grads = [cv2.magnitude(cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3)) / 8.0 for f in frames]
     return forward, backward, grads

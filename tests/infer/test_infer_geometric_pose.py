@@ -39,17 +39,19 @@ def test_forward_motion_direction_and_length_from_the_depth():
 
 
 def _true_backward_flow(stage, T_prev, T_new):
-    """F(new -> prev) of the render on the stage's geometry grid, from the true depth and poses."""
+    """F(new -> prev) of the render on the stage's geometry grid: the rigid flow of the true
+    depth and poses (savo.geometry.warp.reproject)."""
     import cv2
+    import torch
+
+    from savo.geometry.camera import pixel_grid
+    from savo.geometry.warp import reproject
 
     h, w = stage.geometry_hw
-    Kg = stage.K
-    z = cv2.resize(depth_of(T_new), (w, h), interpolation=cv2.INTER_NEAREST).astype(np.float64)
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    X = np.stack([(u - Kg[0, 2]) / Kg[0, 0] * z, (v - Kg[1, 2]) / Kg[1, 1] * z, z], -1)
-    T = np.linalg.inv(T_prev) @ T_new
-    Y = X @ T[:3, :3].T + T[:3, 3]
-    return np.stack([Kg[0, 0] * Y[..., 0] / Y[..., 2] + Kg[0, 2] - u, Kg[1, 1] * Y[..., 1] / Y[..., 2] + Kg[1, 2] - v], -1)
+    z = cv2.resize(depth_of(T_new), (w, h), interpolation=cv2.INTER_NEAREST)
+    pix, _ = reproject(torch.from_numpy(z).double()[None, None], torch.from_numpy(np.linalg.inv(T_prev) @ T_new)[None],
+                       torch.from_numpy(stage.K)[None])
+    return (pix[0] - pixel_grid(h, w, dtype=torch.float64)[:2].permute(1, 2, 0)).numpy()
 
 
 def test_the_near_roads_large_flow_is_read_from_the_last_pairs_start():

@@ -49,6 +49,7 @@ the window.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from dataclasses import dataclass, field
@@ -358,18 +359,6 @@ class _Window:
         self.nc = self.g + 5 + 6 * (obs.shape[1] - 2)
         self.radius_scale = None  # set by the distortion fit: the division model's unit radius (pixels)
 
-    def blocks(self) -> list[np.ndarray]:
-        """Per observed frame k (J's second axis), the columns of J its residuals depend on:
-        the global parameters and camera k's rotation and translation (5 for the first, 6 after)."""
-        if getattr(self, "_blocks", None) is None:
-            out, col = [], self.g
-            for k in range(self.obs.shape[1] - 1):
-                width = 5 if k == 0 else 6
-                out.append(np.concatenate([np.arange(self.g), np.arange(col, col + width)]))
-                col += width
-            self._blocks = out
-        return self._blocks
-
     def state(self):
         return self.f, self.cx, self.cy, self.R, self.t, self.rho, self.k1
 
@@ -395,7 +384,7 @@ class _Window:
         k1 = self.k1 if k1 is None else k1
         o = self.undistorted(k1, cx, cy)
         m = np.stack([(o[:, 0, 0] - cx) / f, (o[:, 0, 1] - cy) / f, np.ones(len(o))], axis=1)
-        Y = np.einsum("kij,nj->nki", R, m) + rho[:, None, None] * t[None]
+        Y = (m @ R.transpose(0, 2, 1)).transpose(1, 0, 2) + rho[:, None, None] * t[None]  # R_k m + rho t_k
         # a point behind a camera (a step too far) gets a large, finite error
         Y[..., 2] = np.maximum(Y[..., 2], 1e-6)
         z = Y[..., 2]
@@ -403,90 +392,108 @@ class _Window:
         return p - o[:, 1:], m, Y
 
     def jacobians(self, m: np.ndarray, Y: np.ndarray):
-        """(N, K, 2, C) camera-and-global Jacobian, (N, K, 2) inverse-depth Jacobian, the
-        tangent basis of the unit step."""
+        """(N, K, 2, g + 6) Jacobian of frame k's residuals in its own columns (the globals,
+        then camera k's rotation and translation: :func:`_frame_columns`; the first camera's
+        5 padded with a zero column), (N, K, 2) inverse-depth Jacobian, the tangent basis of
+        the unit step. Frame k's
+        residuals depend on no other camera: the dense (N, K, 2, nc) Jacobian would be zeros
+        but for these columns."""
         n_pts, K = Y.shape[:2]
-        f, R, t, rho = self.f, self.R, self.t, self.rho
+        f, R, t, rho, g = self.f, self.R, self.t, self.rho, self.g
         iz = 1.0 / Y[..., 2]
-        P = np.zeros((n_pts, K, 2, 3))  # dp/dY
-        P[..., 0, 0] = P[..., 1, 1] = f * iz
-        P[..., 0, 2] = -f * Y[..., 0] * iz**2
-        P[..., 1, 2] = -f * Y[..., 1] * iz**2
-        PR = P @ R[None]  # (N, K, 2, 3): dp / d(ray of the first frame)
-        J = np.zeros((n_pts, K, 2, self.nc))
+        xz, yz = Y[..., 0] * iz, Y[..., 1] * iz
+        fiz = (f * iz)[..., None]
+        # dp/dY = f/z [[1, 0, -x/z], [0, 1, -y/z]]; its rows times R_k: dp / d(ray of the first frame)
+        PR0 = fiz * (R[None, :, 0, :] - xz[..., None] * R[None, :, 2, :])  # (N, K, 3)
+        PR1 = fiz * (R[None, :, 1, :] - yz[..., None] * R[None, :, 2, :])
+        J = np.zeros((n_pts, K, 2, g + 6))
         # log f: the projection's own f and the first frame's rays m(f) (dm/dlog f = -(mx, my, 0))
-        J[..., 0, 0] = f * Y[..., 0] * iz - PR[..., 0, 0] * m[:, None, 0] - PR[..., 0, 1] * m[:, None, 1]
-        J[..., 1, 0] = f * Y[..., 1] * iz - PR[..., 1, 0] * m[:, None, 0] - PR[..., 1, 1] * m[:, None, 1]
+        mx, my = m[:, None, 0], m[:, None, 1]
+        J[..., 0, 0] = f * xz - PR0[..., 0] * mx - PR0[..., 1] * my
+        J[..., 1, 0] = f * yz - PR1[..., 0] * mx - PR1[..., 1] * my
         if self.est_pp:  # dm/dcx = (-1/f, 0, 0), dm/dcy = (0, -1/f, 0), and the direct shift
-            J[..., 1] = -PR[..., 0] / f
-            J[..., 2] = -PR[..., 1] / f
-            J[..., 0, 1] += 1.0
-            J[..., 1, 2] += 1.0
-        # rotations: R_k exp(w) m ~ R_k m - R_k [m]x w, so dp/dw = -PR [m]x
-        PRm = -(PR @ _skew(m)[:, None])  # (N, K, 2, 3)
+            J[..., 0, 1] = 1.0 - PR0[..., 0] / f
+            J[..., 1, 1] = -PR1[..., 0] / f
+            J[..., 0, 2] = -PR0[..., 1] / f
+            J[..., 1, 2] = 1.0 - PR1[..., 1] / f
+        # rotations: R_k exp(w) m ~ R_k m - R_k [m]x w, so a row a of dp/dw is -a^T [m]x = m x a
+        mz = m[:, None, 2]
+        for a, PRa in ((0, PR0), (1, PR1)):
+            J[..., a, g] = my * PRa[..., 2] - mz * PRa[..., 1]
+            J[..., a, g + 1] = mz * PRa[..., 0] - mx * PRa[..., 2]
+            J[..., a, g + 2] = mx * PRa[..., 1] - my * PRa[..., 0]
+        # translations: dp/dt_k = rho dp/dY (in the tangent plane of the unit step for the first)
+        r_fiz = rho[:, None] * fiz[..., 0]  # (N, K)
+        Pt = np.zeros((n_pts, K, 2, 3))
+        Pt[..., 0, 0] = Pt[..., 1, 1] = r_fiz
+        Pt[..., 0, 2] = -r_fiz * xz
+        Pt[..., 1, 2] = -r_fiz * yz
         B = _tangent(t[0])
-        Pr = P * rho[:, None, None, None]  # dp/dt
-        col = self.g
-        for k in range(K):
-            J[:, k, :, col : col + 3] = PRm[:, k]
-            col += 3
-            if k == 0:
-                J[:, k, :, col : col + 2] = Pr[:, k] @ B
-                col += 2
-            else:
-                J[:, k, :, col : col + 3] = Pr[:, k]
-                col += 3
-        Jr = (P @ t[None, :, :, None])[..., 0]
+        J[:, 0, :, g + 3 : g + 5] = Pt[:, 0] @ B
+        J[:, 1:, :, g + 3 : g + 6] = Pt[:, 1:]
+        fz = f * iz
+        Jr = np.stack([fz * (t[None, :, 0] - xz * t[None, :, 2]), fz * (t[None, :, 1] - yz * t[None, :, 2])], axis=-1)
         if self.est_k1:  # the observations move with k1: a numerical column
             eps = 1e-6
-            J[..., self.g - 1] = (self.residual(k1=self.k1 + eps)[0] - self.residual()[0]) / eps
+            J[..., g - 1] = (self.residual(k1=self.k1 + eps)[0] - self.residual()[0]) / eps
         return J, Jr, B
 
     def apply(self, dc: np.ndarray, dr: np.ndarray, B: np.ndarray):
         """The parameters after the step (dc: cameras and globals, dr: inverse depths)."""
         f = self.f * math.exp(float(np.clip(dc[0], -0.5, 0.5)))
         cx, cy = (self.cx + dc[1], self.cy + dc[2]) if self.est_pp else (self.cx, self.cy)
-        R, t = self.R.copy(), self.t.copy()
-        col = self.g
-        for k in range(len(R)):
-            R[k] = R[k] @ _exp_so3(dc[col : col + 3])
-            col += 3
-            if k == 0:
-                t0 = t[0] + B @ dc[col : col + 2]
-                t[0] = t0 / np.linalg.norm(t0)
-                col += 2
-            else:
-                t[k] = t[k] + dc[col : col + 3]
-                col += 3
+        g, K = self.g, len(self.R)
+        # camera k's columns start at g + 5 + 6 (k - 1) (the first has 3 + 2)
+        starts = g + np.concatenate([[0], 5 + 6 * np.arange(K - 1)]).astype(np.int64)
+        R = self.R @ _exp_so3(dc[starts[:, None] + np.arange(3)])
+        t = self.t.copy()
+        t0 = t[0] + B @ dc[g + 3 : g + 5]
+        t[0] = t0 / np.linalg.norm(t0)
+        if K > 1:
+            t[1:] = t[1:] + dc[starts[1:, None] + 3 + np.arange(3)]
         k1 = self.k1 + float(np.clip(dc[self.g - 1], -0.2, 0.2)) if self.est_k1 else self.k1
         return f, cx, cy, R, t, self.rho + dr, k1
 
 
-def _normal_equations(J: np.ndarray, Jr: np.ndarray, r: np.ndarray, weight: np.ndarray, blocks=None):
+@functools.lru_cache(maxsize=64)
+def _frame_columns(K: int, g: int) -> tuple[np.ndarray, np.ndarray]:
+    """The layout of a window's C = g + 5 + 6 (K - 1) parameters seen from its K frames (the
+    ``g`` globals, log f first; the first camera's rotation and unit-step tangent, 5; then 6
+    for each further camera): the (K, g + 6) place of each frame's own Jacobian columns among
+    them (the first frame's padding column at C, a slot that is dropped), and the
+    (K (g + 6), C + 1) 0/1 matrix that sums those columns into their places."""
+    cols = np.full((K, g + 6), g + 5 + 6 * (K - 1), dtype=np.int64)
+    cols[:, :g] = np.arange(g)
+    cols[0, g : g + 5] = g + np.arange(5)
+    for k in range(1, K):
+        cols[k, g:] = g + 5 + 6 * (k - 1) + np.arange(6)
+    place = np.zeros((cols.size, cols.max() + 1))
+    place[np.arange(cols.size), cols.ravel()] = 1.0
+    cols.setflags(write=False)
+    place.setflags(write=False)
+    return cols, place
+
+
+def _normal_equations(J: np.ndarray, Jr: np.ndarray, r: np.ndarray, weight: np.ndarray, g: int):
     """Blocks of the weighted normal equations: (C, C) cameras, (N, C) cross terms, (N,)
-    inverse depths, and both gradients. ``blocks``: per frame k of J, the columns its rows
-    can be non-zero in (the globals and camera k's: :meth:`_Window.blocks`); the camera block
-    is then summed frame by frame over those columns alone (the same matrix, a tenth of the
-    products of the dense ``J^T W J``)."""
-    n_pts, C = J.shape[0], J.shape[-1]
-    W = np.repeat(weight, 2, axis=1).reshape(n_pts, -1)  # (N, 2K): both coordinates
-    Jc = J.reshape(n_pts, -1, C)  # (N, 2K, C)
-    jr = Jr.reshape(n_pts, -1)
-    rr = r.reshape(n_pts, -1)
-    WJc = Jc * W[..., None]
-    flat = WJc.reshape(-1, C)
-    if blocks is None:
-        Hcc = flat.T @ Jc.reshape(-1, C)
-    else:
-        Hcc = np.zeros((C, C))
-        for k, cols in enumerate(blocks):
-            Jk = J[:, k][..., cols].reshape(-1, len(cols))  # (2N, c_k)
-            Wk = WJc[:, 2 * k : 2 * k + 2][..., cols].reshape(-1, len(cols))
-            Hcc[np.ix_(cols, cols)] += Wk.T @ Jk
-    Hcr = np.einsum("nmc,nm->nc", WJc, jr)
-    Hrr = (W * jr * jr).sum(axis=1) + 1e-9
-    gc = flat.T @ rr.reshape(-1)
-    gr = (W * jr * rr).sum(axis=1)
+    inverse depths, and both gradients. ``J``: (N, K, 2, g + 6) each frame's Jacobian in its
+    own columns (:meth:`_Window.jacobians`; ``g`` global parameters); ``weight``: (N, K) per
+    residual pair. Each frame's (g + 6)-square block is summed into its place (the same
+    matrix as the dense ``J^T W J``, without its products of zeros)."""
+    n_pts, K, _, q = J.shape
+    cols, place = _frame_columns(K, g)
+    C = place.shape[1] - 1
+    WJ = J * weight[:, :, None, None]
+    A = np.matmul(WJ.transpose(1, 3, 0, 2).reshape(K, q, 2 * n_pts), J.transpose(1, 0, 2, 3).reshape(K, 2 * n_pts, q))
+    flat = (cols[:, :, None] * (C + 1) + cols[:, None, :]).ravel()
+    Hcc = np.bincount(flat, weights=A.ravel(), minlength=(C + 1) ** 2).reshape(C + 1, C + 1)[:C, :C]
+    h = WJ[:, :, 0] * Jr[:, :, 0, None] + WJ[:, :, 1] * Jr[:, :, 1, None]  # (N, K, q)
+    Hcr = (h.reshape(n_pts, K * q) @ place)[:, :C]
+    gk = (WJ[:, :, 0] * r[:, :, 0, None] + WJ[:, :, 1] * r[:, :, 1, None]).sum(axis=0)  # (K, q)
+    gc = np.bincount(cols.ravel(), weights=gk.ravel(), minlength=C + 1)[:C]
+    Wa = weight[..., None]
+    Hrr = (Wa * Jr * Jr).sum(axis=(1, 2)) + 1e-9
+    gr = (Wa * Jr * r).sum(axis=(1, 2))
     return Hcc, Hcr, Hrr, gc, gr
 
 
@@ -590,7 +597,7 @@ def _linearise(win: _Window, huber: float):
     r, m, Y = win.residual()
     _, weight = _huber_cost(r, huber)
     J, Jr, B = win.jacobians(m, Y)
-    return (*_normal_equations(J, Jr, r, weight, win.blocks()), B)
+    return (*_normal_equations(J, Jr, r, weight, win.g), B)
 
 
 def _eliminate(lin, lam: float):

@@ -134,6 +134,51 @@ def test_window_fit_is_exact_on_exact_tracks():
     assert abs(joint[0] / K[0, 0] - 1.0) < 1e-3 and abs(joint[1] - K[0, 2]) < 0.2 and abs(joint[2] - K[1, 2]) < 0.2
 
 
+@pytest.mark.parametrize("globals_", ["f", "f, cx, cy", "f, k1"])
+def test_window_jacobian_is_the_residuals_derivative_and_its_normal_equations_the_dense_ones(globals_):
+    """The window bundle adjustment's per-frame Jacobian (each frame's residuals in its own
+    columns) against central differences of its residual through its own update, and its
+    normal equations against the dense ``J^T W J`` built from it: the fit's speed-up keeps the
+    same linear algebra."""
+    import savo.geometry.self_calibration as sc
+
+    hw = (120, 320)
+    K = intrinsics(65.0, hw)
+    tr = _projected_tracks(K, 2.0, np.array([0.05, 0.0, 0.8]), frames=6)
+    tr = tr + np.random.default_rng(1).normal(0.0, 0.3, tr.shape)  # residuals that are not zero
+    win = sc._prepare(tr, prior_intrinsics(hw), globals_ == "f, cx, cy", 300)
+    if globals_ == "f, k1":
+        win = sc._Window(win.obs, win.f, win.cx, win.cy, win.R, win.t, win.rho, False, 0.01, True)
+        win.radius_scale = hw[1] / 2.0
+    r, m, Y = win.residual()
+    J, Jr, B = win.jacobians(m, Y)
+    n_pts, n_frames = r.shape[:2]
+    cols, _ = sc._frame_columns(n_frames, win.g)
+    dense = np.zeros((n_pts, n_frames, 2, win.nc + 1))
+    for k in range(n_frames):
+        dense[:, k][..., cols[k]] = J[:, k]
+    dense = dense[..., : win.nc]
+    eps = 1e-6
+    for c in range(win.nc):
+        dc = np.zeros(win.nc)
+        dc[c] = eps
+        up = win.residual(*win.apply(dc, np.zeros(n_pts), B))[0]
+        down = win.residual(*win.apply(-dc, np.zeros(n_pts), B))[0]
+        np.testing.assert_allclose((up - down) / (2 * eps), dense[..., c], atol=2e-4 * max(1.0, np.abs(dense[..., c]).max()))
+    dr = np.full(n_pts, eps)
+    numeric_r = (win.residual(rho=win.rho + dr)[0] - win.residual(rho=win.rho - dr)[0]) / (2 * eps)
+    np.testing.assert_allclose(numeric_r, Jr, atol=2e-4 * np.abs(Jr).max())
+    weight = np.random.default_rng(2).uniform(0.2, 1.0, (n_pts, n_frames))
+    Hcc, Hcr, Hrr, gc, gr = sc._normal_equations(J, Jr, r, weight, win.g)
+    W = np.repeat(weight, 2, axis=1).reshape(n_pts, -1)
+    Jd, jr, rr = dense.reshape(n_pts, -1, win.nc), Jr.reshape(n_pts, -1), r.reshape(n_pts, -1)
+    np.testing.assert_allclose(Hcc, np.einsum("nm,nmi,nmj->ij", W, Jd, Jd), rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(Hcr, np.einsum("nm,nmi,nm->ni", W, Jd, jr), rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(gc, np.einsum("nm,nmi,nm->i", W, Jd, rr), rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(Hrr, (W * jr * jr).sum(1) + 1e-9, rtol=1e-12)
+    np.testing.assert_allclose(gr, (W * jr * rr).sum(1), rtol=1e-10, atol=1e-12)
+
+
 def _projected_tracks(K: np.ndarray, yaw_deg: float, step: np.ndarray, frames: int = 10, seed: int = 3) -> np.ndarray:
     """(N, frames, 2) exact tracks of random points in front of a camera that turns by
     ``yaw_deg`` and moves by ``step`` (metres, its own axes) a frame."""

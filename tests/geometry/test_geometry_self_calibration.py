@@ -315,6 +315,28 @@ def test_chain_tracks_follow_a_constant_flow_and_drop_inconsistent_points():
         calibrate_window(np.zeros((10, 2, 2)), (h, w))
 
 
+def test_every_window_is_tracked_forward_and_back_from_its_last_frame():
+    """window_tracks gives each window twice: forward from its first frame, and from its last
+    frame back through the backward flows (the first frame named is the earliest the tracks
+    cover, their frames in reverse order); a constant flow of (1.5, 0.5) px a frame is found
+    both ways, and a gradient is needed for every frame (the reverse tracks start on the last)."""
+    h, w = 40, 64
+    fw = np.zeros((h, w, 2), np.float32)
+    fw[..., 0], fw[..., 1] = 1.5, 0.5
+    bw = -fw
+    st = SelfCalibrationSettings(window=4, stride=2, min_tracks=5, min_motion_px=0.5)
+    grads = [np.full((h, w), 10.0, np.float32) for _ in range(7)]
+    windows = window_tracks([fw] * 6, [bw] * 6, grads, st)
+    assert [(win.first_frame, win.reverse) for win in windows] == [(0, False), (0, True), (2, False), (2, True)]
+    for win in windows:
+        step = -1.0 if win.reverse else 1.0
+        np.testing.assert_allclose(win.tracks[:, -1] - win.tracks[:, 0], np.tile([4.5 * step, 1.5 * step], (len(win.tracks), 1)), atol=1e-5)
+    back = windows[1].tracks
+    assert np.all(back[:, 0] % 8 == 4)  # the grid of the window's last frame
+    with pytest.raises(ValueError, match="a gradient per frame"):
+        window_tracks([fw] * 6, [bw] * 6, grads[:6], st)
+
+
 def test_prior_and_settings_check_their_arguments():
     np.testing.assert_allclose(prior_intrinsics((370, 1226)), [[858.2, 0, 612.5], [0, 858.2, 184.5], [0, 0, 1]])
     with pytest.raises(ValueError, match="image_hw"):

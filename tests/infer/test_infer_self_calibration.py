@@ -61,8 +61,9 @@ def test_the_backward_flows_on_a_second_thread_change_nothing(turning):
     finally:
         worker.close()
     one, two = stages
-    assert [s for s, _ in one.windows] == [s for s, _ in two.windows] and one.windows
-    assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(one.windows, two.windows))
+    assert [(w.first_frame, w.reverse) for w in one.windows] == [(w.first_frame, w.reverse) for w in two.windows]
+    assert one.windows and any(w.reverse for w in one.windows)
+    assert all(np.array_equal(a.tracks, b.tracks) for a, b in zip(one.windows, two.windows))
     np.testing.assert_array_equal(one.estimate().K, two.estimate().K)
     kept = [[f.tobytes() for pair in stage.known_flows._pairs.values() for f in pair] for stage in stages]
     assert kept[0] == kept[1] and len(kept[0]) == 2 * 19
@@ -322,9 +323,9 @@ def test_stream_calibration_keeps_its_memory_bounded(turning):
     forward, backward, gradients = flows(turning)
     stream = StreamCalibration(HW, HW, max_sd=0.0, max_windows=2)  # never settles
     for i, (fw, bw) in enumerate(zip(forward, backward)):
-        assert stream.add(i + 1, (fw, bw), gradients[i]) is None
-    assert len(stream.windows) == 2 and stream.windows[0][0] < stream.windows[1][0]
-    kept = {first for first, _ in stream.windows}
+        assert stream.add(i + 1, (fw, bw), gradients[i], gradients[i + 1]) is None
+    kept = [(w.first_frame, w.reverse) for w in stream.windows]
+    assert len(kept) == 2 and kept == sorted(kept) and kept[-1][0] >= len(forward) - stream.settings.window
     assert stream._fits and all(key[1] in kept for key in stream._fits)
     stream.add(len(turning), None, None)
     assert not len(stream._windows)

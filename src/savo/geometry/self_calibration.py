@@ -10,7 +10,10 @@ point's depth across the window, and that pins the focal length:
 1. :func:`chain_tracks`: the grid points of a window's first frame carried through the
    consecutive dense flows (forward-backward consistent at every step, inside the image,
    on texture), complete tracks only; a window ends early where most tracks leave the image
-   (a narrow camera turning by its field of view).
+   (a narrow camera turning by its field of view). Each window is tracked twice
+   (:func:`window_tracks`): forward from its first frame and back from its last through the
+   backward flows, since the tracks come out biased on the side the camera turns toward and
+   that side swaps when time runs back.
 2. :func:`calibrate_window`: Levenberg-Marquardt over the focal length (log ``f``, square
    pixels), optionally the principal point, each frame's pose relative to the first
    (``T_k_0``; the second frame's translation has unit length: the gauge) and each track's
@@ -53,6 +56,7 @@ import functools
 import logging
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,6 +66,7 @@ __all__ = [
     "PRIOR_FX_RATIO",
     "SelfCalibrationSettings",
     "WindowCalibration",
+    "TrackWindow",
     "IntrinsicsEstimate",
     "prior_intrinsics",
     "chain_tracks",
@@ -174,6 +179,7 @@ class WindowCalibration:
         rms_px: RMS of the Huber-weighted reprojection errors.
         tracks: number of tracks.
         frames: frames the window spans.
+        reverse: the window's tracks ran back in time (:class:`TrackWindow`).
     """
 
     first_frame: int
@@ -185,6 +191,23 @@ class WindowCalibration:
     rms_px: float
     tracks: int
     frames: int = 0
+    reverse: bool = False
+
+
+class TrackWindow(NamedTuple):
+    """One window's tracks (:func:`window_tracks`).
+
+    Attributes:
+        first_frame: index of the first frame the tracks cover (in the flows given).
+        tracks: (N, n, 2) pixel positions; in frame order, or with ``reverse`` from the last
+            frame back to the first (the grid points of the window's last frame carried
+            through the backward flows).
+        reverse: the tracks run back in time.
+    """
+
+    first_frame: int
+    tracks: np.ndarray
+    reverse: bool = False
 
 
 @dataclass(frozen=True)
@@ -876,22 +899,34 @@ def window_tracks(
     flows_backward: list[np.ndarray],
     gradients: list[np.ndarray] | None = None,
     settings: SelfCalibrationSettings | None = None,
-) -> list[tuple[int, np.ndarray]]:
-    """``(first_frame, tracks)`` of every window with enough tracks and motion: windows of
-    ``settings.window`` frames every ``settings.stride`` frames (:func:`chain_tracks`; fewer
-    frames, at least 3, where the tracks leave the image sooner)."""
+) -> list[TrackWindow]:
+    """Every window with enough tracks and motion, both ways: windows of ``settings.window``
+    frames every ``settings.stride`` frames, each tracked forward from its first frame and
+    back from its last (:func:`one_window_tracks`; fewer frames, at least 3, where the
+    tracks leave the image sooner).
+
+    Why both ways: a window's tracks come out biased on the side of the image the camera
+    turns toward, where the flow field is new (KITTI 07 and its crops: that half's tracks
+    alone give f 5-15 % low, the other half's near the truth, in left and right turns alike);
+    tracked back in time the camera turns the other way, and the two directions' biases
+    largely cancel in the combined estimate (docs/experiments/real_video.md, "Which tracks
+    come low").
+
+    ``gradients``: None, or one per frame (``len(flows_forward) + 1``)."""
     st = settings or SelfCalibrationSettings()
     if len(flows_forward) != len(flows_backward):
         raise ValueError(f"need as many backward as forward flows, got {len(flows_forward)} and {len(flows_backward)}")
-    if gradients is not None and len(gradients) < len(flows_forward):
+    if gradients is not None and len(gradients) < len(flows_forward) + 1:
         raise ValueError(f"need a gradient per frame ({len(flows_forward) + 1}), got {len(gradients)}")
     out = []
     span = st.window - 1
     for s in range(0, len(flows_forward) - span + 1, st.stride):
-        tracks = one_window_tracks(flows_forward[s : s + span], flows_backward[s : s + span],
-                                   None if gradients is None else gradients[s], st)
-        if tracks is not None:
-            out.append((s, tracks))
+        fw, bw = flows_forward[s : s + span], flows_backward[s : s + span]
+        for reverse in (False, True):
+            g = None if gradients is None else gradients[s + span if reverse else s]
+            tracks = one_window_tracks(fw, bw, g, st, reverse=reverse)
+            if tracks is not None:
+                out.append(TrackWindow(s + span + 1 - tracks.shape[1] if reverse else s, tracks, reverse))
     return out
 
 
@@ -900,11 +935,16 @@ def one_window_tracks(
     flows_backward: list[np.ndarray],
     gradient: np.ndarray | None,
     settings: SelfCalibrationSettings,
+    *,
+    reverse: bool = False,
 ) -> np.ndarray | None:
     """One window's (N, n, 2) tracks (:func:`chain_tracks` with the settings' thresholds),
     None where it has fewer than 3 frames or ``min_tracks`` tracks, or moves less than
-    ``min_motion_px`` (a standstill shows nothing)."""
+    ``min_motion_px`` (a standstill shows nothing). ``reverse``: from the window's last frame
+    back (``gradient`` is then the last frame's), the tracks in that order."""
     st = settings
+    if reverse:
+        flows_forward, flows_backward = flows_backward[::-1], flows_forward[::-1]
     tracks = chain_tracks(flows_forward, flows_backward, gradient, step=st.track_step, max_fb_error=st.max_fb_error_px,
                           min_gradient=st.min_gradient, min_tracks=st.min_tracks, min_share=st.min_track_share)
     if tracks.shape[1] < 3 or len(tracks) < st.min_tracks:
@@ -965,44 +1005,46 @@ def estimate_intrinsics(
 
 
 def estimate_from_windows(
-    windows: list[tuple[int, np.ndarray]], image_hw: tuple[int, int], settings: SelfCalibrationSettings | None = None,
+    windows: list[TrackWindow], image_hw: tuple[int, int], settings: SelfCalibrationSettings | None = None,
     *, cache: dict | None = None,
 ) -> IntrinsicsEstimate:
-    """:func:`estimate_intrinsics` from the windows' tracks (``(first_frame, (N, n, 2)
-    tracks)``, :func:`window_tracks`; a stream collects them as its frames come) of frames of
+    """:func:`estimate_intrinsics` from the windows' tracks (:class:`TrackWindow`,
+    :func:`window_tracks`; a stream collects them as its frames come) of frames of
     ``image_hw`` (h, w).
 
     ``cache``: a dict kept by a caller that estimates again as windows come (one per stream,
     same settings and size): each window's turn test and its fit at a given K are kept there
-    by the window's first frame, so an estimate fits only the windows it has not seen (the
-    answer is the same: a window's fit depends on its tracks and K alone)."""
+    by the window's ``(first_frame, reverse)`` (the second item of each key), so an estimate
+    fits only the windows it has not seen (the answer is the same: a window's fit depends on
+    its tracks and K alone)."""
     st = settings or SelfCalibrationSettings()
     hw = _check_hw(image_hw)
     K0 = prior_intrinsics(hw, st.prior_fx_ratio)
     cache = {} if cache is None else cache
 
-    def turns(s: int, tr: np.ndarray) -> bool:
-        key = ("turns", s)
+    def turns(window: TrackWindow) -> bool:
+        key = ("turns", (window.first_frame, window.reverse))
         if key not in cache:
-            cache[key] = may_observe_focal(tr, K0, st)
+            cache[key] = may_observe_focal(window.tracks, K0, st)
         return cache[key]
 
-    turning = [(s, tr) for s, tr in windows if turns(s, tr)]
+    turning = [TrackWindow(*w) for w in windows if turns(TrackWindow(*w))]
 
-    def fit_one(s: int, tr: np.ndarray, K: np.ndarray) -> tuple[WindowCalibration, _Window] | None:
-        key = ("fit", s, K.tobytes())
+    def fit_one(window: TrackWindow, K: np.ndarray) -> tuple[WindowCalibration, _Window] | None:
+        key = ("fit", (window.first_frame, window.reverse), K.tobytes())
         if key not in cache:
-            win = _prepare(tr, K, False, st.max_tracks)
+            win = _prepare(window.tracks, K, False, st.max_tracks)
             fit = None
             if win is not None and _lm([win], st.huber_px, st.iterations, shared=False):
-                fit = _summary(win, st.huber_px, s)
+                fit = _summary(win, st.huber_px, window.first_frame)
+                fit = None if fit is None else dataclasses.replace(fit, reverse=window.reverse)
             cache[key] = None if fit is None else (fit, win)
         return cache[key]
 
     def fit_all(K: np.ndarray) -> tuple[list[WindowCalibration], list[_Window]]:
         fits, states = [], []
-        for s, tr in turning:
-            done = fit_one(s, tr, K)
+        for window in turning:
+            done = fit_one(window, K)
             if done is not None:
                 fits.append(done[0])
                 states.append(done[1])
@@ -1030,7 +1072,9 @@ def estimate_from_windows(
         K[0, 2] = cx_only
         est = dataclasses.replace(est, K=K, principal_point="horizontal")
     if st.check_distortion and est.observed:
-        observing = [w for c, w in zip(fits, states) if c in _observing(fits, st)]
+        # The forward windows alone: the reverse ones' radial term on KITTI's rectified frames
+        # at half size came out 0.062-0.077, above the detection's 0.06 (forward: 0.044).
+        observing = [w for c, w in zip(fits, states) if c in _observing(fits, st) and not c.reverse]
         found = _distortion(observing, st.huber_px, st.iterations, hw[1] / 2.0)
         if found is not None:
             k1, sd, f_joint = found

@@ -93,7 +93,8 @@ class CalibrationCheck:
         self.native_scale = float(native_scale)
         self.source = source
         self.settings = settings or SelfCalibrationSettings(window=self.STRIDE, stride=self.STRIDE, max_tracks=150)
-        self._windows = TrackWindows(self.settings)
+        # Forward windows only: its thresholds (AGREE windows in a row) were set on them.
+        self._windows = TrackWindows(self.settings, reverse=False)
         self._reference = float(self.K[0, 0])
         self._since = 0  # windows before this index are before the last event
         self.fits: list[WindowCalibration] = []
@@ -107,8 +108,9 @@ class CalibrationCheck:
         """The pair (``frame - 1``, ``frame``)'s flows and its first frame's gradient (None:
         the pair has none, and the tracks start again after it)."""
         t0 = time.thread_time()
-        window = self._windows.add(frame, flows, gradient_prev)  # chained here: the flows need not be kept
-        observes = window is not None and may_observe_focal(window[1], self.K, self.settings)
+        windows = self._windows.add(frame, flows, gradient_prev)  # chained here: the flows need not be kept
+        window = windows[0] if windows else None
+        observes = window is not None and may_observe_focal(window.tracks, self.K, self.settings)
         self.seconds += time.thread_time() - t0
         if not observes:  # too few tracks, no motion, hardly a turn
             return
@@ -119,7 +121,7 @@ class CalibrationCheck:
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="savo-calib-check")
         self.windows_tried += 1
-        self._pending.append(self._pool.submit(self._fit, *window))
+        self._pending.append(self._pool.submit(self._fit, window.first_frame, window.tracks))
 
     def _fit(self, first: int, tracks: np.ndarray) -> None:
         t0 = time.thread_time()  # CPU time: the thread shares the cores (and the GIL) with the stream

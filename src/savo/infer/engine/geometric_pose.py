@@ -189,6 +189,7 @@ class TwoViewObservation:
     inliers_3d: Triangulation | None = None  # the pose's inliers triangulated with its unit step
     flows: tuple[np.ndarray, np.ndarray] | None = None  # (F(prev, new), F(new, prev)), (H, W, 2) DIS: the depth stage's
     gradient_prev: np.ndarray | None = None  # (H, W) texture gradient of the previous frame: the calibration check's
+    gradient: np.ndarray | None = None  # (H, W) the new frame's: where the self-calibration's reverse windows start
 
 
 @dataclass
@@ -385,7 +386,7 @@ class GeometricPose:
         self._prev_backward, self._prev_pair = m.flows[1], None if pose is None else pose.T_prev_new
         ms = 1000.0 * (time.perf_counter() - t0)
         return TwoViewObservation(p_prev, p_new, m.median_flow_px, pose, ms, relative, m.rotation, tri, m.flows,
-                                  prev_gradient)
+                                  prev_gradient, gradient)
 
     def track_road(self, grey_native: np.ndarray) -> RoadTrack | None:
         """The road's flow from the previous frame to this (h0, w0) uint8 grey frame (None for

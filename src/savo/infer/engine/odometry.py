@@ -517,7 +517,8 @@ class Odometry:
         replacing = None
         if self._calibrating_on is not None and geometry is not None:
             replacing = self._calibrating_on.add(self.frames, None if observation is None else observation.flows,
-                                                 None if observation is None else observation.gradient_prev)
+                                                 None if observation is None else observation.gradient_prev,
+                                                 None if observation is None else observation.gradient)
         t_pose = time.perf_counter()
         relative, network_relative, source, inliers, length_source = self._pose_step(net, geometry, observation, road)
         if self._warm_frames is not None:  # held back for the solve when the estimate settles

@@ -34,6 +34,7 @@ from savo.geometry.lens import edge_displacement_px
 from savo.geometry.self_calibration import (
     IntrinsicsEstimate,
     SelfCalibrationSettings,
+    TrackWindow,
     estimate_from_windows,
     may_observe_focal,
     one_window_tracks,
@@ -70,17 +71,21 @@ class Calibration:
 
 class TrackWindows:
     """A stream's windows of tracks from its consecutive pairs' flows: every ``stride`` frames
-    the last ``window`` frames' flows chained (:func:`one_window_tracks`); only that many
-    pairs' flows are kept. Used by the warm-up (:class:`SelfCalibrationStage`), the running
-    estimate (:class:`StreamCalibration`) and the calibration check
-    (:class:`~savo.infer.engine.calibration_check.CalibrationCheck`).
+    the last ``window`` frames' flows chained (:func:`one_window_tracks`), forward from the
+    window's first frame and, with ``reverse``, back from its last (as
+    :func:`~savo.geometry.self_calibration.window_tracks` does); only that many pairs' flows
+    are kept. Used by the warm-up (:class:`SelfCalibrationStage`), the running estimate
+    (:class:`StreamCalibration`) and the calibration check
+    (:class:`~savo.infer.engine.calibration_check.CalibrationCheck`, forward only).
 
     Args:
         settings: the windows' (``window``, ``stride`` and the tracks' thresholds).
+        reverse: also the windows tracked back from their last frame.
     """
 
-    def __init__(self, settings: SelfCalibrationSettings):
+    def __init__(self, settings: SelfCalibrationSettings, reverse: bool = True):
         self.settings = settings
+        self.reverse = bool(reverse)
         span = settings.window - 1
         self._flows: deque = deque(maxlen=span)  # (forward, backward) of the last pairs
         self._gradients: deque = deque(maxlen=span)  # of each pair's first frame
@@ -90,14 +95,15 @@ class TrackWindows:
         return len(self._flows)
 
     def add(self, frame: int, flows: tuple[np.ndarray, np.ndarray] | None,
-            gradient_prev: np.ndarray | None) -> tuple[int, np.ndarray] | None:
-        """The pair (``frame - 1``, ``frame``)'s flows and its first frame's gradient (None:
-        the pair has none, and the tracks start again after it); ``(first frame, tracks)`` of
-        the window this pair completes, None where it completes none or its tracks fail."""
+            gradient_prev: np.ndarray | None, gradient: np.ndarray | None = None) -> list[TrackWindow]:
+        """The pair (``frame - 1``, ``frame``)'s flows and its frames' gradients (flows or
+        ``gradient_prev`` None: the pair has none, and the tracks start again after it;
+        ``gradient`` None: no reverse window ends at this pair); the windows this pair
+        completes whose tracks hold (none, the forward one, the reverse one or both)."""
         if flows is None or gradient_prev is None:
             self._flows.clear()
             self._gradients.clear()
-            return None
+            return []
         if not self._flows:
             self._first = frame - 1
         elif len(self._flows) == self._flows.maxlen:
@@ -105,10 +111,17 @@ class TrackWindows:
         self._flows.append(flows)
         self._gradients.append(gradient_prev)
         if len(self._flows) < self._flows.maxlen or self._first % self.settings.stride:
-            return None
-        pairs = list(self._flows)
-        tracks = one_window_tracks([f for f, _ in pairs], [b for _, b in pairs], self._gradients[0], self.settings)
-        return None if tracks is None else (self._first, tracks)
+            return []
+        forward, backward = [f for f, _ in self._flows], [b for _, b in self._flows]
+        out = []
+        tracks = one_window_tracks(forward, backward, self._gradients[0], self.settings)
+        if tracks is not None:
+            out.append(TrackWindow(self._first, tracks))
+        if self.reverse and gradient is not None:
+            tracks = one_window_tracks(forward, backward, gradient, self.settings, reverse=True)
+            if tracks is not None:
+                out.append(TrackWindow(frame + 1 - tracks.shape[1], tracks, True))
+        return out
 
 
 def _native_square(K: np.ndarray, hw: tuple[int, int], native_hw: tuple[int, int]) -> np.ndarray:
@@ -156,7 +169,7 @@ class SelfCalibrationStage:
         self._worker = worker
         self._prev: np.ndarray | None = None  # the last frame at the geometry resolution, and its gradient
         self._prev_gradient: np.ndarray | None = None
-        self.windows: list[tuple[int, np.ndarray]] = []
+        self.windows: list[TrackWindow] = []
         self._fits: dict = {}  # the windows' turn tests and fits, kept between estimates (estimate_from_windows)
         self.last: Calibration | None = None  # the last estimate :meth:`offer` tried
         self.frames = 0
@@ -180,9 +193,7 @@ class SelfCalibrationStage:
             flows = pair_flows(self._forward, self._backward, self._prev, small, None, self._worker)
             if self.known_flows is not None:
                 self.known_flows.put(self._prev, small, flows)
-            window = self._windows.add(self.frames, flows, self._prev_gradient)
-            if window is not None:
-                self.windows.append(window)
+            self.windows.extend(self._windows.add(self.frames, flows, self._prev_gradient, gradient))
         self._prev, self._prev_gradient = small, gradient
         self.frames += 1
         self.seconds += time.perf_counter() - t0
@@ -259,30 +270,33 @@ class StreamCalibration:
         self.max_windows = int(max_windows)
         self._windows = TrackWindows(self.settings)
         self._K0 = prior_intrinsics(self.hw, self.settings.prior_fx_ratio)
-        self.windows: list[tuple[int, np.ndarray]] = []
+        self.windows: list[TrackWindow] = []
         self._fits: dict = {}
         self.pairs = 0
         self.seconds = 0.0
         self.last: IntrinsicsEstimate | None = None
 
-    def add(self, frame: int, flows: tuple[np.ndarray, np.ndarray] | None, gradient_prev: np.ndarray | None) -> Calibration | None:
-        """The pair (``frame - 1``, ``frame``)'s flows and its first frame's gradient (None:
-        the pair has none, and the tracks start again after it); the calibration where an
-        estimate settles with this pair, else None."""
+    def add(self, frame: int, flows: tuple[np.ndarray, np.ndarray] | None, gradient_prev: np.ndarray | None,
+            gradient: np.ndarray | None = None) -> Calibration | None:
+        """The pair (``frame - 1``, ``frame``)'s flows and its frames' gradients (flows or
+        ``gradient_prev`` None: the pair has none, and the tracks start again after it;
+        :meth:`TrackWindows.add`); the calibration where an estimate settles with this pair,
+        else None."""
         if flows is None or gradient_prev is None:
             self._windows.add(frame, None, None)
             return None
         t0 = time.perf_counter()
         self.pairs += 1
         st = self.settings
-        window = self._windows.add(frame, flows, gradient_prev)
-        found = None
         # A window kept turns by min_rotation_deg by the pure rotation of its rays (the
         # warm-up's test takes half that): the running stream pays for the fits, on its
         # own thread, so gentle curves that never observe f are not fitted (06: 8 of its 10 windows).
-        if window is not None and may_observe_focal(window[1], self._K0, st, share=1.0):
-            self.windows.append(window)
-            dropped = {first for first, _ in self.windows[: max(0, len(self.windows) - self.max_windows)]}
+        new = [w for w in self._windows.add(frame, flows, gradient_prev, gradient)
+               if may_observe_focal(w.tracks, self._K0, st, share=1.0)]
+        found = None
+        if new:
+            self.windows.extend(new)
+            dropped = {(w.first_frame, w.reverse) for w in self.windows[: max(0, len(self.windows) - self.max_windows)]}
             if dropped:  # their cached fits go with them: memory stays bounded over an endless stream
                 del self.windows[: len(dropped)]
                 for key in [k for k in self._fits if k[1] in dropped]:

@@ -44,9 +44,10 @@ def _drive(hfov: float, hw: tuple[int, int], yaw: float, frames: int = 28, offse
 def test_turning_drive_gives_the_focal_length_within_2_percent(hfov, hw, yaw, frames):
     """A drive that turns left and right by 2-3 deg a frame: the focal length within 2 % at
     fields of view 40-100 deg and four sizes (the issue's goal on synthetic worlds; measured
-    -0.4 to +1.5 %), observed, with a finite confidence. The principal point is at the centre:
-    the joint fit puts it within a camera's own offset of it, so only its cx is taken (measured
-    0.05-4.0 px, at most 1.3 % of the width; bound 2 %) and cy stays at the centre."""
+    -0.4 to +1.3 % with the windows tracked both ways), observed, with a finite confidence.
+    The principal point is at the centre: the joint fit puts it within a camera's own offset
+    of it, so only its cx is taken (measured 0.4-3.8 px, at most 1.2 % of the width; bound
+    2 %) and cy stays at the centre."""
     K, images = _drive(hfov, hw, yaw, frames)
     est = estimate_intrinsics(*flows(images))
     assert est.source == "estimated" and est.observed and est.reason == ""

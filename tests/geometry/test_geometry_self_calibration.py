@@ -5,6 +5,7 @@ static and a blank video (the prior with the reason, never NaN), and real KITTI 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -282,6 +283,12 @@ def test_combine_windows_of_nothing_and_of_disagreeing_windows():
     agree = [WindowCalibration(4 * i, f, 99.5, 49.5, 0.005, 8.0, 0.3, 200) for i, f in enumerate([150, 151, 149, 150.5])]
     est = combine_windows(agree, hw, SelfCalibrationSettings())
     assert est.observed and est.fx == pytest.approx(150.1, rel=0.01)
+    # a window and its reverse share their frames: two of each are two windows, not the three needed
+    both = [WindowCalibration(4 * i, f, 99.5, 49.5, 0.005, 8.0, 0.3, 200, frames=12, reverse=r)
+            for i, f in enumerate([150, 151]) for r in (False, True)]
+    est = combine_windows(both, hw, SelfCalibrationSettings())
+    assert est.source == "prior" and "3 needed" in est.reason
+    assert combine_windows(both + [dataclasses.replace(both[0], first_frame=8)], hw, SelfCalibrationSettings()).observed
 
 
 def test_each_turn_counts_once_however_many_windows_it_has():

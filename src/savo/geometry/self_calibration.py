@@ -117,7 +117,7 @@ class SelfCalibrationSettings:
         max_sd_log_f: a window whose formal standard deviation of log f is larger does not
             observe it.
         max_rms_px: a window whose reprojection RMS (Huber-weighted) is larger is a failed fit.
-        min_windows: fewer observing windows: the prior.
+        min_windows: fewer observing windows (a window and its reverse counting once): the prior.
         max_sd_estimate: the combined estimate's empirical standard deviation of log f above
             this: not observed (the prior).
         estimate_principal_point: after the focal length with the principal point at the
@@ -845,7 +845,7 @@ def combine_windows(
 
     if tried == 0:
         return keep_prior("no window with enough tracks and motion (a static, blank or too short video)")
-    if len(good) < st.min_windows:
+    if _distinct_windows(good, st.window) < st.min_windows:
         turning = sum(c.rotation_deg >= st.min_rotation_deg for c in windows)
         return keep_prior(
             f"the motion does not show the focal length: {len(good)} of {tried} windows observe it "
@@ -863,7 +863,7 @@ def combine_windows(
     spread = math.sqrt(float((wt * (lf - mean) ** 2).sum() / wt.sum()) * len(lf) / max(1, len(lf) - 1))
     sd = max(spread / math.sqrt(n_eff), math.sqrt(1.0 / wt.sum()))
     frames = len({c.first_frame + k for c in used for k in range(c.frames or st.window)})
-    if len(used) < st.min_windows or sd > st.max_sd_estimate:
+    if _distinct_windows(used, st.window) < st.min_windows or sd > st.max_sd_estimate:
         return keep_prior(
             f"the windows disagree: {len(used)} consistent windows, sd of log f {sd:.3f} "
             f"(at most {st.max_sd_estimate:g} accepted)"
@@ -875,6 +875,14 @@ def combine_windows(
     K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
     pp = "centre" if principal_point is None else "estimated"
     return IntrinsicsEstimate(K, "estimated", True, "", sd, len(used), tried, frames, pp, list(windows))
+
+
+def _distinct_windows(windows: list[WindowCalibration], window: int) -> int:
+    """How many windows of frames these fits come from: a window tracked forward and its
+    reverse (:func:`window_tracks`) share their frames and flows and count once (with each
+    counted, a stream's estimate on 07 settled on two windows, and their distortion check
+    found a false radial term that took f 28 % off)."""
+    return len({c.first_frame + c.frames - window if c.reverse else c.first_frame for c in windows})
 
 
 def _mean_over_turns(used: list[WindowCalibration], lf: np.ndarray, wt: np.ndarray, window: int) -> float:

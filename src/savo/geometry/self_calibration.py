@@ -74,6 +74,7 @@ __all__ = [
     "joint_principal_point",
     "combine_windows",
     "window_tracks",
+    "window_both_ways",
     "one_window_tracks",
     "may_observe_focal",
     "window_turn_deg",
@@ -418,9 +419,8 @@ class _Window:
         """(N, K, 2, g + 6) Jacobian of frame k's residuals in its own columns (the globals,
         then camera k's rotation and translation: :func:`_frame_columns`; the first camera's
         5 padded with a zero column), (N, K, 2) inverse-depth Jacobian, the tangent basis of
-        the unit step. Frame k's
-        residuals depend on no other camera: the dense (N, K, 2, nc) Jacobian would be zeros
-        but for these columns."""
+        the unit step. Frame k's residuals depend on no other camera: the dense
+        (N, K, 2, nc) Jacobian would be zeros but for these columns."""
         n_pts, K = Y.shape[:2]
         f, R, t, rho, g = self.f, self.R, self.t, self.rho, self.g
         iz = 1.0 / Y[..., 2]
@@ -698,7 +698,7 @@ def _lm(wins: list[_Window], huber: float, iterations: int, *, shared: bool) -> 
     return True
 
 
-def _summary(win: _Window, huber: float, first_frame: int) -> WindowCalibration | None:
+def _summary(win: _Window, huber: float, first_frame: int, reverse: bool = False) -> WindowCalibration | None:
     """The window's answer with the Gauss-Newton standard deviation of log f (every other
     parameter eliminated)."""
     S = _eliminate(_linearise(win, huber), 0.0)[0]
@@ -724,6 +724,7 @@ def _summary(win: _Window, huber: float, first_frame: int) -> WindowCalibration 
         rms_px=math.sqrt(cost / max(1, r.shape[0] * r.shape[1])),
         tracks=len(win.obs),
         frames=win.obs.shape[1],
+        reverse=reverse,
     )
 
 
@@ -929,12 +930,34 @@ def window_tracks(
     out = []
     span = st.window - 1
     for s in range(0, len(flows_forward) - span + 1, st.stride):
-        fw, bw = flows_forward[s : s + span], flows_backward[s : s + span]
-        for reverse in (False, True):
-            g = None if gradients is None else gradients[s + span if reverse else s]
-            tracks = one_window_tracks(fw, bw, g, st, reverse=reverse)
-            if tracks is not None:
-                out.append(TrackWindow(s + span + 1 - tracks.shape[1] if reverse else s, tracks, reverse))
+        out += window_both_ways(flows_forward[s : s + span], flows_backward[s : s + span], s,
+                                None if gradients is None else gradients[s],
+                                None if gradients is None else gradients[s + span], st)
+    return out
+
+
+def window_both_ways(
+    flows_forward: list[np.ndarray],
+    flows_backward: list[np.ndarray],
+    first_frame: int,
+    gradient_first: np.ndarray | None,
+    gradient_last: np.ndarray | None,
+    settings: SelfCalibrationSettings,
+    *,
+    reverse: bool = True,
+) -> list[TrackWindow]:
+    """The window of these consecutive flows (its first frame ``first_frame``): its forward
+    tracks from the first frame and, with ``reverse``, its reverse tracks from the last
+    (:func:`one_window_tracks`, each frame's gradient where given), those that hold. A
+    reverse window that ends early names the earliest frame its tracks reach."""
+    out = []
+    tracks = one_window_tracks(flows_forward, flows_backward, gradient_first, settings)
+    if tracks is not None:
+        out.append(TrackWindow(first_frame, tracks))
+    if reverse:
+        tracks = one_window_tracks(flows_forward, flows_backward, gradient_last, settings, reverse=True)
+        if tracks is not None:
+            out.append(TrackWindow(first_frame + len(flows_forward) + 1 - tracks.shape[1], tracks, True))
     return out
 
 
@@ -1036,7 +1059,7 @@ def estimate_from_windows(
             cache[key] = may_observe_focal(window.tracks, K0, st)
         return cache[key]
 
-    turning = [TrackWindow(*w) for w in windows if turns(TrackWindow(*w))]
+    turning = [w for w in windows if turns(w)]
 
     def fit_one(window: TrackWindow, K: np.ndarray) -> tuple[WindowCalibration, _Window] | None:
         key = ("fit", (window.first_frame, window.reverse), K.tobytes())
@@ -1044,8 +1067,7 @@ def estimate_from_windows(
             win = _prepare(window.tracks, K, False, st.max_tracks)
             fit = None
             if win is not None and _lm([win], st.huber_px, st.iterations, shared=False):
-                fit = _summary(win, st.huber_px, window.first_frame)
-                fit = None if fit is None else dataclasses.replace(fit, reverse=window.reverse)
+                fit = _summary(win, st.huber_px, window.first_frame, window.reverse)
             cache[key] = None if fit is None else (fit, win)
         return cache[key]
 

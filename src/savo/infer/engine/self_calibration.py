@@ -37,8 +37,8 @@ from savo.geometry.self_calibration import (
     TrackWindow,
     estimate_from_windows,
     may_observe_focal,
-    one_window_tracks,
     prior_intrinsics,
+    window_both_ways,
 )
 from savo.infer.engine.geometric_pose import GeometricPoseSettings, geometry_hw, pair_flows, texture_gradient
 from savo.infer.engine.known_flows import KnownFlows
@@ -71,9 +71,9 @@ class Calibration:
 
 class TrackWindows:
     """A stream's windows of tracks from its consecutive pairs' flows: every ``stride`` frames
-    the last ``window`` frames' flows chained (:func:`one_window_tracks`), forward from the
-    window's first frame and, with ``reverse``, back from its last (as
-    :func:`~savo.geometry.self_calibration.window_tracks` does); only that many pairs' flows
+    the last ``window`` frames' flows chained, forward from the window's first frame and, with
+    ``reverse``, back from its last (:func:`~savo.geometry.self_calibration.window_both_ways`,
+    as :func:`~savo.geometry.self_calibration.window_tracks` does); only that many pairs' flows
     are kept. Used by the warm-up (:class:`SelfCalibrationStage`), the running estimate
     (:class:`StreamCalibration`) and the calibration check
     (:class:`~savo.infer.engine.calibration_check.CalibrationCheck`, forward only).
@@ -112,16 +112,9 @@ class TrackWindows:
         self._gradients.append(gradient_prev)
         if len(self._flows) < self._flows.maxlen or self._first % self.settings.stride:
             return []
-        forward, backward = [f for f, _ in self._flows], [b for _, b in self._flows]
-        out = []
-        tracks = one_window_tracks(forward, backward, self._gradients[0], self.settings)
-        if tracks is not None:
-            out.append(TrackWindow(self._first, tracks))
-        if self.reverse and gradient is not None:
-            tracks = one_window_tracks(forward, backward, gradient, self.settings, reverse=True)
-            if tracks is not None:
-                out.append(TrackWindow(frame + 1 - tracks.shape[1], tracks, True))
-        return out
+        return window_both_ways([f for f, _ in self._flows], [b for _, b in self._flows], self._first,
+                                self._gradients[0], gradient, self.settings,
+                                reverse=self.reverse and gradient is not None)
 
 
 def _native_square(K: np.ndarray, hw: tuple[int, int], native_hw: tuple[int, int]) -> np.ndarray:
